@@ -1,0 +1,196 @@
+"""TD3 (Fujimoto et al., 2018) as pure functions over an explicit `TD3State`.
+
+Each `update` takes one critic step on the clipped double-Q target; every
+`cfg.policy_delay`-th update (counted by `num_updates` after increment, so
+updates #d, #2d, ...) also takes one actor step on -Q_1 and moves BOTH targets
+by Polyak averaging. Observations arrive already normalised.
+
+`nets` and `cfg` are static: jit with `static_argnames=("nets", "cfg")` or
+close over them with `functools.partial`. `nets` hashes by identity of its
+optax closures, so build it once per run.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from mjx_quad.agent.networks import Actor, Critic, TwinCritic, critic_params_at
+from mjx_quad.config import TD3Config
+from mjx_quad.replay import Transition
+
+Params = Any
+
+# Metrics that only exist on actor steps: averaged over those steps only.
+_ACTOR_METRICS = ("actor_loss", "actor_grad_norm")
+
+
+@flax.struct.dataclass
+class TD3State:
+  actor_params: Params
+  critic_params: Params
+  target_actor_params: Params
+  target_critic_params: Params
+  actor_opt_state: optax.OptState
+  critic_opt_state: optax.OptState
+  num_updates: jax.Array  # int32 scalar: critic steps taken
+
+
+class Networks(NamedTuple):
+  actor: Actor
+  critic: TwinCritic
+  actor_opt: optax.GradientTransformation
+  critic_opt: optax.GradientTransformation
+
+
+def _optimizer(lr: float, max_grad_norm: float | None) -> optax.GradientTransformation:
+  adam = optax.adam(lr)
+  if max_grad_norm is None:
+    return adam
+  return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam)
+
+
+def make_networks(action_dim: int, cfg: TD3Config) -> Networks:
+  """Actor/twin critic of `cfg`'s widths; Adam, after global-norm clipping if `cfg.max_grad_norm`."""
+  return Networks(
+      actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim),
+      critic=TwinCritic(hidden=tuple(cfg.critic_hidden)),
+      actor_opt=_optimizer(cfg.actor_lr, cfg.max_grad_norm),
+      critic_opt=_optimizer(cfg.critic_lr, cfg.max_grad_norm),
+  )
+
+
+def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3Config) -> TD3State:
+  """Fresh parameters and optimiser states; targets are copies of the online nets."""
+  del cfg  # widths and learning rates are already in `nets`
+  k_actor, k_critic = jax.random.split(key)
+  obs = jnp.zeros((1, obs_dim), jnp.float32)
+  act = jnp.zeros((1, action_dim), jnp.float32)
+  actor_params = nets.actor.init(k_actor, obs)
+  critic_params = nets.critic.init(k_critic, obs, act)
+  return TD3State(
+      actor_params=actor_params,
+      critic_params=critic_params,
+      # Distinct buffers, so the state can be donated to a jitted update.
+      target_actor_params=jax.tree.map(jnp.copy, actor_params),
+      target_critic_params=jax.tree.map(jnp.copy, critic_params),
+      actor_opt_state=nets.actor_opt.init(actor_params),
+      critic_opt_state=nets.critic_opt.init(critic_params),
+      num_updates=jnp.int32(0),
+  )
+
+
+def target_q(nets: Networks, target_actor_params: Params, target_critic_params: Params,
+             batch: Transition, key: jax.Array, cfg: TD3Config) -> jax.Array:
+  """y = r + gamma * (1 - terminated) * min_i Q'_i(s', a'), gradient stopped.
+
+  a' = clip(pi'(s') + clip(target_noise * N(0, 1), -c, c), -1, 1), with the
+  normal drawn as `jax.random.normal(key, batch.action.shape)`. Truncation
+  does not stop the bootstrap.
+  """
+  noise = cfg.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
+  noise = jnp.clip(noise, -cfg.target_noise_clip, cfg.target_noise_clip)
+  next_action = jnp.clip(nets.actor.apply(target_actor_params, batch.next_obs) + noise, -1.0, 1.0)
+  next_q = jnp.min(nets.critic.apply(target_critic_params, batch.next_obs, next_action), axis=0)
+  y = batch.reward + cfg.gamma * (1.0 - batch.terminated) * next_q
+  return jax.lax.stop_gradient(y)
+
+
+def critic_loss(critic_params: Params, nets: Networks, y: jax.Array,
+                batch: Transition) -> tuple[jax.Array, dict[str, jax.Array]]:
+  """SUM over the two critics of mean_batch (Q_i(s, a) - y)^2 (as the TD3 paper and CleanRL)."""
+  q = nets.critic.apply(critic_params, batch.obs, batch.action)  # [2, ...]
+  per_critic = jnp.mean(jnp.square(q - y[None]), axis=tuple(range(1, q.ndim)))
+  loss = jnp.sum(per_critic)
+  return loss, {"q_mean": jnp.mean(q), "q1_mean": jnp.mean(q[0]), "q2_mean": jnp.mean(q[1])}
+
+
+def actor_loss(actor_params: Params, nets: Networks, critic_params: Params, obs: jax.Array) -> jax.Array:
+  """-mean Q_1(s, pi(s)); only the first critic is evaluated."""
+  action = nets.actor.apply(actor_params, obs)
+  q1 = Critic(hidden=nets.critic.hidden).apply(critic_params_at(critic_params, 0), obs, action)
+  return -jnp.mean(q1)
+
+
+def soft_update(target: Params, online: Params, tau: float) -> Params:
+  """tau * online + (1 - tau) * target, leaf by leaf."""
+  return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+
+
+def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
+           cfg: TD3Config) -> tuple[TD3State, dict[str, jax.Array]]:
+  """One critic step; on every `policy_delay`-th call also an actor step and target updates.
+
+  The actor step uses the freshly updated critic. Metrics are float32 scalars;
+  `actor_loss`/`actor_grad_norm` are 0 and `actor_updated` is 0 on critic-only steps.
+  """
+  y = target_q(nets, state.target_actor_params, state.target_critic_params, batch, key, cfg)
+  (c_loss, aux), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params, nets, y, batch)
+  c_updates, critic_opt_state = nets.critic_opt.update(c_grads, state.critic_opt_state, state.critic_params)
+  critic_params = optax.apply_updates(state.critic_params, c_updates)
+  num_updates = state.num_updates + 1
+
+  def actor_step(operand):
+    actor_params, actor_opt_state, target_actor, target_critic = operand
+    a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, nets, critic_params, batch.obs)
+    a_updates, actor_opt_state = nets.actor_opt.update(a_grads, actor_opt_state, actor_params)
+    actor_params = optax.apply_updates(actor_params, a_updates)
+    target_actor = soft_update(target_actor, actor_params, cfg.tau)
+    target_critic = soft_update(target_critic, critic_params, cfg.tau)
+    out = (actor_params, actor_opt_state, target_actor, target_critic)
+    return out, (a_loss, optax.tree.norm(a_grads), jnp.float32(1.0))
+
+  def skip(operand):
+    return operand, (jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0))
+
+  operand = (state.actor_params, state.actor_opt_state, state.target_actor_params, state.target_critic_params)
+  (actor_params, actor_opt_state, target_actor, target_critic), (a_loss, a_norm, did) = jax.lax.cond(
+      num_updates % cfg.policy_delay == 0, actor_step, skip, operand)
+
+  new_state = TD3State(
+      actor_params=actor_params,
+      critic_params=critic_params,
+      target_actor_params=target_actor,
+      target_critic_params=target_critic,
+      actor_opt_state=actor_opt_state,
+      critic_opt_state=critic_opt_state,
+      num_updates=num_updates,
+  )
+  metrics = {
+      "critic_loss": c_loss,
+      "actor_loss": a_loss,
+      "actor_updated": did,
+      "target_q_mean": jnp.mean(y),
+      "critic_grad_norm": optax.tree.norm(c_grads),
+      "actor_grad_norm": a_norm,
+      **aux,
+  }
+  return new_state, jax.tree.map(lambda m: jnp.asarray(m, jnp.float32), metrics)
+
+
+def updates_scan(state: TD3State, batches: Transition, key: jax.Array, nets: Networks,
+                 cfg: TD3Config) -> tuple[TD3State, dict[str, jax.Array]]:
+  """`update` over the leading axis G of `batches` ([G, B, ...]) with `lax.scan`.
+
+  Metrics are means over the G updates; actor metrics are means over the actor
+  steps among them (0 if none); `actor_updated` is the share of actor steps.
+  """
+  num = jax.tree.leaves(batches)[0].shape[0]
+  keys = jax.random.split(key, num)
+
+  def body(s, xs):
+    batch, k = xs
+    return update(s, batch, k, nets, cfg)
+
+  state, m = jax.lax.scan(body, state, (batches, keys))
+  actor_steps = jnp.sum(m["actor_updated"])
+  out = {}
+  for name, v in m.items():
+    if name in _ACTOR_METRICS:
+      out[name] = jnp.sum(v * m["actor_updated"]) / jnp.maximum(actor_steps, 1.0)
+    else:
+      out[name] = jnp.mean(v)
+  return state, out

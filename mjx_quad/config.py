@@ -1,0 +1,185 @@
+"""Frozen configuration dataclasses: one place for every tunable number.
+
+Physics constants that belong to the robot (timestep, joint damping, PD gains
+for the torque actuators) live in the MJCF (`models/quadruped.xml`) and are read
+from the model at init; the numbers here are the *control* and *learning*
+choices. Every dataclass is frozen (hashable), so it can be a static argument
+of `jax.jit` and never changes under a compiled function.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional, Tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultConfig:
+  """Probabilities of the `random` fault sampler, drawn per robot at each reset.
+
+  healthy_prob: share of robots with no fault at all.
+  locked_prob:  share of faulty joints that lock (the rest swing free).
+  onset_range_s: onset time drawn uniformly in [lo, hi] seconds.
+  max_joints:   number of failed joints drawn uniformly in 1..max_joints.
+  joints:       joint names eligible for failure (empty = all 12).
+  """
+  healthy_prob: float = 0.1
+  locked_prob: float = 0.5
+  onset_range_s: Tuple[float, float] = (0.0, 0.0)
+  max_joints: int = 1
+  joints: Tuple[str, ...] = ()
+
+  def __post_init__(self):
+    for name in ("healthy_prob", "locked_prob"):
+      v = getattr(self, name)
+      if not 0.0 <= v <= 1.0:
+        raise ValueError(f"FaultConfig.{name} must be in [0, 1], got {v!r}")
+    lo, hi = self.onset_range_s
+    if lo < 0 or hi < lo:
+      raise ValueError(f"FaultConfig.onset_range_s must satisfy 0 <= lo <= hi, got {self.onset_range_s!r}")
+    if not 1 <= self.max_joints <= 12:
+      raise ValueError(f"FaultConfig.max_joints must be in 1..12, got {self.max_joints!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+  """The environment: control, episode, reward and fault scenario.
+
+  control_dt: control period Ts in seconds (25 ms, the seed's).
+  episode_steps: steps per episode (400 = 10 s, the seed's).
+  control_mode: 'pd' (action -> joint target within +-action_range_deg of the
+    standing pose, PD to torque) or 'torque' (action * torque_limit).
+  torque_limit: |tau| clip in N*m (25, the seed's).
+  action_range_deg: joint target range around the standing pose (45, the seed's).
+  kp, kd: PD gains (N*m/rad, N*m*s/rad).
+  lock_kp, lock_kd: gains of the stiff joint brake that realises a locking fault
+    (not clipped by the torque limit: it is a mechanism, not the motor).
+  reward: 'seed' or 'matlab'.
+  reward_weights: (K1, K2, K3, K4) of the seed reward.
+  target_speed: desired forward speed v_target (m/s). 0.2 by default: under the
+    seed reward a step earns K4*Ts/Tf = 0.0625 - (v_x - v_target)^2 - ..., so
+    with v_target <= 0.25 m/s standing still is not worse than falling, and
+    any gait near v_target beats both (see README, "reward").
+  nominal_height: z_nom of r_Fs, the torso height (m) of the standing pose
+    under the PD hold (measured: 0.262 m with kp=60, kd=1.5).
+  fall_penalty: added to the reward on a fall (0 = the seed reward exactly).
+  fault: spec in the grammar of `mjx_quad.faults.parse` ('none', 'random',
+    'FR_knee:free@0.2', ...); 'random' uses `fault_sampler`.
+  observe_fault: append the active fault flags (free[12], locked[12]) to obs.
+  min_height: torso height (m) under which the robot has fallen.
+  max_tilt_deg: roll or pitch past which the robot has fallen.
+  init_noise: uniform noise (rad) added to the home joint angles at reset.
+  """
+  control_dt: float = 0.025
+  episode_steps: int = 400
+  control_mode: str = "pd"
+  torque_limit: float = 25.0
+  action_range_deg: float = 45.0
+  kp: float = 60.0
+  kd: float = 1.5
+  lock_kp: float = 2000.0
+  lock_kd: float = 20.0
+  reward: str = "seed"
+  reward_weights: Tuple[float, float, float, float] = (1.0, -20.0, -50.0, 25.0)
+  target_speed: float = 0.2
+  nominal_height: float = 0.26
+  fall_penalty: float = 0.0
+  fault: str = "FR_knee:free"
+  fault_sampler: FaultConfig = FaultConfig()
+  observe_fault: bool = True
+  min_height: float = 0.15
+  max_tilt_deg: float = 60.0
+  init_noise: float = 0.05
+  model_path: Optional[str] = None  # None = the packaged models/scene.xml
+
+  def __post_init__(self):
+    if self.control_mode not in ("pd", "torque"):
+      raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
+    if self.reward not in ("seed", "matlab"):
+      raise ValueError(f"EnvConfig.reward must be 'seed' or 'matlab', got {self.reward!r}")
+    if self.episode_steps <= 0:
+      raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
+    if self.control_dt <= 0:
+      raise ValueError(f"EnvConfig.control_dt must be > 0, got {self.control_dt!r}")
+    if self.torque_limit <= 0:
+      raise ValueError(f"EnvConfig.torque_limit must be > 0, got {self.torque_limit!r}")
+    if len(self.reward_weights) != 4:
+      raise ValueError(f"EnvConfig.reward_weights needs 4 numbers (K1..K4), got {self.reward_weights!r}")
+
+  @property
+  def episode_s(self) -> float:
+    return self.control_dt * self.episode_steps
+
+
+@dataclasses.dataclass(frozen=True)
+class TD3Config:
+  """TD3 as the seed describes it (Table 1 defaults), plus FastTD3 options.
+
+  exploration: 'ou' (the seed's Ornstein-Uhlenbeck, per robot), 'gaussian',
+    or 'mixed' (per-robot sigma drawn log-uniform in [sigma_min, sigma_max]).
+  """
+  actor_lr: float = 4e-4
+  critic_lr: float = 2e-3
+  gamma: float = 0.99
+  tau: float = 0.001
+  policy_delay: int = 2
+  target_noise: float = 0.2
+  target_noise_clip: float = 0.5
+  actor_hidden: Tuple[int, ...] = (256, 256)
+  critic_hidden: Tuple[int, ...] = (256, 256)
+  max_grad_norm: Optional[float] = None
+  exploration: str = "ou"
+  expl_sigma: float = 0.2
+  ou_theta: float = 0.15
+  sigma_min: float = 0.05
+  sigma_max: float = 0.5
+
+  def __post_init__(self):
+    if self.exploration not in ("ou", "gaussian", "mixed"):
+      raise ValueError(f"TD3Config.exploration must be 'ou', 'gaussian' or 'mixed', got {self.exploration!r}")
+    if self.policy_delay < 1:
+      raise ValueError(f"TD3Config.policy_delay must be >= 1, got {self.policy_delay!r}")
+    if not 0.0 < self.tau <= 1.0:
+      raise ValueError(f"TD3Config.tau must be in (0, 1], got {self.tau!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """The training loop.
+
+  num_envs: robots stepped in lockstep.
+  env_steps_per_iter: K, control steps of all robots per jitted iteration.
+  updates_per_iter: G, gradient updates per jitted iteration.
+  batch_size: minibatch size B of each update.
+  buffer_size: replay capacity in transitions.
+  warmup_steps: env steps (summed over robots) with uniform random actions.
+  total_steps: env-step budget summed over robots (0 = from max_episodes).
+  max_episodes: the seed's cap, counted as a step budget max_episodes * 400.
+  target_return: stop when the mean of the last 100 episode returns reaches it
+    (None = the reward variant's documented default).
+  normalize_obs: running mean/var observation normalisation.
+  """
+  num_envs: int = 2048
+  env_steps_per_iter: int = 8
+  updates_per_iter: int = 8
+  batch_size: int = 8192
+  buffer_size: int = 1_000_000
+  warmup_steps: int = 100_000
+  total_steps: int = 0
+  max_episodes: int = 20_000
+  target_return: Optional[float] = None
+  normalize_obs: bool = True
+  seed: int = 0
+  log_every_s: float = 10.0
+  checkpoint_every_s: float = 120.0
+  keep_checkpoints: int = 3
+  save_buffer: bool = False
+
+  def __post_init__(self):
+    for name in ("num_envs", "env_steps_per_iter", "updates_per_iter", "batch_size", "buffer_size"):
+      v = getattr(self, name)
+      if not isinstance(v, int) or v <= 0:
+        raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+    for name in ("warmup_steps", "total_steps", "max_episodes"):
+      v = getattr(self, name)
+      if not isinstance(v, int) or v < 0:
+        raise ValueError(f"TrainConfig.{name} must be a non-negative integer, got {v!r}")

@@ -1,0 +1,200 @@
+"""Joint faults: the spec grammar, per-robot fault state, samplers and masks (pure).
+
+Grammar (shared by train.py / eval.py `--fault`):
+
+    none                           healthy robot
+    random                         drawn per robot at every reset from a FaultConfig
+    FR_knee:free                   free-swinging from t = 0
+    FR_knee:free@0.2               ... from t = 0.2 s
+    FR_knee:free@0..3              ... onset drawn uniformly in [0, 3] s at every reset
+    RL_hip:locked@1.5              locked at its angle at t = 1.5 s
+    RL_hip:locked=0.6@1.5          locked at the given joint angle (rad) from t = 1.5 s
+    FR_knee:locked@1.5,RL_hip:free several faults, comma separated
+
+Every joint has its own onset, so a robot may lose several joints at different
+times. A `FaultState` is a pytree of per-joint arrays (leading axis 12) and is
+vmapped with the robot: every robot of a batch can carry a different fault.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Optional, Tuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_quad import robot
+from mjx_quad.config import FaultConfig
+
+KINDS = ("free", "locked")
+_N = robot.NUM_JOINTS
+_NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+_ENTRY = re.compile(
+    rf"^(?P<joint>[A-Za-z_]+):(?P<kind>[A-Za-z]+)(?:=(?P<angle>{_NUM}))?"
+    rf"(?:@(?P<lo>{_NUM})(?:\.\.(?P<hi>{_NUM}))?)?$")
+
+
+@flax.struct.dataclass
+class FaultState:
+  """One robot's faults. Arrays over the 12 joints in `robot.JOINT_NAMES` order.
+
+  free, locked: which joints fail, and how (never both on one joint).
+  onset_s: fault time of each joint (inf for a healthy joint).
+  lock_angle: angle a locked joint is held at; NaN = its angle at onset.
+  """
+  free: jax.Array
+  locked: jax.Array
+  onset_s: jax.Array
+  lock_angle: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultEntry:
+  joint: int
+  kind: str
+  onset_lo: float
+  onset_hi: float
+  angle: Optional[float] = None
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultSpec:
+  """A parsed spec (hashable, static under jit)."""
+  text: str
+  entries: Tuple[FaultEntry, ...] = ()
+  random: bool = False
+
+  @property
+  def deterministic(self) -> bool:
+    return not self.random and all(e.onset_lo == e.onset_hi for e in self.entries)
+
+
+def healthy() -> FaultState:
+  return FaultState(
+      free=jnp.zeros(_N, bool), locked=jnp.zeros(_N, bool),
+      onset_s=jnp.full(_N, jnp.inf, jnp.float32), lock_angle=jnp.full(_N, jnp.nan, jnp.float32))
+
+
+def parse_spec(spec: str) -> FaultSpec:
+  """Parses the grammar above; a malformed spec raises a one-line ValueError naming it."""
+  if not isinstance(spec, str):
+    raise ValueError(f"fault spec must be a string, got {spec!r}")
+  text = spec.strip()
+  if text in ("", "none", "healthy"):
+    return FaultSpec(text="none")
+  if text == "random":
+    return FaultSpec(text="random", random=True)
+  entries = []
+  seen = set()
+  for part in text.split(","):
+    part = part.strip()
+    m = _ENTRY.match(part)
+    if not m:
+      raise ValueError(
+          f"malformed fault spec {part!r} in {spec!r}: expected JOINT:KIND[=ANGLE][@ONSET[..ONSET]], "
+          f"e.g. 'FR_knee:free@0.2'")
+    j = robot.joint_index(m["joint"])
+    kind = m["kind"]
+    if kind not in KINDS:
+      raise ValueError(f"unknown fault kind {kind!r} in {part!r}; expected 'free' or 'locked'")
+    if j in seen:
+      raise ValueError(f"joint {m['joint']!r} appears twice in fault spec {spec!r}")
+    seen.add(j)
+    lo = float(m["lo"]) if m["lo"] is not None else 0.0
+    hi = float(m["hi"]) if m["hi"] is not None else lo
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi < 0:
+      raise ValueError(f"fault onset must be >= 0 s, got {part!r}")
+    if hi < lo:
+      raise ValueError(f"fault onset range must be increasing, got {part!r}")
+    angle = None
+    if m["angle"] is not None:
+      if kind != "locked":
+        raise ValueError(f"only a locked fault takes an angle, got {part!r}")
+      angle = float(m["angle"])
+    entries.append(FaultEntry(joint=j, kind=kind, onset_lo=lo, onset_hi=hi, angle=angle))
+  return FaultSpec(text=text, entries=tuple(entries))
+
+
+def _from_entries(entries, onsets) -> FaultState:
+  free = np.zeros(_N, bool)
+  locked = np.zeros(_N, bool)
+  angle = np.full(_N, np.nan, np.float32)
+  idx = np.array([e.joint for e in entries], np.int32)
+  for e in entries:
+    (free if e.kind == "free" else locked)[e.joint] = True
+    if e.angle is not None:
+      angle[e.joint] = e.angle
+  onset = jnp.full(_N, jnp.inf, jnp.float32)
+  if len(entries):
+    onset = onset.at[idx].set(jnp.asarray(onsets, jnp.float32))
+  return FaultState(free=jnp.asarray(free), locked=jnp.asarray(locked), onset_s=onset,
+                    lock_angle=jnp.asarray(angle))
+
+
+def parse(spec: str) -> FaultState:
+  """A deterministic spec -> the FaultState of one robot.
+
+  'random' and onset ranges are distributions, not states: use `sample`.
+  """
+  fs = parse_spec(spec)
+  if not fs.deterministic:
+    raise ValueError(f"fault spec {spec!r} is a distribution; use faults.sample(parse_spec(spec), ...)")
+  return _from_entries(fs.entries, [e.onset_lo for e in fs.entries])
+
+
+def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array) -> FaultState:
+  """Draws one robot's FaultState from a spec (pure, jittable; vmap over keys)."""
+  if not spec.random:
+    lo = jnp.asarray([e.onset_lo for e in spec.entries], jnp.float32)
+    hi = jnp.asarray([e.onset_hi for e in spec.entries], jnp.float32)
+    onsets = lo + (hi - lo) * jax.random.uniform(key, lo.shape)
+    return _from_entries(spec.entries, onsets)
+  eligible = np.array([robot.joint_index(n) for n in cfg.joints] if cfg.joints else np.arange(_N))
+  k_h, k_n, k_perm, k_kind, k_on = jax.random.split(key, 5)
+  is_healthy = jax.random.uniform(k_h) < cfg.healthy_prob
+  n = jax.random.randint(k_n, (), 1, min(cfg.max_joints, len(eligible)) + 1)
+  chosen_rank = jnp.zeros(_N, jnp.int32).at[jnp.asarray(eligible)].set(
+      jnp.argsort(jax.random.uniform(k_perm, (len(eligible),))))
+  eligible_mask = jnp.zeros(_N, bool).at[jnp.asarray(eligible)].set(True)
+  fails = eligible_mask & (chosen_rank < n) & ~is_healthy
+  lock = jax.random.uniform(k_kind, (_N,)) < cfg.locked_prob
+  lo, hi = cfg.onset_range_s
+  onset = lo + (hi - lo) * jax.random.uniform(k_on, (_N,))
+  return FaultState(
+      free=fails & ~lock, locked=fails & lock,
+      onset_s=jnp.where(fails, onset, jnp.inf).astype(jnp.float32),
+      lock_angle=jnp.full(_N, jnp.nan, jnp.float32))
+
+
+def active(fault: FaultState, t: jax.Array) -> Tuple[jax.Array, jax.Array]:
+  """(free_now, locked_now): the faults in effect at time t (onset inclusive)."""
+  on = t >= fault.onset_s
+  return fault.free & on, fault.locked & on
+
+
+def mask_torque(tau: jax.Array, fault: FaultState, t: jax.Array) -> jax.Array:
+  """Motor torque after the fault: exactly 0 on free-swinging and on locked joints."""
+  free_now, locked_now = active(fault, t)
+  return jnp.where(free_now | locked_now, 0.0, tau)
+
+
+def describe(fault: FaultState) -> str:
+  """Human-readable spec of one (unbatched, concrete) FaultState."""
+  free = np.asarray(fault.free)
+  locked = np.asarray(fault.locked)
+  onset = np.asarray(fault.onset_s)
+  angle = np.asarray(fault.lock_angle)
+  parts = []
+  for j, name in enumerate(robot.JOINT_NAMES):
+    if free[j] or locked[j]:
+      s = f"{name}:{'free' if free[j] else 'locked'}"
+      if locked[j] and np.isfinite(angle[j]):
+        s += f"={angle[j]:g}"
+      if onset[j] > 0:
+        s += f"@{onset[j]:g}"
+      parts.append(s)
+  return ",".join(parts) or "none"

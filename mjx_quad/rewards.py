@@ -1,0 +1,86 @@
+"""Reward functions: each term a small named function of the robot's state.
+
+`seed`  (the paper, exactly):  r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km
+          r_v  = -(v_x - v_target)^2     forward-velocity error
+          r_yo = y^2                     lateral offset from the straight path y = 0
+          r_Fs = (z - z_nom)^2           torso height error ("vibration")
+          r_Km = Ts / Tf                 movement incentive, per step
+        K = (1, -20, -50, 25) by default.
+`matlab` (MathWorks' quadruped DDPG example, the seed's ancestor):
+          r = v_x + 25*Ts/Tf - 50*(z - z_nom)^2 - 20*pitch^2 - 0.02*sum(u_prev^2)
+        with u_prev the previous action in [-1, 1].
+
+Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
+"""
+from __future__ import annotations
+
+from typing import Dict, NamedTuple, Tuple
+
+import jax
+import jax.numpy as jnp
+
+from mjx_quad.config import EnvConfig
+
+
+class RewardInputs(NamedTuple):
+  v_x: jax.Array         # forward (world x) velocity of the torso, m/s
+  y: jax.Array           # lateral offset from the straight path, m
+  z: jax.Array           # torso height, m
+  pitch: jax.Array       # rad
+  prev_action: jax.Array # [12] action of the previous step, in [-1, 1]
+
+
+def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return -jnp.square(x.v_x - cfg.target_speed)
+
+
+def r_yo(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.y)
+
+
+def r_Fs(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.z - cfg.nominal_height)
+
+
+def r_Km(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.asarray(cfg.control_dt / cfg.episode_s, jnp.float32)
+
+
+SEED_TERMS = {"r_v": r_v, "r_yo": r_yo, "r_Fs": r_Fs, "r_Km": r_Km}
+
+
+def seed(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
+  reward = sum(k * terms[name] for k, name in zip(cfg.reward_weights, SEED_TERMS))
+  return reward, terms
+
+
+def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {
+      "m_vx": x.v_x,
+      "m_alive": 25.0 * r_Km(x, cfg),
+      "m_height": -50.0 * r_Fs(x, cfg),
+      "m_pitch": -20.0 * jnp.square(x.pitch),
+      "m_effort": -0.02 * jnp.sum(jnp.square(x.prev_action)),
+  }
+  return sum(terms.values()), terms
+
+
+VARIANTS = {"seed": seed, "matlab": matlab}
+
+# Stop targets (mean return of the last 100 episodes) that a walking policy reaches.
+# seed: the most an episode can earn is K4 * sum(Ts/Tf) = 25 (walking exactly at
+# v_target, on the line, at z_nom); 20 = 80% of it. The paper's 400 cannot be
+# reached under its own reward. matlab: MathWorks stops at 190 for v ~ 0.45 m/s;
+# at v_target-like speeds (0.2 m/s) a walking episode earns ~ 400*(0.2+0.0625-eps)
+# ~ 90-100, so 80 is the reachable default.
+DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0}
+
+
+def max_episode_return(cfg: EnvConfig) -> float:
+  """Upper bound of one episode's seed return: only r_Km can be positive."""
+  return cfg.reward_weights[3] * cfg.episode_steps * cfg.control_dt / cfg.episode_s
+
+
+def compute(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  return VARIANTS[cfg.reward](x, cfg)
