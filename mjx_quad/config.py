@@ -183,3 +183,31 @@ class TrainConfig:
       v = getattr(self, name)
       if not isinstance(v, int) or v < 0:
         raise ValueError(f"TrainConfig.{name} must be a non-negative integer, got {v!r}")
+
+
+def _coerce(cls, d: dict):
+  """Rebuilds a config dataclass from its JSON dict (lists back to tuples); unknown keys are an error."""
+  fields = {f.name: f for f in dataclasses.fields(cls)}
+  unknown = set(d) - set(fields)
+  if unknown:
+    raise ValueError(f"unknown {cls.__name__} fields {sorted(unknown)!r}")
+  out = {}
+  for k, v in d.items():
+    if k == "fault_sampler" and isinstance(v, dict):
+      v = _coerce(FaultConfig, v)
+    elif isinstance(v, list):
+      v = tuple(v)
+    out[k] = v
+  return cls(**out)
+
+
+def env_config_from_dict(d: dict) -> EnvConfig:
+  return _coerce(EnvConfig, d)
+
+
+def td3_config_from_dict(d: dict) -> TD3Config:
+  return _coerce(TD3Config, d)
+
+
+def train_config_from_dict(d: dict) -> TrainConfig:
+  return _coerce(TrainConfig, d)

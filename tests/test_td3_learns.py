@@ -27,6 +27,7 @@ from mjx_quad.agent import noise, td3
 from mjx_quad.config import TD3Config
 
 DT = 0.1
+POS_LIMIT = 2.0
 EPISODE_STEPS = 50
 NUM_ENVS = 16
 ENV_STEPS_PER_ITER = 5  # K
@@ -41,10 +42,13 @@ CFG = TD3Config(
 )
 
 
-def env_step(pos, vel, a):
-  """Point-mass dynamics and reward, elementwise in numpy or jax."""
+def env_step(pos, vel, a, xp=jnp):
+  """Point-mass dynamics and reward, elementwise; walls at +-POS_LIMIT stop the mass."""
   vel = vel + DT * a
   pos = pos + DT * vel
+  at_wall = xp.abs(pos) >= POS_LIMIT
+  pos = xp.clip(pos, -POS_LIMIT, POS_LIMIT)
+  vel = xp.where(at_wall, 0.0 * vel, vel)
   return pos, vel, -(pos**2) - 0.01 * a**2
 
 
@@ -52,7 +56,7 @@ def numpy_return(policy, rng) -> float:
   pos, vel = EVAL_POS.copy(), np.zeros_like(EVAL_POS)
   ret = np.zeros_like(pos)
   for _ in range(EPISODE_STEPS):
-    pos, vel, r = env_step(pos, vel, np.clip(policy(pos, vel, rng), -1.0, 1.0))
+    pos, vel, r = env_step(pos, vel, np.clip(policy(pos, vel, rng), -1.0, 1.0), xp=np)
     ret += r
   return float(ret.mean())
 

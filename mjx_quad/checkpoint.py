@@ -1,0 +1,73 @@
+"""Orbax save/restore of the whole training state, plus a JSON manifest.
+
+Layout: DIR/checkpoints/<step>/{state, meta}, written by orbax's
+CheckpointManager, which writes into a temporary directory and renames it when
+complete, so a crash mid-write never leaves a checkpoint that looks finished.
+`meta` (JSON) holds the configs and counters; `restore` compares its configs
+with the caller's before touching the arrays, so an incompatible checkpoint is
+refused with a clear message, and a corrupt one raises CheckpointError naming
+its path instead of being skipped.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any, Dict, Optional, Tuple
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+  """A checkpoint that is missing, corrupt or incompatible with this run."""
+
+
+def _manager(directory: str, keep: int = 3, create: bool = True) -> ocp.CheckpointManager:
+  options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=create,
+                                         enable_async_checkpointing=False)
+  return ocp.CheckpointManager(os.path.abspath(directory), options=options)
+
+
+def latest_step(directory: str) -> Optional[int]:
+  if not os.path.isdir(directory):
+    return None
+  with _manager(directory, create=False) as m:
+    return m.latest_step()
+
+
+def save(directory: str, step: int, state: Any, meta: Dict[str, Any], keep: int = 3) -> str:
+  """Saves `state` (a pytree of arrays) and `meta` (JSON-able) as checkpoint `step`."""
+  with _manager(directory, keep) as m:
+    m.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                         meta=ocp.args.JsonSave(meta)), force=True)
+    m.wait_until_finished()
+  return os.path.join(os.path.abspath(directory), str(step))
+
+
+def restore(directory: str, target: Any, step: Optional[int] = None,
+            expect: Optional[Dict[str, Any]] = None) -> Tuple[Any, Dict[str, Any], int]:
+  """Restores checkpoint `step` (default: latest) into the structure of `target`.
+
+  expect: meta entries (e.g. configs) that must equal the saved ones.
+  """
+  if not os.path.isdir(directory):
+    raise CheckpointError(f"no checkpoint directory at {directory!r}")
+  with _manager(directory, create=False) as m:
+    step = m.latest_step() if step is None else step
+    if step is None:
+      raise CheckpointError(f"no checkpoint found in {directory!r}")
+    path = os.path.join(os.path.abspath(directory), str(step))
+    try:
+      meta = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception as e:
+      raise CheckpointError(f"corrupt checkpoint {path!r}: cannot read its metadata ({type(e).__name__}: {e})") from None
+    for key, want in (expect or {}).items():
+      if meta.get(key) != want:
+        raise CheckpointError(
+            f"checkpoint {path!r} is incompatible with this run: its {key!r} differs "
+            f"(saved {meta.get(key)!r}, now {want!r})")
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+    try:
+      state = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+    except Exception as e:
+      raise CheckpointError(f"corrupt or incompatible checkpoint {path!r} ({type(e).__name__}: {str(e)[:300]})") from None
+  return state, meta, step

@@ -1,0 +1,207 @@
+"""Portable policy export and numpy-only inference.
+
+A policy directory holds:
+  actor.npz     the actor's weights: layer{i}_kernel [in, out], layer{i}_bias [out]
+                (plain arrays, loaded with allow_pickle=False)
+  policy.json   everything a robot computer needs: network shapes and activations,
+                the observation layout (name, offset, size, scale, MuJoCo source),
+                normaliser statistics, the action -> joint target / torque mapping,
+                control period, model file hash, training config, fault scenario.
+
+`load_policy(path)` imports numpy only (never jax), so it runs on a robot.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+FORMAT = "mjx_quad.policy/1"
+ACTIVATIONS = {
+    "relu": lambda x: np.maximum(x, 0.0),
+    "tanh": np.tanh,
+    "linear": lambda x: x,
+}
+
+
+class PolicyError(ValueError):
+  """A policy directory that is missing, corrupt or of an unknown format."""
+
+
+def _to_jsonable(x):
+  if dataclasses.is_dataclass(x):
+    return {k: _to_jsonable(v) for k, v in dataclasses.asdict(x).items()}
+  if isinstance(x, dict):
+    return {k: _to_jsonable(v) for k, v in x.items()}
+  if isinstance(x, (list, tuple)):
+    return [_to_jsonable(v) for v in x]
+  if isinstance(x, np.ndarray):
+    return x.tolist()
+  if isinstance(x, (np.floating, np.integer)):
+    return x.item()
+  return x
+
+
+def atomic_write_dir(final: str, write_fn) -> None:
+  """Writes a directory atomically: into a temp sibling, then renames over `final`."""
+  parent = os.path.dirname(os.path.abspath(final))
+  os.makedirs(parent, exist_ok=True)
+  tmp = tempfile.mkdtemp(prefix=".tmp-" + os.path.basename(final), dir=parent)
+  try:
+    write_fn(tmp)
+    old = None
+    if os.path.exists(final):
+      old = final + ".old"
+      if os.path.exists(old):
+        shutil.rmtree(old)
+      os.rename(final, old)
+    os.rename(tmp, final)
+    if old:
+      shutil.rmtree(old)
+  except BaseException:
+    shutil.rmtree(tmp, ignore_errors=True)
+    raise
+
+
+def actor_layers(actor_params) -> list:
+  """[(kernel, bias), ...] in forward order from flax params {'params': {'Dense_i': ...}}."""
+  p = actor_params["params"] if "params" in actor_params else actor_params
+  names = sorted(p, key=lambda n: int(n.split("_")[-1]))
+  return [(np.asarray(p[n]["kernel"], np.float32), np.asarray(p[n]["bias"], np.float32))
+          for n in names]
+
+
+def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=None,
+                td3_config=None, extra: Optional[Dict[str, Any]] = None) -> None:
+  """Exports the actor and its metadata to `path` (atomically)."""
+  layers = actor_layers(actor_params)
+  cfg = env.config
+  layout, offset = [], 0
+  for name, size, scale, source in env.obs_layout():
+    layout.append({"name": name, "offset": offset, "size": size, "scale": scale, "source": source})
+    offset += size
+  if layers[0][0].shape[0] != offset:
+    raise ValueError(f"actor input {layers[0][0].shape[0]} != observation size {offset}")
+  normalizer = None
+  if obs_stats is not None:
+    var = np.asarray(obs_stats.var, np.float64)
+    normalizer = {"mean": np.asarray(obs_stats.mean, np.float64).tolist(),
+                  "std": np.sqrt(var + 1e-8).tolist(), "clip": 10.0,
+                  "formula": "clip((obs - mean) / std, -clip, clip)"}
+  r = env.robot
+  meta = {
+      "format": FORMAT,
+      "network": {
+          "type": "mlp",
+          "input_size": offset,
+          "layers": [{"in": int(k.shape[0]), "out": int(k.shape[1]),
+                      "activation": "tanh" if i == len(layers) - 1 else "relu",
+                      "kernel": f"layer{i}_kernel", "bias": f"layer{i}_bias"}
+                     for i, (k, _) in enumerate(layers)],
+          "formula": "x = act(x @ kernel + bias) per layer",
+      },
+      "observation": {"size": offset, "terms": layout, "normalizer": normalizer,
+                      "notes": "qpos/qvel of mujoco.MjData; free joint first (qpos[0:7], qvel[0:6]); "
+                               "joints in 'action.joints' order; fault flags are 1.0 when the fault "
+                               "is active at data.time"},
+      "action": {
+          "size": len(layers[-1][1]), "range": [-1.0, 1.0],
+          "joints": list(_joint_names()),
+          "mode": cfg.control_mode,
+          "home_joints": np.asarray(r.home_joints).tolist(),
+          "target_range_rad": float(np.deg2rad(cfg.action_range_deg)),
+          "kp": cfg.kp, "kd": cfg.kd, "torque_limit": cfg.torque_limit,
+          "pd_formula": "tau = clip(kp*(home + a*target_range - q) - kd*dq, -limit, limit), "
+                        "every physics step",
+          "torque_formula": "tau = a * torque_limit",
+      },
+      "control_dt": cfg.control_dt,
+      "physics_dt": r.physics_dt,
+      "model": {"file": os.path.basename(r.model_path), "sha256": r.model_sha256},
+      "env_config": _to_jsonable(cfg),
+      "fault": cfg.fault,
+      "train_config": _to_jsonable(train_config),
+      "td3_config": _to_jsonable(td3_config),
+  }
+  if extra:
+    meta.update(_to_jsonable(extra))
+
+  def write(tmp):
+    arrays = {}
+    for i, (k, b) in enumerate(layers):
+      arrays[f"layer{i}_kernel"] = k
+      arrays[f"layer{i}_bias"] = b
+    np.savez(os.path.join(tmp, "actor.npz"), **arrays)
+    with open(os.path.join(tmp, "policy.json"), "w") as f:
+      json.dump(meta, f, indent=1)
+
+  atomic_write_dir(path, write)
+
+
+def _joint_names():
+  from mjx_quad.robot import JOINT_NAMES  # robot.py needs mujoco only, not jax
+  return JOINT_NAMES
+
+
+class Policy:
+  """obs [..., D] (raw, as documented in policy.json) -> action [..., 12] in [-1, 1]. Numpy only."""
+
+  def __init__(self, meta: dict, layers: list):
+    self.meta = meta
+    self.layers = layers
+    norm = meta["observation"].get("normalizer")
+    self._mean = np.asarray(norm["mean"], np.float32) if norm else None
+    self._std = np.asarray(norm["std"], np.float32) if norm else None
+    self._clip = float(norm["clip"]) if norm else None
+    self.obs_size = int(meta["observation"]["size"])
+
+  def __call__(self, obs) -> np.ndarray:
+    x = np.asarray(obs, np.float32)
+    if x.shape[-1] != self.obs_size:
+      raise ValueError(f"observation must have last dimension {self.obs_size}, got shape {x.shape}")
+    if self._mean is not None:
+      x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
+    for (k, b), spec in zip(self.layers, self.meta["network"]["layers"]):
+      x = ACTIVATIONS[spec["activation"]](x @ k + b)
+    return x
+
+
+def load_policy(path: str) -> Policy:
+  """Loads a policy directory written by `save_policy`; clear errors on bad input."""
+  meta_path = os.path.join(path, "policy.json")
+  npz_path = os.path.join(path, "actor.npz")
+  if not os.path.isdir(path):
+    raise PolicyError(f"policy directory not found: {path!r}")
+  for p in (meta_path, npz_path):
+    if not os.path.isfile(p):
+      raise PolicyError(f"policy directory {path!r} lacks {os.path.basename(p)}")
+  try:
+    with open(meta_path) as f:
+      meta = json.load(f)
+  except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    raise PolicyError(f"corrupt policy.json in {path!r}: {e}") from None
+  if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    raise PolicyError(f"{meta_path!r} is not a {FORMAT} file (format={meta.get('format') if isinstance(meta, dict) else None!r})")
+  try:
+    with np.load(npz_path, allow_pickle=False) as z:
+      arrays = {k: z[k] for k in z.files}
+  except Exception as e:  # zipfile.BadZipFile, ValueError, OSError
+    raise PolicyError(f"corrupt actor.npz in {path!r}: {e}") from None
+  layers = []
+  prev = meta["network"]["input_size"]
+  for spec in meta["network"]["layers"]:
+    try:
+      k, b = arrays[spec["kernel"]], arrays[spec["bias"]]
+    except KeyError as e:
+      raise PolicyError(f"actor.npz in {path!r} lacks array {e.args[0]!r}") from None
+    if k.shape != (prev, spec["out"]) or b.shape != (spec["out"],) or spec["activation"] not in ACTIVATIONS:
+      raise PolicyError(f"actor.npz in {path!r}: layer {spec['kernel']} has shape {k.shape}, "
+                        f"expected {(prev, spec['out'])}")
+    layers.append((k.astype(np.float32), b.astype(np.float32)))
+    prev = spec["out"]
+  return Policy(meta, layers)

@@ -1,0 +1,203 @@
+"""The host loop around the jitted iteration: log, checkpoint, export, stop.
+
+Nothing here runs per environment step: the loop dispatches `Trainer.iteration`
+and syncs with the device only when it logs (every `log_every_s` seconds),
+checkpoints (every `checkpoint_every_s`), or stops. Ctrl-C (SIGINT) and SIGTERM
+save a checkpoint and the policy before exiting, so an interruption loses at
+most the work since the last iteration.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from typing import Any, Dict, Optional
+
+import jax
+import numpy as np
+
+from mjx_quad import checkpoint, export, training
+from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, env_config_from_dict,
+                             td3_config_from_dict, train_config_from_dict)
+
+CKPT_SUBDIR = "checkpoints"
+POLICY_SUBDIR = "policy"
+
+
+class _Stop(Exception):
+  pass
+
+
+def _format_line(rec: Dict[str, Any]) -> str:
+  terms = " ".join(f"{k[7:]}={rec[k]:+.4f}" for k in sorted(rec) if k.startswith("reward/")
+                   and k != "reward/total")
+  ret = rec.get("recent_return")
+  ret_s = "   n/a" if ret is None or (isinstance(ret, float) and math.isnan(ret)) else f"{ret:7.2f}"
+  return (f"[{rec['wall_s']:7.1f}s] steps {rec['env_steps']:>11,d} | ep {rec['episodes']:>8,d} | "
+          f"{rec['env_steps_per_s']:>9,.0f} st/s | return(100) {ret_s} | fall {rec['fall_rate']:.4f} | "
+          f"v {rec['speed']:+.3f} | closs {rec.get('td3/critic_loss', 0):.3g} | {terms}")
+
+
+def load_run_configs(run_dir: str):
+  """(EnvConfig, TD3Config, TrainConfig) saved in RUN_DIR/config.json."""
+  path = os.path.join(run_dir, "config.json")
+  if not os.path.isfile(path):
+    raise checkpoint.CheckpointError(f"{run_dir!r} is not a training run directory (no config.json)")
+  try:
+    with open(path) as f:
+      d = json.load(f)
+    return (env_config_from_dict(d["env"]), td3_config_from_dict(d["td3"]),
+            train_config_from_dict(d["train"]))
+  except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+    raise checkpoint.CheckpointError(f"corrupt config.json in {run_dir!r}: {e}") from None
+
+
+def _atomic_json(path: str, obj) -> None:
+  tmp = path + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(obj, f, indent=1)
+  os.replace(tmp, path)
+
+
+def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
+        resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False) -> Dict[str, Any]:
+  """Trains until the step budget, the target return or max_time_s; returns a summary."""
+  t_start = time.time()
+  say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+  ckpt_dir = os.path.join(out_dir, CKPT_SUBDIR)
+  configs = training.configs_dict(env_config, td3_config, train_config)
+  if not resume and checkpoint.latest_step(ckpt_dir) is not None:
+    raise checkpoint.CheckpointError(
+        f"{out_dir!r} already holds checkpoints; continue with --resume {out_dir} or choose a new --out")
+  os.makedirs(out_dir, exist_ok=True)
+  if not resume:
+    _atomic_json(os.path.join(out_dir, "config.json"), configs)
+
+  trainer = training.Trainer(env_config, td3_config, train_config)
+  tc = train_config
+  budget = training.step_budget(tc, env_config)
+  target = training.target_return(tc, env_config)
+  steps_per_iter = tc.num_envs * tc.env_steps_per_iter
+  say(f"mjx_quad: {tc.num_envs} robots on {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+      f"fault '{env_config.fault}', reward '{env_config.reward}', obs {trainer.obs_size}, "
+      f"substeps {trainer.base_env.substeps}")
+  say(f"  replay buffer {tc.buffer_size:,d} transitions = {trainer.buffer_bytes() / 2**20:,.1f} MiB on device; "
+      f"{steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
+  say(f"  budget {budget:,d} env steps; stop at mean return(100) >= {target:g}; out {out_dir}")
+
+  key = jax.random.PRNGKey(tc.seed)
+  t0 = time.time()
+  ts = trainer.init(key)
+  if resume:
+    tree, meta, step = checkpoint.restore(
+        ckpt_dir, trainer.checkpoint_tree(ts),
+        expect={"configs": {k: configs[k] for k in ("env", "td3")}})
+    ts = trainer.from_checkpoint_tree(ts, tree)
+    # fresh robots and noise for the resumed run, drawn from the restored RNG
+    ts = ts.replace(env_state=trainer.init(jax.random.fold_in(ts.rng, int(ts.iteration))).env_state)
+    say(f"  resumed from {ckpt_dir}/{step} (iteration {int(ts.iteration)}, "
+        f"{int(ts.iteration) * steps_per_iter:,d} env steps)")
+  jax.block_until_ready(ts)
+  init_s = time.time() - t0
+
+  metrics_path = os.path.join(out_dir, "metrics.jsonl")
+  metrics_file = open(metrics_path, "a")
+  try:
+    from tensorboardX import SummaryWriter
+    tb = SummaryWriter(os.path.join(out_dir, "tb"))
+  except ImportError:  # optional
+    tb = None
+
+  def save(reason: str):
+    it = int(jax.device_get(ts.iteration))
+    meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
+            "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
+            "wall_s": time.time() - t_start}
+    path = checkpoint.save(ckpt_dir, it, jax.device_get(trainer.checkpoint_tree(ts)), meta,
+                           keep=tc.keep_checkpoints)
+    export.save_policy(os.path.join(out_dir, POLICY_SUBDIR), jax.device_get(ts.agent.actor_params),
+                       env=trainer.base_env, obs_stats=jax.device_get(ts.obs_stats) if tc.normalize_obs else None,
+                       train_config=tc, td3_config=td3_config,
+                       extra={"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter}})
+    return path
+
+  stop_reason = None
+  interrupted = []
+
+  def on_signal(signum, _frame):
+    if interrupted:  # second signal: give up at once
+      raise KeyboardInterrupt
+    interrupted.append(signal.Signals(signum).name)
+
+  prev_handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+  compile_s = None
+  first_iter = int(ts.iteration)
+  it = first_iter
+  last_log_t, last_log_it = None, it
+  last_ckpt_t = time.time()
+  last_rec: Dict[str, Any] = {}
+  try:
+    while True:
+      t_it = time.time()
+      ts, m = trainer.iteration(ts)
+      it += 1
+      if compile_s is None:
+        jax.block_until_ready(m)
+        compile_s = time.time() - t_it
+        say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s")
+        last_log_t, last_log_it = time.time(), it
+      now = time.time()
+      env_steps = it * steps_per_iter
+      done_budget = env_steps >= budget
+      timed_out = max_time_s is not None and now - t_start >= max_time_s
+      if now - last_log_t >= tc.log_every_s or done_budget or timed_out or interrupted:
+        m = jax.device_get(m)
+        now = time.time()
+        rate = (it - last_log_it) * steps_per_iter / max(now - last_log_t, 1e-9)
+        rec = {k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist()) for k, v in m.items()}
+        rec.update(iteration=it, env_steps=env_steps, episodes=int(m["episodes"]),
+                   env_steps_per_s=rate, wall_s=now - t_start, compile_s=compile_s)
+        metrics_file.write(json.dumps(rec) + "\n")
+        metrics_file.flush()
+        if tb is not None:
+          for k, v in rec.items():
+            if isinstance(v, float) and math.isfinite(v):
+              tb.add_scalar(k, v, env_steps)
+        say(_format_line(rec))
+        last_rec = rec
+        last_log_t, last_log_it = now, it
+        recent_count = int(jax.device_get(ts.recent_count))
+        if recent_count >= training.RECENT and rec["recent_return"] >= target:
+          stop_reason = f"target return {target:g} reached ({rec['recent_return']:.2f})"
+      if done_budget and stop_reason is None:
+        stop_reason = f"step budget {budget:,d} reached"
+      if timed_out and stop_reason is None:
+        stop_reason = f"max time {max_time_s:g}s reached"
+      if interrupted and stop_reason is None:
+        stop_reason = f"interrupted ({interrupted[0]}): saved"
+      if stop_reason:
+        break
+      if time.time() - last_ckpt_t >= tc.checkpoint_every_s:
+        save("periodic")
+        last_ckpt_t = time.time()
+  except KeyboardInterrupt:
+    stop_reason = "interrupted (Ctrl-C)"
+  finally:
+    for s, h in prev_handlers.items():
+      signal.signal(s, h)
+    if stop_reason is None:  # an exception: still keep what we have, then re-raise
+      stop_reason = "error"
+    try:
+      path = save(stop_reason)
+      say(f"  stopped: {stop_reason}; checkpoint {path}; policy {os.path.join(out_dir, POLICY_SUBDIR)}")
+    finally:
+      metrics_file.close()
+      if tb is not None:
+        tb.close()
+  summary = {"stop_reason": stop_reason, "iterations": it, "env_steps": it * steps_per_iter,
+             "episodes": int(jax.device_get(ts.episodes)), "wall_s": time.time() - t_start,
+             "compile_s": compile_s, "last": last_rec, "trainer": trainer, "state": ts}
+  return summary

@@ -1,0 +1,216 @@
+"""The jitted training iteration: K env steps of all robots, then G TD3 updates.
+
+    TrainState --iteration--> TrainState, metrics       (one jax.jit, state donated)
+
+One iteration:
+  1. lax.scan over K control steps: actor(normalised obs) + exploration noise
+     (uniform random actions during warm-up) -> vmapped env.step with
+     auto-reset -> Transition(obs, action, reward, final_obs, terminated,
+     truncated) inserted into the device ring buffer; noise reset for finished
+     robots; running observation statistics updated.
+  2. lax.scan over G TD3 updates on minibatches sampled as one [G, B] block,
+     observations normalised with the current statistics.
+The Python loop outside (train.py) only logs, checkpoints and tests the stop
+rule; nothing here syncs with the host.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Dict, NamedTuple, Tuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from mjx_quad import normalizer, replay
+from mjx_quad.agent import noise as noise_lib
+from mjx_quad.agent import td3
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.rewards import DEFAULT_TARGET_RETURN
+
+RECENT = 100  # the stop rule's window: last 100 finished episodes
+
+
+@flax.struct.dataclass
+class TrainState:
+  agent: td3.TD3State
+  buffer: replay.ReplayBuffer
+  env_state: Any            # brax State, batched over robots
+  noise: noise_lib.NoiseState
+  obs_stats: normalizer.RunningStats
+  rng: jax.Array
+  iteration: jax.Array      # int32: iterations done
+  episodes: jax.Array       # int32: finished episodes, all robots
+  falls: jax.Array          # int32: of which ended by a fall
+  nonfinite: jax.Array      # int32: robots reset after non-finite physics
+  recent_returns: jax.Array # [RECENT] returns of the last finished episodes (ring)
+  recent_pos: jax.Array     # int32 ring write position
+  recent_count: jax.Array   # int32 entries written (saturates at RECENT)
+
+
+def _push_recent(ring, pos, count, values, mask):
+  """Writes values[mask] into the ring (keeping the last RECENT of them)."""
+  mask = mask.astype(jnp.int32)
+  n = jnp.sum(mask)
+  rank = jnp.cumsum(mask) - 1
+  skip = jnp.maximum(n - RECENT, 0)
+  keep = (mask > 0) & (rank >= skip)
+  idx = jnp.where(keep, (pos + rank - skip) % RECENT, RECENT)  # RECENT = out of bounds: dropped
+  ring = ring.at[idx].set(values, mode="drop")
+  wrote = jnp.minimum(n, RECENT)
+  return ring, (pos + wrote) % RECENT, jnp.minimum(count + wrote, RECENT)
+
+
+def step_budget(train: TrainConfig, env: EnvConfig) -> int:
+  """Env steps over all robots: --total-steps, else the seed's --max-episodes x 400."""
+  return train.total_steps if train.total_steps > 0 else train.max_episodes * env.episode_steps
+
+
+def target_return(train: TrainConfig, env: EnvConfig) -> float:
+  return train.target_return if train.target_return is not None else DEFAULT_TARGET_RETURN[env.reward]
+
+
+class Trainer:
+  """Builds the jitted `init` and `iteration` for one (env, TD3, train) configuration."""
+
+  def __init__(self, env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig):
+    self.env_config = env_config
+    self.td3_config = td3_config
+    self.train_config = train_config
+    self.base_env = QuadrupedEnv(env_config)
+    self.env = AutoReset(self.base_env)
+    self.obs_size = self.base_env.observation_size
+    self.action_size = self.base_env.action_size
+    self.nets = td3.make_networks(self.action_size, td3_config)
+    self.init = jax.jit(self._init)
+    self.iteration = jax.jit(self._iteration, donate_argnums=0)
+    self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
+
+  # ----- state ----------------------------------------------------------------
+  def _example_transition(self) -> replay.Transition:
+    o = jnp.zeros((self.obs_size,), jnp.float32)
+    a = jnp.zeros((self.action_size,), jnp.float32)
+    s = jnp.zeros((), jnp.float32)
+    return replay.Transition(obs=o, action=a, reward=s, next_obs=o, terminated=s, truncated=s)
+
+  def _init(self, key: jax.Array) -> TrainState:
+    tc = self.train_config
+    k_agent, k_env, k_noise, k_rng = jax.random.split(key, 4)
+    env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, tc.num_envs))
+    return TrainState(
+        agent=td3.init(k_agent, self.obs_size, self.action_size, self.nets, self.td3_config),
+        buffer=replay.init(self._example_transition(), tc.buffer_size),
+        env_state=env_state,
+        noise=noise_lib.init(k_noise, tc.num_envs, self.action_size, self.td3_config),
+        obs_stats=normalizer.init(self.obs_size),
+        rng=k_rng,
+        iteration=jnp.int32(0),
+        episodes=jnp.int32(0), falls=jnp.int32(0), nonfinite=jnp.int32(0),
+        recent_returns=jnp.zeros((RECENT,), jnp.float32),
+        recent_pos=jnp.int32(0), recent_count=jnp.int32(0),
+    )
+
+  def buffer_bytes(self) -> int:
+    ex = self._example_transition()
+    row = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(ex))
+    return row * self.train_config.buffer_size
+
+  def normalize(self, stats: normalizer.RunningStats, obs: jax.Array) -> jax.Array:
+    return normalizer.normalize(stats, obs) if self.train_config.normalize_obs else obs
+
+  def policy(self, actor_params, stats, obs):
+    """Deterministic action of the current actor on raw observations [N, D]."""
+    return self.nets.actor.apply(actor_params, self.normalize(stats, obs))
+
+  # ----- one iteration --------------------------------------------------------
+  def _env_step(self, ts: TrainState, k: jax.Array):
+    tc, cfg = self.train_config, self.td3_config
+    rng, k_noise, k_rand, k_reset = jax.random.split(ts.rng, 4)
+    obs = ts.env_state.obs
+    noise_state, eps = noise_lib.sample(ts.noise, k_noise, cfg)
+    action = jnp.clip(self.policy(ts.agent.actor_params, ts.obs_stats, obs) + eps, -1.0, 1.0)
+    env_steps_so_far = (ts.iteration * tc.env_steps_per_iter + k) * tc.num_envs
+    warm = env_steps_so_far < tc.warmup_steps
+    action = jnp.where(warm, jax.random.uniform(k_rand, action.shape, minval=-1.0, maxval=1.0), action)
+    nxt = jax.vmap(self.env.step)(ts.env_state, action)
+    done = nxt.done > 0
+    trunc = nxt.info["truncation"]
+    trans = replay.Transition(obs=obs, action=action, reward=nxt.reward,
+                              next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
+                              truncated=trunc)
+    ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count,
+                                    nxt.info["done_return"], done)
+    obs_stats = normalizer.update(ts.obs_stats, obs) if tc.normalize_obs else ts.obs_stats
+    ts = ts.replace(
+        buffer=replay.insert(ts.buffer, trans), env_state=nxt,
+        noise=noise_lib.reset(noise_state, done, k_reset, cfg), obs_stats=obs_stats, rng=rng,
+        episodes=ts.episodes + jnp.sum(done).astype(jnp.int32),
+        falls=ts.falls + jnp.sum(nxt.metrics["fell"]).astype(jnp.int32),
+        nonfinite=ts.nonfinite + jnp.sum(nxt.metrics["nonfinite"]).astype(jnp.int32),
+        recent_returns=ring, recent_pos=pos, recent_count=count)
+    step_metrics = {f"reward/{k}": jnp.mean(v) for k, v in nxt.metrics.items()
+                    if k not in ("fell", "nonfinite")}
+    step_metrics["reward/total"] = jnp.mean(nxt.reward)
+    step_metrics["fall_rate"] = jnp.mean(nxt.metrics["fell"])
+    step_metrics["speed"] = jnp.mean(nxt.pipeline_state.qvel[:, 0])
+    return ts, step_metrics
+
+  def _updates(self, ts: TrainState):
+    tc = self.train_config
+    rng, k_sample, k_upd = jax.random.split(ts.rng, 3)
+    batches = replay.sample(ts.buffer, k_sample, (tc.updates_per_iter, tc.batch_size))
+    batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),
+                              next_obs=self.normalize(ts.obs_stats, batches.next_obs))
+    agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config)
+    return ts.replace(agent=agent, rng=rng), m
+
+  def _iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
+    self.num_traces += 1
+    tc = self.train_config
+    ts, step_m = jax.lax.scan(self._env_step, ts, jnp.arange(tc.env_steps_per_iter))
+    metrics = jax.tree.map(jnp.mean, step_m)
+
+    def skip(ts):
+      zeros = jax.eval_shape(lambda t: self._updates(t)[1], ts)
+      return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), zeros)
+
+    ts, upd_m = jax.lax.cond(ts.buffer.size >= tc.batch_size, self._updates, skip, ts)
+    metrics.update({f"td3/{k}": v for k, v in upd_m.items()})
+    ts = ts.replace(iteration=ts.iteration + 1)
+    metrics["recent_return"] = jnp.where(
+        ts.recent_count > 0,
+        jnp.sum(jnp.where(jnp.arange(RECENT) < ts.recent_count, ts.recent_returns, 0.0))
+        / jnp.maximum(ts.recent_count, 1), jnp.nan)
+    metrics["episodes"] = ts.episodes
+    metrics["falls"] = ts.falls
+    metrics["nonfinite"] = ts.nonfinite
+    metrics["buffer_size"] = ts.buffer.size
+    return ts, metrics
+
+  # ----- checkpointable part -------------------------------------------------
+  def checkpoint_tree(self, ts: TrainState) -> Dict[str, Any]:
+    """What a checkpoint holds. Env states and noise are re-drawn on resume."""
+    tree = {"agent": ts.agent, "obs_stats": ts.obs_stats, "rng": ts.rng,
+            "counters": {"iteration": ts.iteration, "episodes": ts.episodes, "falls": ts.falls,
+                         "nonfinite": ts.nonfinite, "recent_returns": ts.recent_returns,
+                         "recent_pos": ts.recent_pos, "recent_count": ts.recent_count}}
+    if self.train_config.save_buffer:
+      tree["buffer"] = ts.buffer
+    return tree
+
+  def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
+    c = tree["counters"]
+    ts = ts.replace(agent=tree["agent"], obs_stats=tree["obs_stats"], rng=tree["rng"],
+                    iteration=c["iteration"], episodes=c["episodes"], falls=c["falls"],
+                    nonfinite=c["nonfinite"], recent_returns=c["recent_returns"],
+                    recent_pos=c["recent_pos"], recent_count=c["recent_count"])
+    if "buffer" in tree:
+      ts = ts.replace(buffer=tree["buffer"])
+    return ts
+
+
+def configs_dict(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig) -> Dict[str, Any]:
+  from mjx_quad.export import _to_jsonable
+  return {"env": _to_jsonable(env_config), "td3": _to_jsonable(td3_config),
+          "train": _to_jsonable(train_config)}

@@ -1,0 +1,183 @@
+#!/usr/bin/env python
+"""Train a fault-tolerant quadruped gait with TD3 on MJX-batched robots.
+
+  python train.py --num-envs 2048                       # the seed scenario, FR_knee free-swinging
+  python train.py --fault random --out runs/random       # faults of any joint, drawn per robot
+  python train.py --resume runs/random                   # continue from the latest checkpoint
+
+Defaults follow the seed paper's Table 1 (actor lr 4e-4, critic lr 2e-3, tau 0.001,
+target-noise clip 0.5, 400 steps per 10 s episode, 25 N*m, +-45 deg, 20,000 episodes).
+On a machine without a GPU the defaults shrink to a CPU-sized run (see --num-envs).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+from mjx_quad.config import EnvConfig, FaultConfig, TD3Config, TrainConfig
+
+# Defaults used when no GPU is present (explicit flags always win).
+CPU_DEFAULTS = {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000,
+                "total_steps": 200_000}
+
+
+def _floats(n):
+  def parse(s):
+    try:
+      v = tuple(float(x) for x in s.split(","))
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {s!r}")
+    if len(v) != n:
+      raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {s!r}")
+    return v
+  return parse
+
+
+def _nonneg_int(s):
+  try:
+    v = int(float(s)) if "e" in s.lower() else int(s)
+  except ValueError:
+    raise argparse.ArgumentTypeError(f"expected an integer, got {s!r}")
+  if v < 0:
+    raise argparse.ArgumentTypeError(f"must be >= 0, got {s!r}")
+  return v
+
+
+def _pos_int(s):
+  v = _nonneg_int(s)
+  if v == 0:
+    raise argparse.ArgumentTypeError(f"must be > 0, got {s!r}")
+  return v
+
+
+# (flag, config, field, type, help). Defaults are shown from the dataclasses.
+FLAGS = [
+    # environment / scenario
+    ("--fault", "env", "fault", str, "fault spec: none | random | FR_knee:free | FR_knee:free@0.2 | "
+     "FR_knee:free@0..3 | RL_hip:locked@1.5,FR_knee:free (see mjx_quad/faults.py)"),
+    ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab"),
+    ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
+    ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),
+    ("--nominal-height", "env", "nominal_height", float, "z_nom of r_Fs, m"),
+    ("--fall-penalty", "env", "fall_penalty", float, "reward added on a fall (0 = seed reward exactly)"),
+    ("--episode-steps", "env", "episode_steps", _pos_int, "maximum steps per episode (Table 1: 400 = 10 s)"),
+    ("--control-dt", "env", "control_dt", float, "control period Ts, s"),
+    ("--torque-limit", "env", "torque_limit", float, "torque limit, N*m (Table 1: 25)"),
+    ("--joint-range-deg", "env", "action_range_deg", float, "joint control range around the standing pose, "
+     "deg (Table 1: +-45)"),
+    ("--control-mode", "env", "control_mode", str, "pd (action -> joint target, PD) | torque (action * limit)"),
+    ("--kp", "env", "kp", float, "PD stiffness, N*m/rad"),
+    ("--kd", "env", "kd", float, "PD damping, N*m*s/rad"),
+    ("--observe-fault", "env", "observe_fault", int, "1: fault flags in the observation, 0: hidden"),
+    ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
+    ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
+    ("--random-onset", "fault", "onset_range_s", _floats(2), "'random' faults: onset range lo,hi in s"),
+    ("--random-max-joints", "fault", "max_joints", _pos_int, "'random' faults: at most this many joints fail"),
+    # TD3 (Table 1)
+    ("--actor-lr", "td3", "actor_lr", float, "actor learning rate (Table 1: 0.0004)"),
+    ("--critic-lr", "td3", "critic_lr", float, "critic learning rate (Table 1: 0.002)"),
+    ("--tau", "td3", "tau", float, "soft update coefficient (Table 1: 0.001)"),
+    ("--target-noise-clip", "td3", "target_noise_clip", float, "target policy noise clip c (Table 1: 0.5)"),
+    ("--target-noise", "td3", "target_noise", float, "target policy noise std"),
+    ("--gamma", "td3", "gamma", float, "discount"),
+    ("--policy-delay", "td3", "policy_delay", _pos_int, "critic updates per actor update d"),
+    ("--exploration", "td3", "exploration", str, "ou (the seed's) | gaussian | mixed (FastTD3 per-robot scales)"),
+    ("--expl-sigma", "td3", "expl_sigma", float, "exploration noise scale"),
+    ("--ou-theta", "td3", "ou_theta", float, "OU mean reversion per step"),
+    ("--max-grad-norm", "td3", "max_grad_norm", float, "clip gradients to this global norm (default: off)"),
+    # training loop
+    ("--num-envs", "train", "num_envs", _pos_int, f"robots in lockstep (default 2048 on GPU, "
+     f"{CPU_DEFAULTS['num_envs']} without one)"),
+    ("--env-steps-per-iter", "train", "env_steps_per_iter", _pos_int, "K: control steps per jitted iteration"),
+    ("--updates-per-iter", "train", "updates_per_iter", _pos_int, "G: TD3 updates per jitted iteration"),
+    ("--batch-size", "train", "batch_size", _pos_int, "minibatch size per update"),
+    ("--buffer-size", "train", "buffer_size", _pos_int, "replay capacity, transitions"),
+    ("--warmup-steps", "train", "warmup_steps", _nonneg_int, "env steps (all robots) of uniform random actions"),
+    ("--max-episodes", "train", "max_episodes", _nonneg_int, "the seed's cap (Table 1: 20,000), counted as a "
+     "STEP BUDGET of max_episodes x episode_steps env steps over all robots (thousands of robots finish "
+     "20,000 short episodes in the first minute, long before they learn)"),
+    ("--total-steps", "train", "total_steps", _nonneg_int, "env-step budget summed over robots; overrides "
+     "--max-episodes when > 0"),
+    ("--target-return", "train", "target_return", float, "stop when the mean return of the last 100 finished "
+     "episodes reaches this (default: seed 20 of a possible 25; matlab 80. The paper's 400 cannot be "
+     "reached under its reward: the only positive term gives at most 25 per episode)"),
+    ("--normalize-obs", "train", "normalize_obs", int, "1: running mean/var observation normalisation"),
+    ("--seed", "train", "seed", _nonneg_int, "random seed"),
+    ("--log-every", "train", "log_every_s", float, "seconds between progress lines / metrics records"),
+    ("--checkpoint-every", "train", "checkpoint_every_s", float, "seconds between checkpoints"),
+    ("--keep-checkpoints", "train", "keep_checkpoints", _pos_int, "checkpoints kept"),
+    ("--save-buffer", "train", "save_buffer", int, "1: include the replay buffer in checkpoints"),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  defaults = {"env": EnvConfig(), "td3": TD3Config(), "train": TrainConfig(), "fault": FaultConfig()}
+  for flag, group, field, typ, help_ in FLAGS:
+    d = getattr(defaults[group], field)
+    if isinstance(d, bool):
+      d = int(d)
+    p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
+                   help=f"{help_} [default: {d}]")
+  p.add_argument("--out", default=None, help="run directory (metrics.jsonl, tb/, checkpoints/, policy/) "
+                 "[default: runs/<fault>-<time>]")
+  p.add_argument("--resume", default=None, metavar="DIR",
+                 help="continue the run in DIR from its latest checkpoint (its saved configs are used; "
+                 "only the budget flags --total-steps/--max-episodes/--target-return/--max-time may change)")
+  p.add_argument("--max-time", type=float, default=None, help="stop (and save) after this many seconds")
+  p.add_argument("--quiet", action="store_true", help="no progress lines")
+  return p
+
+
+def configs_from_args(args, has_gpu: bool):
+  values = {"env": {}, "td3": {}, "train": {}, "fault": {}}
+  for flag, group, field, _, _ in FLAGS:
+    v = getattr(args, field)
+    if v is not None:
+      if field in ("observe_fault", "normalize_obs", "save_buffer"):
+        v = bool(v)
+      values[group][field] = v
+  if not has_gpu:
+    for k, v in CPU_DEFAULTS.items():
+      values["train"].setdefault(k, v)
+  env_kw = values["env"]
+  if values["fault"]:
+    env_kw["fault_sampler"] = FaultConfig(**values["fault"])
+  return EnvConfig(**env_kw), TD3Config(**values["td3"]), TrainConfig(**values["train"]), values
+
+
+def main(argv=None) -> int:
+  args = build_parser().parse_args(argv)
+  import jax
+  from mjx_quad import checkpoint, faults, runner
+  has_gpu = jax.default_backend() == "gpu"
+  try:
+    if args.resume:
+      env_cfg, td3_cfg, train_cfg = runner.load_run_configs(args.resume)
+      budget = {f: getattr(args, f) for f in ("total_steps", "max_episodes", "target_return")
+                if getattr(args, f) is not None}
+      given = [flag for flag, _, field, _, _ in FLAGS if getattr(args, field) is not None
+               and field not in budget]
+      if given:
+        print(f"error: --resume uses the run's saved configuration; drop {', '.join(given)}", file=sys.stderr)
+        return 2
+      train_cfg = dataclasses.replace(train_cfg, **budget)
+      out = args.resume
+    else:
+      env_cfg, td3_cfg, train_cfg, _ = configs_from_args(args, has_gpu)
+      faults.parse_spec(env_cfg.fault)  # fail fast on a bad spec
+      out = args.out or os.path.join(
+          "runs", f"{env_cfg.fault.replace(':', '-').replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
+    summary = runner.run(env_cfg, td3_cfg, train_cfg, out, resume=bool(args.resume),
+                         max_time_s=args.max_time, quiet=args.quiet)
+  except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  return 130 if summary["stop_reason"].startswith("interrupted") else 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
