@@ -53,6 +53,10 @@ def _pos_int(s):
   return v
 
 
+# TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
+RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
+             "keep_checkpoints")
+
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
     # environment / scenario
@@ -126,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
                  "[default: runs/<fault>-<time>]")
   p.add_argument("--resume", default=None, metavar="DIR",
                  help="continue the run in DIR from its latest checkpoint (its saved configs are used; "
-                 "only the budget flags --total-steps/--max-episodes/--target-return/--max-time may change)")
+                 "only --total-steps/--max-episodes/--target-return/--max-time and the logging/checkpoint "
+                 "intervals may change)")
   p.add_argument("--max-time", type=float, default=None, help="stop (and save) after this many seconds")
   p.add_argument("--quiet", action="store_true", help="no progress lines")
   return p
@@ -157,8 +162,7 @@ def main(argv=None) -> int:
   try:
     if args.resume:
       env_cfg, td3_cfg, train_cfg = runner.load_run_configs(args.resume)
-      budget = {f: getattr(args, f) for f in ("total_steps", "max_episodes", "target_return")
-                if getattr(args, f) is not None}
+      budget = {f: getattr(args, f) for f in RESUMABLE if getattr(args, f) is not None}
       given = [flag for flag, _, field, _, _ in FLAGS if getattr(args, field) is not None
                and field not in budget]
       if given:

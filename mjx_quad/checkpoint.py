@@ -14,6 +14,8 @@ import os
 from typing import Any, Dict, Optional, Tuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -70,4 +72,7 @@ def restore(directory: str, target: Any, step: Optional[int] = None,
       state = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
     except Exception as e:
       raise CheckpointError(f"corrupt or incompatible checkpoint {path!r} ({type(e).__name__}: {str(e)[:300]})") from None
+  # Re-materialise as plain (uncommitted) device arrays: orbax returns committed arrays, and a
+  # jitted step fed those compiles a second time on its next call (measured: +34 s on CPU).
+  state = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), state)
   return state, meta, step

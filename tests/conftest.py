@@ -1,0 +1,150 @@
+"""Shared, session-scoped MJX environments and their compiled functions.
+
+MJX compiles slowly on CPU (~15-20 s for one jitted, vmapped `env.step`), so
+every compiled function lives here, is built once per session, and is warmed
+up in the fixture (the compile shows up as fixture setup, not in a test).
+All batched functions use the same batch size `NBATCH`, so one compilation
+serves every test; anything that needs a per-robot fault passes a batched
+`FaultState` to `reset` (the fault is part of the state, not of the compiled
+function).
+
+Fixture names are specific (`env_none`, `jit_step`, ...) so that they do not
+collide with fixtures of other test modules.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import faults, robot
+from mjx_quad.config import EnvConfig
+from mjx_quad.env import AutoReset, QuadrupedEnv
+
+NBATCH = 4  # robots per batched call in every test (one compile per function)
+NJ = robot.NUM_JOINTS
+
+
+def _stack(trees):
+  return jax.tree.map(lambda *x: jnp.stack(x), *trees)
+
+
+def _warm(fn, *args):
+  out = fn(*args)
+  jax.block_until_ready(out)
+  return fn
+
+
+@pytest.fixture(scope="session")
+def nbatch() -> int:
+  return NBATCH
+
+
+@pytest.fixture(scope="session")
+def stack_faults():
+  """list of per-robot FaultState (or spec strings) -> one batched FaultState."""
+
+  def fn(items):
+    return _stack([faults.parse(x) if isinstance(x, str) else x for x in items])
+
+  return fn
+
+
+@pytest.fixture(scope="session")
+def rollout():
+  """rollout(step_fn, state, actions[K, ...]) -> list of the K states after each step."""
+
+  def fn(step_fn, state, actions):
+    out = []
+    for a in actions:
+      state = step_fn(state, jnp.asarray(a, jnp.float32))
+      out.append(state)
+    jax.block_until_ready(state.obs)
+    return out
+
+  return fn
+
+
+# ----- the healthy PD environment (episode 400 steps) -------------------------
+@pytest.fixture(scope="session")
+def env_none() -> QuadrupedEnv:
+  return QuadrupedEnv(EnvConfig(fault="none"))
+
+
+@pytest.fixture(scope="session")
+def jit_reset(env_none):
+  """jit(vmap(env.reset)): (keys[B]) or (keys[B], batched FaultState) -> State."""
+  fn = jax.jit(jax.vmap(env_none.reset))
+  return _warm(fn, jax.random.split(jax.random.PRNGKey(0), NBATCH))
+
+
+@pytest.fixture(scope="session")
+def jit_step(env_none, jit_reset):
+  """jit(vmap(env.step)) for NBATCH robots."""
+  fn = jax.jit(jax.vmap(env_none.step))
+  s = jit_reset(jax.random.split(jax.random.PRNGKey(0), NBATCH))
+  return _warm(fn, s, jnp.zeros((NBATCH, NJ)))
+
+
+@pytest.fixture(scope="session")
+def jit_reset_single(env_none):
+  """Unbatched jit(env.reset): (key, FaultState) -> State of one robot."""
+  fn = jax.jit(env_none.reset)
+  return _warm(fn, jax.random.PRNGKey(0), faults.healthy())
+
+
+@pytest.fixture(scope="session")
+def jit_step_single(env_none, jit_reset_single):
+  """Unbatched jit(env.step) of one robot (a second compilation: used by slow tests)."""
+  fn = jax.jit(env_none.step)
+  s = jit_reset_single(jax.random.PRNGKey(0), faults.healthy())
+  return _warm(fn, s, jnp.zeros(NJ))
+
+
+# ----- AutoReset over a 10-step episode -----------------------------------------
+@pytest.fixture(scope="session")
+def env_auto10() -> AutoReset:
+  return AutoReset(QuadrupedEnv(EnvConfig(fault="none", episode_steps=10)))
+
+
+@pytest.fixture(scope="session")
+def jit_auto_reset(env_auto10):
+  fn = jax.jit(jax.vmap(env_auto10.reset))
+  return _warm(fn, jax.random.split(jax.random.PRNGKey(0), NBATCH))
+
+
+@pytest.fixture(scope="session")
+def jit_auto_step(env_auto10, jit_auto_reset):
+  fn = jax.jit(jax.vmap(env_auto10.step))
+  s = jit_auto_reset(jax.random.split(jax.random.PRNGKey(0), NBATCH))
+  return _warm(fn, s, jnp.zeros((NBATCH, NJ)))
+
+
+# ----- direct-torque control with the matlab reward (one env, one compile) ------
+@pytest.fixture(scope="session")
+def env_torque_matlab() -> QuadrupedEnv:
+  return QuadrupedEnv(EnvConfig(fault="none", control_mode="torque", reward="matlab"))
+
+
+@pytest.fixture(scope="session")
+def jit_reset_tm(env_torque_matlab):
+  fn = jax.jit(jax.vmap(env_torque_matlab.reset))
+  return _warm(fn, jax.random.split(jax.random.PRNGKey(0), NBATCH))
+
+
+@pytest.fixture(scope="session")
+def jit_step_tm(env_torque_matlab, jit_reset_tm):
+  fn = jax.jit(jax.vmap(env_torque_matlab.step))
+  s = jit_reset_tm(jax.random.split(jax.random.PRNGKey(0), NBATCH))
+  return _warm(fn, s, jnp.zeros((NBATCH, NJ)))
+
+
+@pytest.fixture(scope="session")
+def random_actions():
+  """random_actions(seed, steps) -> [steps, NBATCH, 12] uniform in [-1, 1] (numpy)."""
+
+  def fn(seed, steps, batch=NBATCH):
+    return np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, batch, NJ)).astype(np.float32)
+
+  return fn
