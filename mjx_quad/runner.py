@@ -41,6 +41,19 @@ def _format_line(rec: Dict[str, Any]) -> str:
           f"v {rec['speed']:+.3f} | closs {rec.get('td3/critic_loss', 0):.3g} | {terms}")
 
 
+def _device_memory() -> Dict[str, float]:
+  """Peak/current device memory in GiB where the backend reports it (GPU), else nothing."""
+  try:
+    stats = jax.devices()[0].memory_stats() or {}
+  except Exception:  # CPU backends may not implement it
+    return {}
+  out = {}
+  for k in ("peak_bytes_in_use", "bytes_in_use"):
+    if k in stats:
+      out["mem/" + k.replace("_bytes", "").replace("bytes_", "") + "_gib"] = stats[k] / 2**30
+  return out
+
+
 def load_run_configs(run_dir: str):
   """(EnvConfig, TD3Config, TrainConfig) saved in RUN_DIR/config.json."""
   path = os.path.join(run_dir, "config.json")
@@ -159,7 +172,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         rate = (it - last_log_it) * steps_per_iter / max(now - last_log_t, 1e-9)
         rec = {k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist()) for k, v in m.items()}
         rec.update(iteration=it, env_steps=env_steps, episodes=int(m["episodes"]),
-                   env_steps_per_s=rate, wall_s=now - t_start, compile_s=compile_s)
+                   env_steps_per_s=rate, wall_s=now - t_start, compile_s=compile_s,
+                   **_device_memory())
         metrics_file.write(json.dumps(rec) + "\n")
         metrics_file.flush()
         if tb is not None:
