@@ -74,6 +74,10 @@ class QuadrupedEnv(brax_base.Env):
     self._eq_data0 = jnp.asarray(self.mj_model.eq_data, jnp.float32)
     self._action_range = float(np.deg2rad(config.action_range_deg))
     self._max_tilt = float(np.deg2rad(config.max_tilt_deg))
+    # data.time is a float32 sum of timesteps and drifts from the nominal k*dt (-6e-8 s at
+    # 0.2 s, ~2e-4 s after 10 s): without a tolerance an onset on the substep grid (0.2 s)
+    # fires one substep late and the obs at t = 0.2 s reports it inactive.
+    self._fault_t_tol = 0.1 * self.robot.physics_dt
 
   # ----- brax Env interface -------------------------------------------------
   @property
@@ -177,7 +181,7 @@ class QuadrupedEnv(brax_base.Env):
     else:
       tau = action * cfg.torque_limit
     tau = jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit)
-    return faults.mask_torque(tau, fault, data.time)
+    return faults.mask_torque(tau, fault, data.time + self._fault_t_tol)
 
   def _physics(self, model: mjx.Model, data: mjx.Data, lock_q: jax.Array, action: jax.Array,
                fault: faults.FaultState) -> Tuple[mjx.Data, jax.Array]:
@@ -185,7 +189,7 @@ class QuadrupedEnv(brax_base.Env):
 
     def substep(carry, _):
       data, lock_q = carry
-      _, locked_now = faults.active(fault, data.time)
+      _, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       q = data.qpos[self._qadr]
       newly = locked_now & ~data.eq_active[self._eq]
       lock_q = jnp.where(newly, jnp.where(jnp.isnan(fault.lock_angle), q, fault.lock_angle), lock_q)
@@ -204,7 +208,7 @@ class QuadrupedEnv(brax_base.Env):
         data.qpos[self._qadr] - self._home, data.qvel[self._dadr] * JOINT_VEL_SCALE, prev_action,
     ]
     if self.config.observe_fault:
-      free_now, locked_now = faults.active(fault, data.time)
+      free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]
     return jnp.concatenate(parts).astype(jnp.float32)
 

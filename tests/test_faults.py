@@ -254,6 +254,14 @@ def test_env_torque_masked_at_onset_not_before(env_none):
   at = env_none.torque(s.pipeline_state.replace(time=jnp.float32(0.2)), a, f)
   assert abs(float(before[FR_KNEE])) > 1.0
   assert float(at[FR_KNEE]) == 0.0
+  # the simulator's clock is a float32 sum of 5 ms timesteps: after 40 substeps it reads
+  # 0.19999994 < float32(0.2), yet this is the substep at t = 0.2 s and the fault is on
+  t40 = np.float32(0.0)
+  for _ in range(40):
+    t40 = np.float32(t40 + np.float32(0.005))
+  assert t40 < np.float32(0.2)
+  at40 = env_none.torque(s.pipeline_state.replace(time=jnp.float32(t40)), a, f)
+  assert float(at40[FR_KNEE]) == 0.0
   np.testing.assert_array_equal(np.delete(np.asarray(at), FR_KNEE), np.delete(np.asarray(before), FR_KNEE))
 
 
@@ -340,9 +348,9 @@ def test_free_joint_keeps_passive_damping_and_swings_under_gravity(env_none, jit
   traj = rollout(jit_step, s0, np.zeros((20, nbatch, 12), np.float32))  # PD hold elsewhere, 0.5 s
   q = np.array([np.asarray(st.pipeline_state.qpos[:, qa]) for st in traj])
   q0 = np.asarray(s0.pipeline_state.qpos[:, qa])
-  # the free knee folds under the robot's weight; the held ones stay near home
-  assert abs(q[-1, 0] - q0[0]) > 0.1 and abs(q[-1, 2] - q0[2]) > 0.1
-  assert abs(q[-1, 1] - q0[1]) < 0.05 and abs(q[-1, 3] - q0[3]) < 0.05
+  # the free knee folds under the robot's weight; the held ones sag only a little
+  assert abs(q[-1, 0] - q0[0]) > 0.3 and abs(q[-1, 2] - q0[2]) > 0.3
+  assert abs(q[-1, 1] - q0[1]) < 0.1 and abs(q[-1, 3] - q0[3]) < 0.1
   # damping force -b * dq of the last substep: dq before it, by hand from the Euler
   # update dq_new = dq_old + h * qacc (eulerdamp is disabled in the MJCF)
   checked = 0

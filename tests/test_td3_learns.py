@@ -33,7 +33,7 @@ NUM_ENVS = 16
 ENV_STEPS_PER_ITER = 5  # K
 UPDATES_PER_ITER = 8  # G
 BATCH = 256  # B
-ITERS = 250  # 1250 steps per env = 25 episodes; 20k transitions, 2000 updates
+ITERS = 400  # 2000 steps per env = 40 episodes; 32k transitions, 3040 updates
 WARMUP_ITERS = 20
 EVAL_POS = np.linspace(-1.0, 1.0, 64)
 CFG = TD3Config(

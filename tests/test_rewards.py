@@ -1,0 +1,132 @@
+"""Rewards against hand computations: the pure functions on chosen numbers, then the
+env's reward after real MJX steps, recomputed from state.pipeline_state."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from mjx_quad import rewards
+from mjx_quad.config import EnvConfig
+from mjx_quad.env import quat_to_rpy
+
+K = (1.0, -20.0, -50.0, 25.0)
+
+
+def _inputs(v_x=0.5, y=0.1, z=0.3, pitch=0.2, a=0.5):
+  return rewards.RewardInputs(v_x=jnp.float32(v_x), y=jnp.float32(y), z=jnp.float32(z),
+                              pitch=jnp.float32(pitch), prev_action=jnp.full(12, a, jnp.float32))
+
+
+def _pitch_scipy(quat_wxyz):
+  w, x, y, z = np.asarray(quat_wxyz, np.float64)
+  yaw, pitch, roll = Rotation.from_quat([x, y, z, w]).as_euler("ZYX")
+  return pitch
+
+
+def test_seed_terms_by_hand():
+  cfg = EnvConfig()  # v_target 0.2, z_nom 0.26, Ts 0.025, Tf = 400 * 0.025 = 10 s
+  x = _inputs()
+  total, terms = rewards.seed(x, cfg)
+  assert float(terms["r_v"]) == pytest.approx(-(0.5 - 0.2) ** 2, abs=1e-6)  # -0.09
+  assert float(terms["r_yo"]) == pytest.approx(0.01, abs=1e-7)
+  assert float(terms["r_Fs"]) == pytest.approx(0.04 ** 2, abs=1e-7)  # 0.0016
+  assert float(terms["r_Km"]) == pytest.approx(0.025 / 10.0, abs=1e-9)  # 0.0025
+  # 1*(-0.09) - 20*0.01 - 50*0.0016 + 25*0.0025 = -0.3075
+  assert float(total) == pytest.approx(-0.3075, abs=1e-6)
+  assert set(terms) == {"r_v", "r_yo", "r_Fs", "r_Km"}
+  assert float(rewards.compute(x, cfg)[0]) == pytest.approx(-0.3075, abs=1e-6)
+
+
+def test_seed_custom_weights_and_episode_length():
+  cfg = EnvConfig(reward_weights=(2.0, -1.0, -3.0, 10.0), episode_steps=10, target_speed=0.0)
+  total, terms = rewards.seed(_inputs(v_x=-0.1, y=-0.2, z=0.2), cfg)
+  r_v, r_yo, r_Fs, r_Km = -0.01, 0.04, 0.06 ** 2, 0.1
+  assert float(terms["r_Km"]) == pytest.approx(r_Km)
+  assert float(total) == pytest.approx(2 * r_v - 1 * r_yo - 3 * r_Fs + 10 * r_Km, abs=1e-6)
+
+
+def test_max_episode_return():
+  assert rewards.max_episode_return(EnvConfig()) == pytest.approx(25.0)
+  assert rewards.max_episode_return(EnvConfig(episode_steps=10)) == pytest.approx(25.0)
+  # walking exactly at v_target on the line at z_nom for a whole episode earns exactly that
+  cfg = EnvConfig(episode_steps=10)
+  x = _inputs(v_x=cfg.target_speed, y=0.0, z=cfg.nominal_height)
+  assert 10 * float(rewards.seed(x, cfg)[0]) == pytest.approx(25.0, abs=1e-5)
+
+
+def test_matlab_by_hand():
+  cfg = EnvConfig(reward="matlab")
+  total, terms = rewards.matlab(_inputs(), cfg)
+  # v_x + 25*Ts/Tf - 50*(z - z_nom)^2 - 20*pitch^2 - 0.02*sum(u^2)
+  exp = {"m_vx": 0.5, "m_alive": 0.0625, "m_height": -0.08, "m_pitch": -0.8, "m_effort": -0.06}
+  for k, v in exp.items():
+    assert float(terms[k]) == pytest.approx(v, abs=1e-6), k
+  assert float(total) == pytest.approx(sum(exp.values()), abs=1e-6)  # -0.3775
+  assert float(rewards.compute(_inputs(), cfg)[0]) == pytest.approx(-0.3775, abs=1e-6)
+
+
+def test_quat_to_rpy_matches_scipy():
+  rng = np.random.default_rng(0)
+  for _ in range(50):
+    # keep |pitch| < 90 deg so that the ZYX angles are unique
+    ypr = rng.uniform([-np.pi, -1.4, -np.pi], [np.pi, 1.4, np.pi])
+    xyzw = Rotation.from_euler("ZYX", ypr).as_quat()
+    wxyz = np.array([xyzw[3], *xyzw[:3]], np.float32)
+    rpy = np.asarray(quat_to_rpy(jnp.asarray(wxyz)))
+    np.testing.assert_allclose(rpy, ypr[::-1], atol=2e-4)
+    assert _pitch_scipy(wxyz) == pytest.approx(ypr[1], abs=1e-5)
+
+
+def test_seed_reward_of_an_env_step(env_none, jit_reset, jit_step, random_actions, rollout, nbatch):
+  cfg = env_none.config
+  assert cfg.reward == "seed" and tuple(cfg.reward_weights) == K
+  s = jit_reset(jax.random.split(jax.random.PRNGKey(7), nbatch))
+  acts = 0.5 * random_actions(3, 6)
+  traj = rollout(jit_step, s, acts)
+  checked_y = 0
+  for st in traj:
+    d = st.pipeline_state
+    vx = np.asarray(d.qvel[:, 0], np.float64)
+    y = np.asarray(d.qpos[:, 1], np.float64)
+    z = np.asarray(d.qpos[:, 2], np.float64)
+    r_v = -(vx - 0.2) ** 2
+    r_yo = y ** 2
+    r_Fs = (z - 0.26) ** 2
+    r_Km = 0.025 / (400 * 0.025)
+    np.testing.assert_allclose(np.asarray(st.metrics["r_v"]), r_v, rtol=1e-5, atol=1e-8)
+    np.testing.assert_allclose(np.asarray(st.metrics["r_yo"]), r_yo, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(st.metrics["r_Fs"]), r_Fs, rtol=1e-4, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(st.metrics["r_Km"]), r_Km, rtol=1e-6)
+    total = 1 * r_v - 20 * r_yo - 50 * r_Fs + 25 * r_Km
+    np.testing.assert_allclose(np.asarray(st.reward), total, rtol=1e-5, atol=1e-6)
+    checked_y += int(np.all(np.abs(y) > 1e-6))
+    assert np.all(np.asarray(st.done) == 0)
+  assert checked_y > 0  # the lateral term was non-trivial
+
+
+def test_matlab_reward_of_an_env_step(env_torque_matlab, jit_reset_tm, jit_step_tm, random_actions, rollout,
+                                      nbatch):
+  cfg = env_torque_matlab.config
+  assert cfg.reward == "matlab"
+  s = jit_reset_tm(jax.random.split(jax.random.PRNGKey(8), nbatch))
+  acts = 1.5 * random_actions(4, 4)  # beyond [-1, 1]: the step clips before it acts and rewards
+  traj = rollout(jit_step_tm, s, acts)
+  max_pitch = 0.0
+  for a, st in zip(acts, traj):
+    d = st.pipeline_state
+    u = np.clip(a.astype(np.float64), -1, 1)
+    for b in range(nbatch):
+      vx = float(d.qvel[b, 0])
+      z = float(d.qpos[b, 2])
+      pitch = _pitch_scipy(np.asarray(d.qpos[b, 3:7]))
+      max_pitch = max(max_pitch, abs(pitch))
+      terms = {"m_vx": vx, "m_alive": 25 * 0.025 / 10.0, "m_height": -50 * (z - 0.26) ** 2,
+               "m_pitch": -20 * pitch ** 2, "m_effort": -0.02 * float(np.sum(u[b] ** 2))}
+      for k, v in terms.items():
+        assert float(st.metrics[k][b]) == pytest.approx(v, rel=1e-4, abs=1e-6), k
+      assert float(st.reward[b]) == pytest.approx(sum(terms.values()), rel=1e-4, abs=1e-5)
+      np.testing.assert_allclose(np.asarray(st.obs[b, 36:48]), u[b], atol=1e-7)  # prev_action in obs
+  assert max_pitch > 1e-3  # the pitch term was non-trivial
