@@ -73,6 +73,10 @@ def test_torque_limit_holds_and_is_reached_at_full_action(env_none, jit_reset, j
   s = jit_reset(_keys(1, nbatch))
   a = np.ones((nbatch, 12), np.float32)
   a[nbatch // 2:] = -1.0
+  # the -1 robots start bent the other way (joints at home + 0.6 rad, inside the ranges), so
+  # that their PD error is still large at the last substep of the step
+  q = _np(s.pipeline_state.qpos)
+  s = _set_qpos(s, {b: np.concatenate([q[b, :7], HOME_JOINTS + 0.6]) for b in range(nbatch // 2, nbatch)})
   dadr = env_none.robot.dof_adr
   reached = np.zeros(nbatch)
   for _ in range(4):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -49,11 +50,17 @@ def make_batch(seed=0, terminated=None, truncated=None):
                     truncated=jnp.asarray(truncated if truncated is not None else np.zeros(B), jnp.float32))
 
 
+# One `Networks` per config and jitted entry points, so tests share compilations.
+get_nets = functools.lru_cache(lambda cfg: td3.make_networks(ACT, cfg))
+init = jax.jit(td3.init, static_argnums=(1, 2, 3, 4))
+update = jax.jit(td3.update, static_argnames=("nets", "cfg"))
+
+
 def setup(cfg=CFG, seed=0):
-  nets = td3.make_networks(ACT, cfg)
-  state = td3.init(jax.random.key(seed), OBS, ACT, nets, cfg)
+  nets = get_nets(cfg)
+  state = init(jax.random.key(seed), OBS, ACT, nets, cfg)
   # Targets distinct from the online nets, so the tests tell them apart.
-  other = td3.init(jax.random.key(seed + 100), OBS, ACT, nets, cfg)
+  other = init(jax.random.key(seed + 100), OBS, ACT, nets, cfg)
   state = state.replace(target_actor_params=other.actor_params, target_critic_params=other.critic_params)
   return nets, state
 
@@ -195,20 +202,21 @@ def test_soft_update_numerics():
 
 # ----------------------------------------------------------------------------- update
 def test_init_targets_are_copies():
-  nets = td3.make_networks(ACT, CFG)
-  s = td3.init(jax.random.key(0), OBS, ACT, nets, CFG)
+  nets = get_nets(CFG)
+  s = td3.init(jax.random.key(0), OBS, ACT, nets, CFG)  # eager, unlike `init`
   assert tree_allclose(s.target_actor_params, s.actor_params, rtol=0, atol=0)
   assert tree_allclose(s.target_critic_params, s.critic_params, rtol=0, atol=0)
   assert int(s.num_updates) == 0 and s.num_updates.dtype == jnp.int32
 
 
 def test_first_adam_step_moves_last_critic_bias_against_its_gradient():
-  nets, state = setup(dataclasses.replace(CFG, target_noise=0.0))
+  nets, state = setup()
   b = make_batch()
   key = jax.random.key(0)
-  new, m = td3.update(state, b, key, nets, dataclasses.replace(CFG, target_noise=0.0))
-  cfg0 = dataclasses.replace(CFG, target_noise=0.0)
-  y = np_target(state, b, 0.0, cfg0)
+  new, m = update(state, b, key, nets=nets, cfg=CFG)
+  eps = np.clip(CFG.target_noise * np.asarray(jax.random.normal(key, (B, ACT))), -CFG.target_noise_clip,
+                CFG.target_noise_clip)
+  y = np_target(state, b, eps, CFG)
   q = np_twin(state.critic_params, np.asarray(b.obs), np.asarray(b.action))
   np.testing.assert_allclose(m["critic_loss"], ((q - y) ** 2).mean(1).sum(), rtol=1e-5)
   np.testing.assert_allclose(m["target_q_mean"], y.mean(), rtol=1e-5, atol=1e-6)
@@ -221,7 +229,6 @@ def test_first_adam_step_moves_last_critic_bias_against_its_gradient():
 
 def test_policy_delay_and_target_updates():
   nets, s0 = setup()
-  update = jax.jit(td3.update, static_argnames=("nets", "cfg"))
   keys = jax.random.split(jax.random.key(1), 4)
   s1, m1 = update(s0, make_batch(1), keys[0], nets=nets, cfg=CFG)
   assert int(s1.num_updates) == 1 and float(m1["actor_updated"]) == 0.0 and float(m1["actor_loss"]) == 0.0
@@ -250,13 +257,6 @@ def test_policy_delay_and_target_updates():
   assert float(m4["actor_updated"]) == 1.0 and not tree_allclose(s4.actor_params, s3.actor_params)
 
 
-def test_policy_delay_one_updates_actor_every_step():
-  cfg = dataclasses.replace(CFG, policy_delay=1)
-  nets, s0 = setup(cfg)
-  s1, m = td3.update(s0, make_batch(), jax.random.key(0), nets, cfg)
-  assert float(m["actor_updated"]) == 1.0 and not tree_allclose(s1.actor_params, s0.actor_params)
-
-
 def test_updates_scan_equals_sequential_updates_and_averages():
   nets, s0 = setup()
   g = 4
@@ -267,7 +267,7 @@ def test_updates_scan_equals_sequential_updates_and_averages():
   s_scan, m_scan = scan(s0, batches, key, nets=nets, cfg=CFG)
   s, ms = s0, []
   for b, k in zip(bs, jax.random.split(key, g)):
-    s, m = td3.update(s, b, k, nets, CFG)
+    s, m = update(s, b, k, nets=nets, cfg=CFG)
     ms.append(m)
   assert int(s_scan.num_updates) == g
   assert tree_allclose(s_scan, s, rtol=1e-5, atol=1e-6)
@@ -294,12 +294,15 @@ def test_update_traces_once_and_grad_clipping_option():
   assert all(np.isfinite(float(v)) for v in m.values())
 
 
-@pytest.mark.parametrize("field", ["actor_lr", "critic_lr"])
-def test_make_networks_uses_learning_rates(field):
-  # With policy_delay 1, one update moves the last bias of each net by ~lr (Adam's first step).
-  cfg = dataclasses.replace(CFG, policy_delay=1, **{field: 0.5})
+def test_make_networks_learning_rates_and_policy_delay_one():
+  # policy_delay 1: the actor steps on every update. Adam's first step moves every
+  # last-layer bias by its learning rate (|g| >> Adam's eps).
+  cfg = dataclasses.replace(CFG, policy_delay=1, actor_lr=0.5, critic_lr=0.25)
   nets, s0 = setup(cfg)
-  s1, _ = td3.update(s0, make_batch(), jax.random.key(0), nets, cfg)
-  name = "actor_params" if field == "actor_lr" else "critic_params"
-  d = np.abs(np.asarray(jax.tree.leaves(getattr(s1, name))[-2]) - np.asarray(jax.tree.leaves(getattr(s0, name))[-2]))
-  assert (d > 1e-3).any() and np.allclose(d[d > 1e-3], 0.5, rtol=1e-2)
+  s1, m = update(s0, make_batch(), jax.random.key(0), nets=nets, cfg=cfg)
+  assert float(m["actor_updated"]) == 1.0
+  la, lc = f"Dense_{len(CFG.actor_hidden)}", f"Dense_{len(CFG.critic_hidden)}"
+  for lr, new, old in ((0.5, s1.actor_params["params"][la], s0.actor_params["params"][la]),
+                       (0.25, s1.critic_params["params"]["critics"][lc], s0.critic_params["params"]["critics"][lc])):
+    d = np.abs(np.asarray(new["bias"]) - np.asarray(old["bias"]))
+    np.testing.assert_allclose(d, lr, rtol=1e-2)

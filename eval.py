@@ -1,0 +1,167 @@
+#!/usr/bin/env python
+"""Evaluate an exported policy (policy.json + actor.npz) on joint-fault scenarios.
+
+  python eval.py --policy policies/fr_knee_free --scenario seed-sim --out out/seed-sim
+  python eval.py --policy DIR --scenario seed-onset --out out/seed-onset --video
+  python eval.py --policy DIR --fault RL_hip:locked@1.5 --episodes 32 --init-noise 0.05 --out out/rl
+  python eval.py --policy DIR --matrix --episodes 32 --out out/matrix
+  python eval.py --policy DIR --scenario seed-sim --backend mujoco --out out/native   # sim-to-sim
+
+A scenario run rolls the faulty robot AND the healthy robot (same policy, fault 'none') out from
+the same starts for the whole duration (default: the policy's episode, 10 s; no auto-reset, metrics
+stop at a fall) and writes EVALDIR/metrics.json, trajectory.npz and PNG plots (COM path vs healthy,
+COM deviation, roll/pitch/heading, the 12 joint velocities with the failed joint marked).
+Scenarios: seed-sim = FR_knee:free (from t = 0); seed-onset = FR_knee:free@0.2; healthy = none.
+Without --scenario/--fault/--matrix the policy's own training fault is used if it is a fixed one,
+else seed-sim.
+
+--matrix runs healthy + every single-joint fault (12 joints x free/locked) over --episodes random
+starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and matrix.png.
+
+COM = subtree_com of the torso body (the whole robot's centre of mass). Bad input (a missing or
+corrupt policy directory, an unknown scenario, a malformed fault spec) gives one line
+'error: ...' on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+class _Parser(argparse.ArgumentParser):
+  def error(self, message):  # one line, exit 2 (argparse prints the usage too)
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+  p = _Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--policy", required=True, metavar="DIR", help="exported policy directory")
+  p.add_argument("--scenario", default=None, help="seed-sim | seed-onset | healthy")
+  p.add_argument("--fault", default=None, metavar="SPEC",
+                 help="fault spec (grammar of mjx_quad/faults.py: FR_knee:free, FR_knee:free@0.2, "
+                      "RL_hip:locked=0.6@1.5, 'random', ...); a distribution is sampled per episode")
+  p.add_argument("--matrix", action="store_true", help="the fault-tolerance matrix (25 scenarios)")
+  p.add_argument("--out", default=None, metavar="EVALDIR", help="output directory [default: out/eval-<name>]")
+  p.add_argument("--episodes", type=int, default=None,
+                 help="starts per scenario [default: 32 for --matrix or with --init-noise > 0; "
+                      "1 for a scenario from the exact home pose]")
+  p.add_argument("--seed", type=int, default=0, help="seed of the start poses [default: 0]")
+  p.add_argument("--backend", default="mjx", help="mjx (batched, jitted) | mujoco (native, CPU) [default: mjx]")
+  p.add_argument("--duration", type=float, default=None, metavar="S",
+                 help="episode length in s [default: the policy's episode, 10 s]")
+  p.add_argument("--init-noise", type=float, default=None, metavar="RAD",
+                 help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
+                      "healthy and faulty robots from the same pose); the policy's for --matrix]")
+  p.add_argument("--onset", type=float, default=0.0, metavar="S", help="fault onset of the --matrix faults [0]")
+  p.add_argument("--video", action="store_true",
+                 help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
+                      "(MUJOCO_GL=egl)")
+  p.add_argument("--quiet", action="store_true", help="no table")
+  return p
+
+
+def _err(msg: str) -> int:
+  print(f"error: {msg}", file=sys.stderr)
+  return 2
+
+
+def main(argv=None) -> int:
+  args = build_parser().parse_args(argv)
+  from mjx_quad import evaluation as ev
+  from mjx_quad import faults, plots
+  say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+
+  # ----- validate everything cheap before any compilation ----------------------------------
+  if args.scenario is not None and args.fault is not None:
+    return _err("give --scenario or --fault, not both")
+  if args.scenario is not None and args.scenario not in ev.SCENARIOS:
+    return _err(f"unknown scenario {args.scenario!r}; expected one of {', '.join(ev.SCENARIOS)}")
+  if args.backend not in ("mjx", "mujoco"):
+    return _err(f"unknown backend {args.backend!r}; expected 'mjx' or 'mujoco'")
+  if args.episodes is not None and args.episodes < 1:
+    return _err(f"--episodes must be >= 1, got {args.episodes}")
+  if args.init_noise is not None and not args.init_noise >= 0:
+    return _err(f"--init-noise must be >= 0, got {args.init_noise}")
+  if not args.onset >= 0:
+    return _err(f"--onset must be >= 0, got {args.onset}")
+  try:
+    if args.fault is not None:
+      faults.parse_spec(args.fault)
+    lp = ev.load(args.policy)
+    steps = ev.steps_for(lp, args.duration)
+  except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
+    return _err(str(e).splitlines()[0] if str(e) else repr(e))
+
+  run_scenario = args.scenario is not None or args.fault is not None or not args.matrix
+  if args.scenario is not None:
+    name, spec = args.scenario, ev.SCENARIOS[args.scenario]
+  elif args.fault is not None:
+    name, spec = args.fault, args.fault
+  else:
+    pf = lp.meta.get("fault") or "none"
+    try:
+      fixed = faults.parse_spec(pf).deterministic and pf != "none"
+    except ValueError:
+      fixed = False
+    name, spec = ("policy-fault", pf) if fixed else ("seed-sim", ev.SCENARIOS["seed-sim"])
+  tag = "matrix" if not run_scenario else name.replace(":", "-").replace(",", "+").replace("@", "_at_")
+  out = args.out or os.path.join("out", f"eval-{tag}")
+  os.makedirs(out, exist_ok=True)
+
+  try:
+    if run_scenario:
+      noise = 0.0 if args.init_noise is None else args.init_noise
+      E = args.episodes or (32 if noise > 0 else 1)
+      say(f"eval: policy {args.policy}, fault {spec!r} vs healthy, {E} episode(s) x {steps * lp.control_dt:g} s, "
+          f"backend {args.backend}, init noise {noise:g} rad, seed {args.seed}")
+      t0 = time.time()
+      res = ev.run_scenario(lp, spec, episodes=E, seed=args.seed, backend=args.backend,
+                            duration_s=args.duration, init_noise=noise)
+      m = res["metrics"]
+      m["scenario"] = name
+      m["rollout_s"] = time.time() - t0
+      files = plots.scenario_plots(out, res, name)
+      import numpy as np
+      tr = res["traj"]
+      np.savez_compressed(os.path.join(out, "trajectory.npz"),
+                          **{k: tr[k] for k in ("t", "qpos", "qvel", "com", "rpy", "joint_vel", "action",
+                                                "fell", "valid")})
+      files.append(os.path.join(out, "trajectory.npz"))
+      if args.video:
+        try:
+          v = plots.render_video(os.path.join(out, "rollout"), ev.NativeRobot(lp).model,
+                                 tr["qpos"][0, : int(tr["valid"][0].sum())], fps=1.0 / lp.control_dt)
+          files.append(v)
+          say(f"video: {v}")
+        except RuntimeError as e:
+          print(f"video skipped: {e}", file=sys.stderr)
+      m["files"] = [os.path.basename(f) for f in files] + ["metrics.json"]
+      ev.write_json(os.path.join(out, "metrics.json"), m)
+      say(ev.scenario_table(m))
+      say(f"wrote {out}/metrics.json and {len(files)} files ({m['rollout_s']:.1f} s rollout incl. compile)")
+    if args.matrix:
+      E = args.episodes or 32
+      say(f"eval: fault-tolerance matrix, 25 scenarios x {E} starts x {steps * lp.control_dt:g} s = "
+          f"{25 * E} robots in one batch, backend {args.backend}")
+      if args.video and not run_scenario:
+        print("video skipped: --video renders a scenario run; add --scenario or --fault", file=sys.stderr)
+      t0 = time.time()
+      res = ev.run_matrix(lp, episodes=E, seed=args.seed, backend=args.backend, duration_s=args.duration,
+                          init_noise=args.init_noise, onset_s=args.onset)
+      m = res["metrics"]
+      m["rollout_s"] = time.time() - t0
+      plots.matrix_heatmap(os.path.join(out, "matrix.png"), m)
+      m["files"] = ["matrix.json", "matrix.png"]
+      ev.write_json(os.path.join(out, "matrix.json"), m)
+      say(ev.matrix_table(m))
+      say(f"wrote {out}/matrix.json and matrix.png ({m['rollout_s']:.1f} s rollout incl. compile)")
+  except ev.EvalError as e:
+    return _err(str(e))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

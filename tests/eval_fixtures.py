@@ -1,0 +1,47 @@
+"""A Trainer-free policy directory for the evaluation tests (no shipped policy needed).
+
+`make_fixture_policy(path)` exports a freshly initialised TD3 actor with observation
+statistics folded in from synthetic data, through the real `export.save_policy`. Its last
+layer is scaled down (ACTION_SCALE) so the robot moves around the standing pose instead of
+thrashing at the joint limits: a stand-in for a trained gait, not a gait.
+"""
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+
+from mjx_quad import export, normalizer
+from mjx_quad.agent import td3
+from mjx_quad.config import EnvConfig, TD3Config
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED = os.path.join(REPO, "policies", "fr_knee_free")
+ACTION_SCALE = 0.3
+
+
+def make_fixture_policy(path: str, seed: int = 0, env_config: EnvConfig = EnvConfig()) -> str:
+  from mjx_quad.env import QuadrupedEnv
+  env = QuadrupedEnv(env_config)
+  obs_size = env.observation_size
+  cfg = TD3Config()
+  nets = td3.make_networks(env.action_size, cfg)
+  state = td3.init(jax.random.PRNGKey(seed), obs_size, env.action_size, nets, cfg)
+  params = jax.device_get(state.actor_params)
+  last = sorted(params["params"], key=lambda n: int(n.split("_")[-1]))[-1]
+  params["params"][last] = {k: np.asarray(v) * ACTION_SCALE for k, v in params["params"][last].items()}
+  rng = np.random.default_rng(seed)
+  data = rng.normal(0.0, 0.3, (512, obs_size)).astype(np.float32)
+  data[:, 0] += 0.26  # torso height
+  stats = jax.device_get(normalizer.update(normalizer.init(obs_size), data))
+  export.save_policy(path, params, env=env, obs_stats=stats, td3_config=cfg,
+                     extra={"note": "test fixture: untrained actor"})
+  return path
+
+
+def policy_dir(tmp_dir: str) -> str:
+  """policies/fr_knee_free if it ships, else a fixture policy written under tmp_dir."""
+  if os.path.isfile(os.path.join(SHIPPED, "policy.json")):
+    return SHIPPED
+  return make_fixture_policy(os.path.join(tmp_dir, "fixture_policy"))
