@@ -35,7 +35,7 @@ RECENT = 100  # the stop rule's window: last 100 finished episodes
 @flax.struct.dataclass
 class TrainState:
   agent: td3.TD3State
-  buffer: replay.ReplayBuffer
+  buffer: replay.ReplayBuffer  # leaves [S, capacity/S, ...]: one ring per shard (device)
   env_state: Any            # brax State, batched over robots
   noise: noise_lib.NoiseState
   obs_stats: normalizer.RunningStats
@@ -74,7 +74,15 @@ def target_return(train: TrainConfig, env: EnvConfig) -> float:
 class Trainer:
   """Builds the jitted `init` and `iteration` for one (env, TD3, train) configuration."""
 
-  def __init__(self, env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig):
+  def __init__(self, env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
+               num_shards: int = 1):
+    """num_shards: replay rings (one per device when sharded; robots, buffer capacity and the
+    minibatch are split evenly between them, each robot writing only into its own shard's ring)."""
+    for name, v in (("num_envs", train_config.num_envs), ("buffer_size", train_config.buffer_size),
+                    ("batch_size", train_config.batch_size)):
+      if v % num_shards:
+        raise ValueError(f"{name} {v} must be divisible by the number of devices {num_shards}")
+    self.num_shards = num_shards
     self.env_config = env_config
     self.td3_config = td3_config
     self.train_config = train_config
@@ -100,7 +108,8 @@ class Trainer:
     env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, tc.num_envs))
     return TrainState(
         agent=td3.init(k_agent, self.obs_size, self.action_size, self.nets, self.td3_config),
-        buffer=replay.init(self._example_transition(), tc.buffer_size),
+        buffer=jax.vmap(lambda _: replay.init(self._example_transition(), tc.buffer_size // self.num_shards))(
+            jnp.arange(self.num_shards)),
         env_state=env_state,
         noise=noise_lib.init(k_noise, tc.num_envs, self.action_size, self.td3_config),
         obs_stats=normalizer.init(self.obs_size),
@@ -142,8 +151,10 @@ class Trainer:
     ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count,
                                     nxt.info["done_return"], done)
     obs_stats = normalizer.update(ts.obs_stats, obs) if tc.normalize_obs else ts.obs_stats
+    # robots [N] -> [S, N/S]: shard s owns robots s*N/S ... (s+1)*N/S - 1 and ring s
+    trans = jax.tree.map(lambda x: x.reshape((self.num_shards, -1) + x.shape[1:]), trans)
     ts = ts.replace(
-        buffer=replay.insert(ts.buffer, trans), env_state=nxt,
+        buffer=jax.vmap(replay.insert)(ts.buffer, trans), env_state=nxt,
         noise=noise_lib.reset(noise_state, done, k_reset, cfg), obs_stats=obs_stats, rng=rng,
         episodes=ts.episodes + jnp.sum(done).astype(jnp.int32),
         falls=ts.falls + jnp.sum(nxt.metrics["fell"]).astype(jnp.int32),
@@ -159,7 +170,11 @@ class Trainer:
   def _updates(self, ts: TrainState):
     tc = self.train_config
     rng, k_sample, k_upd = jax.random.split(ts.rng, 3)
-    batches = replay.sample(ts.buffer, k_sample, (tc.updates_per_iter, tc.batch_size))
+    S, G = self.num_shards, tc.updates_per_iter
+    per_shard = jax.vmap(lambda b, k: replay.sample(b, k, (G, tc.batch_size // S)))(
+        ts.buffer, jax.random.split(k_sample, S))                       # [S, G, B/S, ...]
+    batches = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((G, tc.batch_size) + x.shape[3:]),
+                           per_shard)                                   # [G, B, ...]
     batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),
                               next_obs=self.normalize(ts.obs_stats, batches.next_obs))
     agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config)
@@ -175,7 +190,8 @@ class Trainer:
       zeros = jax.eval_shape(lambda t: self._updates(t)[1], ts)
       return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), zeros)
 
-    ts, upd_m = jax.lax.cond(ts.buffer.size >= tc.batch_size, self._updates, skip, ts)
+    ready = jnp.min(ts.buffer.size) >= tc.batch_size // self.num_shards
+    ts, upd_m = jax.lax.cond(ready, self._updates, skip, ts)
     metrics.update({f"td3/{k}": v for k, v in upd_m.items()})
     ts = ts.replace(iteration=ts.iteration + 1)
     metrics["recent_return"] = jnp.where(
@@ -185,7 +201,7 @@ class Trainer:
     metrics["episodes"] = ts.episodes
     metrics["falls"] = ts.falls
     metrics["nonfinite"] = ts.nonfinite
-    metrics["buffer_size"] = ts.buffer.size
+    metrics["buffer_size"] = jnp.sum(ts.buffer.size)
     return ts, metrics
 
   # ----- checkpointable part -------------------------------------------------

@@ -7,7 +7,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
+import optax
 
 from mjx_quad.agent import networks, td3
 from mjx_quad.config import TD3Config
@@ -54,6 +54,11 @@ def make_batch(seed=0, terminated=None, truncated=None):
 get_nets = functools.lru_cache(lambda cfg: td3.make_networks(ACT, cfg))
 init = jax.jit(td3.init, static_argnums=(1, 2, 3, 4))
 update = jax.jit(td3.update, static_argnames=("nets", "cfg"))
+target_q = jax.jit(td3.target_q, static_argnums=(0, 5))
+critic_loss = jax.jit(td3.critic_loss, static_argnums=1)
+critic_loss_grad = jax.jit(jax.grad(lambda p, nets, y, b: td3.critic_loss(p, nets, y, b)[0]), static_argnums=1)
+actor_loss = jax.jit(td3.actor_loss, static_argnums=1)
+actor_loss_grad = jax.jit(jax.grad(td3.actor_loss), static_argnums=1)
 
 
 def setup(cfg=CFG, seed=0):
@@ -120,7 +125,7 @@ def test_target_q_without_noise():
   cfg = dataclasses.replace(CFG, target_noise=0.0)
   nets, state = setup(cfg)
   b = make_batch()
-  y = td3.target_q(nets, state.target_actor_params, state.target_critic_params, b, jax.random.key(0), cfg)
+  y = target_q(nets, state.target_actor_params, state.target_critic_params, b, jax.random.key(0), cfg)
   np.testing.assert_allclose(y, np_target(state, b, 0.0, cfg), rtol=1e-5, atol=1e-6)
 
 
@@ -131,9 +136,9 @@ def test_target_q_with_clipped_noise_from_key():
   key = jax.random.key(7)
   eps = np.clip(0.6 * np.asarray(jax.random.normal(key, (B, ACT))), -0.5, 0.5)
   assert np.any(np.abs(eps) == 0.5)
-  y = td3.target_q(nets, state.target_actor_params, state.target_critic_params, b, key, cfg)
+  y = target_q(nets, state.target_actor_params, state.target_critic_params, b, key, cfg)
   np.testing.assert_allclose(y, np_target(state, b, eps, cfg), rtol=1e-5, atol=1e-6)
-  y0 = td3.target_q(nets, state.target_actor_params, state.target_critic_params, b, key,
+  y0 = target_q(nets, state.target_actor_params, state.target_critic_params, b, key,
                     dataclasses.replace(cfg, target_noise=0.0))
   assert not np.allclose(y, y0)
 
@@ -142,7 +147,7 @@ def test_terminated_removes_bootstrap_truncated_does_not():
   cfg = dataclasses.replace(CFG, target_noise=0.0)
   nets, state = setup(cfg)
   key = jax.random.key(0)
-  tq = lambda b: np.asarray(td3.target_q(nets, state.target_actor_params, state.target_critic_params, b, key, cfg))
+  tq = lambda b: np.asarray(target_q(nets, state.target_actor_params, state.target_critic_params, b, key, cfg))
   base = make_batch()
   term = make_batch(terminated=[1, 0, 1, 0, 0])
   trunc = make_batch(truncated=[1, 1, 1, 1, 1])
@@ -158,13 +163,13 @@ def test_critic_loss_is_sum_of_two_mses_and_gradient():
   nets, state = setup()
   b = make_batch()
   y = jnp.asarray(np.random.default_rng(3).normal(size=B), jnp.float32)
-  loss, aux = td3.critic_loss(state.critic_params, nets, y, b)
+  loss, aux = critic_loss(state.critic_params, nets, y, b)
   q = np_twin(state.critic_params, np.asarray(b.obs), np.asarray(b.action))
   np.testing.assert_allclose(loss, ((q[0] - y) ** 2).mean() + ((q[1] - y) ** 2).mean(), rtol=1e-5)
   np.testing.assert_allclose(aux["q_mean"], q.mean(), rtol=1e-5, atol=1e-6)
   np.testing.assert_allclose(aux["q1_mean"], q[0].mean(), rtol=1e-5, atol=1e-6)
   # d loss / d (last bias of critic i) = 2 mean(Q_i - y), by hand.
-  g = jax.grad(lambda p: td3.critic_loss(p, nets, y, b)[0])(state.critic_params)
+  g = critic_loss_grad(state.critic_params, nets, y, b)
   last = f"Dense_{len(CFG.critic_hidden)}"
   np.testing.assert_allclose(g["params"]["critics"][last]["bias"][:, 0], 2 * (q - np.asarray(y)).mean(1), rtol=1e-4)
 
@@ -172,12 +177,12 @@ def test_critic_loss_is_sum_of_two_mses_and_gradient():
 def test_actor_loss_is_minus_mean_q1_and_gradient_sign():
   nets, state = setup()
   obs = make_batch().obs
-  loss = td3.actor_loss(state.actor_params, nets, state.critic_params, obs)
+  loss = actor_loss(state.actor_params, nets, state.critic_params, obs)
   o = np.asarray(obs)
   q = np_twin(state.critic_params, o, np_actor(state.actor_params, o))
   np.testing.assert_allclose(loss, -q[0].mean(), rtol=1e-5, atol=1e-6)
   # Central finite difference (numpy, float64) along the last actor bias.
-  g = jax.grad(td3.actor_loss)(state.actor_params, nets, state.critic_params, obs)
+  g = actor_loss_grad(state.actor_params, nets, state.critic_params, obs)
   last = f"Dense_{len(CFG.actor_hidden)}"
   for j in range(ACT):
     def np_loss(delta):
@@ -188,7 +193,7 @@ def test_actor_loss_is_minus_mean_q1_and_gradient_sign():
     np.testing.assert_allclose(g["params"][last]["bias"][j], fd, rtol=1e-3, atol=1e-6)
   # The second critic does not enter the actor loss.
   c2 = jax.tree.map(lambda x: x.at[1].multiply(5.0), state.critic_params)
-  np.testing.assert_allclose(td3.actor_loss(state.actor_params, nets, c2, obs), loss, rtol=1e-6)
+  np.testing.assert_allclose(actor_loss(state.actor_params, nets, c2, obs), loss, rtol=1e-6)
 
 
 def test_soft_update_numerics():
@@ -203,7 +208,7 @@ def test_soft_update_numerics():
 # ----------------------------------------------------------------------------- update
 def test_init_targets_are_copies():
   nets = get_nets(CFG)
-  s = td3.init(jax.random.key(0), OBS, ACT, nets, CFG)  # eager, unlike `init`
+  s = init(jax.random.key(0), OBS, ACT, nets, CFG)
   assert tree_allclose(s.target_actor_params, s.actor_params, rtol=0, atol=0)
   assert tree_allclose(s.target_critic_params, s.critic_params, rtol=0, atol=0)
   assert int(s.num_updates) == 0 and s.num_updates.dtype == jnp.int32
@@ -229,6 +234,13 @@ def test_first_adam_step_moves_last_critic_bias_against_its_gradient():
 
 def test_policy_delay_and_target_updates():
   nets, s0 = setup()
+  traces = []
+
+  @jax.jit
+  def update(state, batch, key, nets=nets, cfg=CFG):  # counts its traces: one for all four calls
+    traces.append(1)
+    return td3.update(state, batch, key, nets, cfg)
+
   keys = jax.random.split(jax.random.key(1), 4)
   s1, m1 = update(s0, make_batch(1), keys[0], nets=nets, cfg=CFG)
   assert int(s1.num_updates) == 1 and float(m1["actor_updated"]) == 0.0 and float(m1["actor_loss"]) == 0.0
@@ -241,7 +253,7 @@ def test_policy_delay_and_target_updates():
   assert int(s2.num_updates) == 2 and float(m2["actor_updated"]) == 1.0
   assert not tree_allclose(s2.actor_params, s1.actor_params)
   # The actor step uses the critic after this update's critic step.
-  np.testing.assert_allclose(m2["actor_loss"], td3.actor_loss(s1.actor_params, nets, s2.critic_params, make_batch(2).obs), rtol=1e-5)
+  np.testing.assert_allclose(m2["actor_loss"], actor_loss(s1.actor_params, nets, s2.critic_params, make_batch(2).obs), rtol=1e-5)
   # Both targets moved by exactly tau toward the new online nets.
   tau = CFG.tau
   for tgt_new, tgt_old, online in ((s2.target_actor_params, s1.target_actor_params, s2.actor_params),
@@ -255,6 +267,7 @@ def test_policy_delay_and_target_updates():
   assert tree_allclose(s3.target_critic_params, s2.target_critic_params, rtol=0, atol=0)
   s4, m4 = update(s3, make_batch(4), keys[3], nets=nets, cfg=CFG)
   assert float(m4["actor_updated"]) == 1.0 and not tree_allclose(s4.actor_params, s3.actor_params)
+  assert len(traces) == 1
 
 
 def test_updates_scan_equals_sequential_updates_and_averages():
@@ -278,29 +291,17 @@ def test_updates_scan_equals_sequential_updates_and_averages():
   assert all(v.shape == () and v.dtype == jnp.float32 for v in m_scan.values())
 
 
-def test_update_traces_once_and_grad_clipping_option():
-  cfg = dataclasses.replace(CFG, max_grad_norm=1e-3)
-  nets, s = setup(cfg)
-  traces = []
-
-  def counted(state, batch, key):
-    traces.append(1)
-    return td3.update(state, batch, key, nets, cfg)
-
-  f = jax.jit(counted)
-  for i in range(3):
-    s, m = f(s, make_batch(i), jax.random.key(i))
-  assert len(traces) == 1
-  assert all(np.isfinite(float(v)) for v in m.values())
-
-
-def test_make_networks_learning_rates_and_policy_delay_one():
+def test_make_networks_learning_rates_clipping_and_policy_delay_one():
   # policy_delay 1: the actor steps on every update. Adam's first step moves every
-  # last-layer bias by its learning rate (|g| >> Adam's eps).
-  cfg = dataclasses.replace(CFG, policy_delay=1, actor_lr=0.5, critic_lr=0.25)
+  # last-layer bias by its learning rate (|g| >> Adam's eps), clipped or not.
+  cfg = dataclasses.replace(CFG, policy_delay=1, actor_lr=0.5, critic_lr=0.25, max_grad_norm=1e-3)
   nets, s0 = setup(cfg)
   s1, m = update(s0, make_batch(), jax.random.key(0), nets=nets, cfg=cfg)
-  assert float(m["actor_updated"]) == 1.0
+  assert float(m["actor_updated"]) == 1.0 and all(np.isfinite(float(v)) for v in m.values())
+  # Adam's first moment after one step is (1 - b1) * the clipped gradient: norm 0.1 * 1e-3.
+  assert float(m["critic_grad_norm"]) > 1e-2
+  adam_state = s1.critic_opt_state[1][0]
+  np.testing.assert_allclose(optax.tree.norm(adam_state.mu), 0.1 * 1e-3, rtol=1e-4)
   la, lc = f"Dense_{len(CFG.actor_hidden)}", f"Dense_{len(CFG.critic_hidden)}"
   for lr, new, old in ((0.5, s1.actor_params["params"][la], s0.actor_params["params"][la]),
                        (0.25, s1.critic_params["params"]["critics"][lc], s0.critic_params["params"]["critics"][lc])):

@@ -41,8 +41,9 @@ def test_iteration_compiles_once_and_counts(tiny_trainer, trained_state):
   ts, history = trained_state
   assert tiny_trainer.num_traces == 1, "the iteration was traced more than once (recompile)"
   assert int(ts.iteration) == 12
-  assert int(ts.buffer.size) == 64  # 96 rows inserted into 64
-  assert int(ts.buffer.insert_pos) == 96 % 64
+  assert ts.buffer.size.shape == (1,)  # one shard on one device
+  assert int(ts.buffer.size[0]) == 64  # 96 rows inserted into 64
+  assert int(ts.buffer.insert_pos[0]) == 96 % 64
   # 6-step episodes: each robot has finished at least one episode by 24 steps (by fall or time limit)
   assert int(ts.episodes) >= 4
   assert int(ts.recent_count) == min(int(ts.episodes), training.RECENT)
@@ -75,8 +76,8 @@ def test_push_recent_keeps_last_finished_returns():
 def test_transitions_bootstrap_through_truncation_only(tiny_trainer, trained_state):
   """Rows that ended by time limit have truncated=1, terminated=0 and next_obs = the true final obs."""
   ts, _ = trained_state
-  b = jax.device_get(ts.buffer.data)
-  size = int(ts.buffer.size)
+  b = jax.tree.map(lambda x: x[0], jax.device_get(ts.buffer.data))
+  size = int(ts.buffer.size[0])
   term, trunc = b.terminated[:size], b.truncated[:size]
   assert set(np.unique(term)) <= {0.0, 1.0} and set(np.unique(trunc)) <= {0.0, 1.0}
   assert not np.any((term > 0) & (trunc > 0))
