@@ -89,7 +89,7 @@ class EnvConfig:
   min_height: float = 0.15
   max_tilt_deg: float = 60.0
   init_noise: float = 0.05
-  model_path: Optional[str] = None  # None = the packaged models/scene.xml
+  model_path: Optional[str] = None  # None = the packaged models/quadruped.xml
 
   def __post_init__(self):
     if self.control_mode not in ("pd", "torque"):

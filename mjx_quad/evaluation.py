@@ -55,6 +55,7 @@ SCENARIOS = {
 }
 # The seed's COM deviation claims (faulty vs healthy COM path), for reference in reports.
 SEED_TARGETS_MM = {"max_dx_mm": 8.0, "max_dy_mm": 5.0}
+MIN_SPEED_MPS = 0.01  # a healthy robot slower than this stands: no speed ratio against it
 COM_SOURCE = ("subtree_com[torso] (whole-robot centre of mass), recomputed from each sampled "
               "qpos with kinematics + comPos")
 METRIC_KEYS = ("max_dx_mm", "max_dy_mm", "lateral_drift_mm", "distance_m", "mean_speed_mps",
@@ -425,6 +426,11 @@ class NativeRobot:
     q[self.qadr] = (q[self.qadr].astype(np.float32) + np.asarray(noise, np.float32))
     return q
 
+  def active(self, fault_b: Dict[str, np.ndarray], t: float) -> Tuple[np.ndarray, np.ndarray]:
+    """(free_now, locked_now) of one robot's fault (numpy dict of FaultState fields) at time t."""
+    on = t + self.fault_t_tol >= fault_b["onset_s"]
+    return fault_b["free"] & on, fault_b["locked"] & on
+
   def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray) -> np.ndarray:
     parts = {
         "height": lambda: d.qpos[2:3],
@@ -458,6 +464,12 @@ class NativeRobot:
     return bool(d.qpos[2] < self.min_height or abs(r) > self.max_tilt or abs(p) > self.max_tilt)
 
 
+def fault_dicts(fault) -> List[Dict[str, np.ndarray]]:
+  """A batched FaultState -> one numpy dict of its fields per robot."""
+  f = {k: np.asarray(getattr(fault, k)) for k in ("free", "locked", "onset_s", "lock_angle")}
+  return [{k: v[b] for k, v in f.items()} for b in range(f["free"].shape[0])]
+
+
 def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
                    init_noise: Optional[float] = None, actions: Optional[np.ndarray] = None,
                    native: Optional[NativeRobot] = None) -> Dict[str, np.ndarray]:
@@ -470,7 +482,7 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
   noise = lp.env_config.init_noise if init_noise is None else float(init_noise)
   keys = np.asarray(keys)
   B = keys.shape[0]
-  fault = {k: np.asarray(getattr(fault, k)) for k in ("free", "locked", "onset_s", "lock_angle")}
+  fault = fault_dicts(fault)
   models, datas = [], []
   for b in range(B):
     m = copy.deepcopy(nr.model)  # eq_data is a model field: one copy per robot
@@ -485,10 +497,6 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
   nj = len(nr.joints)
   prev = np.zeros((B, nj), np.float32)
 
-  def active(b, t):
-    on = t + nr.fault_t_tol >= fault["onset_s"][b]
-    return fault["free"][b] & on, fault["locked"][b] & on
-
   def rec(b):
     m, d = models[b], datas[b]
     mujoco.mj_kinematics(m, d)
@@ -502,7 +510,7 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
     out["fell"].append([False]); out["action"].append([])
   for k in range(steps):
     if actions is None:
-      obs = np.stack([nr.obs(datas[b], prev[b], *active(b, datas[b].time)) for b in range(B)])
+      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time)) for b in range(B)])
       a = lp.policy(obs)
     else:
       a = np.asarray(actions[:, k], np.float32)
@@ -511,10 +519,10 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
       m, d = models[b], datas[b]
       ab = a[b].astype(np.float64)
       for _ in range(nr.substeps):
-        free_now, locked_now = active(b, d.time)
+        free_now, locked_now = nr.active(fault[b], d.time)
         newly = locked_now & (d.eq_active[nr.eq_id] == 0)
         for j in np.flatnonzero(newly):
-          ang = fault["lock_angle"][b][j]
+          ang = fault[b]["lock_angle"][j]
           ang = d.qpos[nr.qadr[j]] if np.isnan(ang) else float(ang)
           m.eq_data[nr.eq_id[j], 0] = ang - m.qpos0[nr.qadr[j]]
           d.eq_active[nr.eq_id[j]] = 1
@@ -556,7 +564,7 @@ def first_onset(fault_b) -> Tuple[List[int], Optional[float]]:
   """(failed joint indices, earliest onset in s) of one robot's (numpy) FaultState."""
   failed = np.flatnonzero(np.asarray(fault_b.free) | np.asarray(fault_b.locked)).tolist()
   on = np.asarray(fault_b.onset_s)[failed]
-  return failed, (float(on.min()) if len(failed) else None)
+  return failed, (round(float(on.min()), 6) if len(failed) else None)  # float32 0.2 -> 0.2
 
 
 def run_scenario(lp: LoadedPolicy, spec: str, *, episodes: int = 1, seed: int = 0,
@@ -628,7 +636,7 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
     rows[spec] = summarize(eps)
   v_h = rows["none"]["mean_speed_mps"]
   for spec, r in rows.items():
-    r["speed_rel_healthy"] = (r["mean_speed_mps"] / v_h) if abs(v_h) > 1e-3 else None
+    r["speed_rel_healthy"] = (r["mean_speed_mps"] / v_h) if abs(v_h) >= MIN_SPEED_MPS else None
   table = {j: {k: rows[[s for s in specs if s.startswith(f"{j}:{k}")][0]] for k in faults.KINDS}
            for j in robot.JOINT_NAMES}
   noise = lp.env_config.init_noise if init_noise is None else init_noise
@@ -640,7 +648,7 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
           "definitions": {
               "success_rate": "share of episodes without a fall over the whole duration",
               "speed_rel_healthy": "mean speed (distance / time up) over episodes, divided by the "
-                                   "healthy robot's (null if the healthy robot does not move, |v| <= 1 mm/s)",
+                                   "healthy robot's (null if the healthy robot does not walk, |v| < 1 cm/s)",
               "mean_lateral_drift_mm": "mean over episodes of max_t |y(t) - y(0)|",
               "mean_max_dy_mm": "mean over episodes of max_t |y_f(t) - y_h(t)|, healthy robot of the same start",
           },

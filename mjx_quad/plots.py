@@ -1,6 +1,7 @@
 """PNG plots (matplotlib, Agg) and the rollout video (mujoco.Renderer, off-screen) of an evaluation."""
 from __future__ import annotations
 
+import math
 import os
 from typing import Dict, List, Optional, Sequence
 
@@ -185,18 +186,26 @@ def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
 
 # ============================================================================ video
 def render_video(path_stem: str, model, qpos: np.ndarray, fps: float, width: int = 480,
-                 height: int = 360, camera: str = "track") -> str:
-  """Replays qpos [T, nq] in native MuJoCo off-screen; writes path_stem.mp4 (imageio+ffmpeg) or .gif.
+                 height: int = 360, camera: str = "track", max_fps: float = 20.0) -> str:
+  """Replays qpos [T, nq] (sampled at `fps`) in native MuJoCo off-screen, every k-th sample so the
+  video runs at <= max_fps in real time; writes path_stem.mp4 (imageio + ffmpeg) or path_stem.gif.
 
   Raises RuntimeError with a one-line reason where no off-screen GL context can be made.
   """
+  import warnings
   import mujoco
   try:
-    renderer = mujoco.Renderer(model, height, width)
+    with warnings.catch_warnings():
+      warnings.simplefilter("ignore")  # glfw warns about the missing DISPLAY before failing
+      renderer = mujoco.Renderer(model, height, width)
   except Exception as e:  # no GL platform (MUJOCO_GL unset without a display, missing EGL/OSMesa)
     gl = os.environ.get("MUJOCO_GL", "unset")
-    raise RuntimeError(f"no off-screen OpenGL context (MUJOCO_GL={gl}): {str(e).splitlines()[0]}; "
-                       f"try MUJOCO_GL=egl (GPU/Mesa) or MUJOCO_GL=osmesa") from None
+    disp = "set" if os.environ.get("DISPLAY") else "unset"
+    raise RuntimeError(f"no off-screen OpenGL context (MUJOCO_GL={gl}, DISPLAY={disp}: "
+                       f"{type(e).__name__}); set MUJOCO_GL=egl (or osmesa) to render") from None
+  stride = max(1, int(math.ceil(fps / max_fps)))
+  qpos = qpos[::stride]
+  fps = fps / stride
   d = mujoco.MjData(model)
   frames = []
   try:

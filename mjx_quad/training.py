@@ -74,6 +74,10 @@ def target_return(train: TrainConfig, env: EnvConfig) -> float:
 class Trainer:
   """Builds the jitted `init` and `iteration` for one (env, TD3, train) configuration."""
 
+  # Optional sharding of the [G, B, ...] minibatch (set by distributed.shard): keeps each
+  # update's batch split along B, on the devices whose rings it was drawn from.
+  batch_sharding = None
+
   def __init__(self, env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
                num_shards: int = 1):
     """num_shards: replay rings (one per device when sharded; robots, buffer capacity and the
@@ -175,6 +179,8 @@ class Trainer:
         ts.buffer, jax.random.split(k_sample, S))                       # [S, G, B/S, ...]
     batches = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((G, tc.batch_size) + x.shape[3:]),
                            per_shard)                                   # [G, B, ...]
+    if self.batch_sharding is not None:
+      batches = jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, self.batch_sharding), batches)
     batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),
                               next_obs=self.normalize(ts.obs_stats, batches.next_obs))
     agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config)

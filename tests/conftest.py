@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from mjx_quad import faults, robot
-from mjx_quad.config import EnvConfig
+from mjx_quad.config import EnvConfig, FaultConfig
 from mjx_quad.env import AutoReset, QuadrupedEnv
 
 NBATCH = 4  # robots per batched call in every test (one compile per function)
@@ -100,6 +100,41 @@ def jit_step_single(env_none, jit_reset_single):
   fn = jax.jit(env_none.step)
   s = jit_reset_single(jax.random.PRNGKey(0), faults.healthy())
   return _warm(fn, s, jnp.zeros(NJ))
+
+
+@pytest.fixture(scope="session")
+def jit_torque(env_none):
+  """jit(env.torque): (one robot's mjx.Data, action[12], FaultState) -> motor torque[12]."""
+  return jax.jit(env_none.torque)
+
+
+@pytest.fixture(scope="session")
+def state_single(jit_reset):
+  """One robot's State right after a reset (robot 0 of a batched reset)."""
+  s = jit_reset(jax.random.split(jax.random.PRNGKey(0), NBATCH))
+  return jax.tree.map(lambda x: x[0], s)
+
+
+@pytest.fixture(scope="session")
+def data_single(state_single):
+  """One robot's mjx.Data right after a reset."""
+  return state_single.pipeline_state
+
+
+# ----- the 'random' fault spec (reset only: no physics compile) -----------------
+NRANDOM = 256  # robots per reset of the random-fault env
+
+
+@pytest.fixture(scope="session")
+def env_random() -> QuadrupedEnv:
+  return QuadrupedEnv(EnvConfig(fault="random", fault_sampler=FaultConfig(healthy_prob=0.25)))
+
+
+@pytest.fixture(scope="session")
+def jit_reset_random(env_random):
+  """jit(vmap(env.reset)) of the 'random' env for NRANDOM keys."""
+  fn = jax.jit(jax.vmap(env_random.reset))
+  return _warm(fn, jax.random.split(jax.random.PRNGKey(0), NRANDOM))
 
 
 # ----- AutoReset over a 10-step episode -----------------------------------------

@@ -92,6 +92,7 @@ def test_torque_limit_holds_and_is_reached_at_full_action(env_none, jit_reset, j
   np.testing.assert_allclose(reached, TAU_MAX, atol=1e-4)
 
 
+@pytest.mark.slow  # own MJX compile (~15-30 s on 2 CPU cores)
 def test_torque_mode_gives_action_times_limit(env_torque_matlab, jit_reset_tm, jit_step_tm, random_actions,
                                               nbatch):
   assert env_torque_matlab.config.control_mode == "torque"
@@ -121,16 +122,15 @@ def test_pd_torque_by_hand_from_the_data(env_none, jit_reset, jit_step, random_a
   assert clipped > 0  # both the linear and the clipped branch were exercised
 
 
-def test_pd_torque_function_by_hand(env_none):
-  s = env_none.reset(jax.random.PRNGKey(4))
-  d = s.pipeline_state
+def test_pd_torque_function_by_hand(jit_torque, data_single):
   rng = np.random.default_rng(0)
-  d = d.replace(qvel=d.qvel.at[6:].set(jnp.asarray(rng.normal(0, 3, 12), jnp.float32)))
+  d = data_single.replace(qvel=data_single.qvel.at[6:].set(jnp.asarray(rng.normal(0, 3, 12), jnp.float32)))
   a = rng.uniform(-1, 1, 12).astype(np.float32)
-  tau = _np(env_none.torque(d, jnp.asarray(a), faults.healthy()))
+  tau = _np(jit_torque(d, jnp.asarray(a), faults.healthy()))
   q, dq = _np(d.qpos)[7:], _np(d.qvel)[6:]
-  exp = np.clip(KP * (HOME_JOINTS + a * RANGE - q) - KD * dq, -TAU_MAX, TAU_MAX)
-  np.testing.assert_allclose(tau, exp, atol=1e-4)
+  raw = KP * (HOME_JOINTS + a * RANGE - q) - KD * dq
+  np.testing.assert_allclose(tau, np.clip(raw, -TAU_MAX, TAU_MAX), atol=1e-4)
+  assert np.any(np.abs(raw) > TAU_MAX) and np.any(np.abs(raw) < TAU_MAX)
 
 
 # ============================================================================
@@ -165,6 +165,7 @@ def test_tilted_robot_terminates(jit_reset, jit_step, nbatch):
   np.testing.assert_array_equal(_np(s.info["truncation"]), 0)
 
 
+@pytest.mark.slow  # own MJX compile (~15-30 s on 2 CPU cores)
 def test_truncation_at_episode_steps_and_auto_reset(env_auto10, jit_auto_reset, jit_auto_step, jit_step, nbatch):
   cfg = env_auto10.env.config
   assert cfg.episode_steps == 10
@@ -220,6 +221,7 @@ def test_truncation_at_episode_steps_and_auto_reset(env_auto10, jit_auto_reset, 
   np.testing.assert_allclose(_np(s.pipeline_state.time), 0.025, atol=1e-6)
 
 
+@pytest.mark.slow  # own MJX compile (~15-30 s on 2 CPU cores)
 def test_auto_reset_after_termination(jit_auto_reset, jit_auto_step, nbatch):
   s = jit_auto_reset(_keys(8, nbatch))
   q = _np(s.pipeline_state.qpos)[0].copy()
@@ -262,10 +264,8 @@ def test_same_key_same_reset_unjitted(env_none):
   assert not np.array_equal(np.asarray(a.obs), np.asarray(c.obs))
 
 
-def test_random_fault_spec_same_key_same_faults():
-  env = QuadrupedEnv(EnvConfig(fault="random"))
-  reset = jax.jit(jax.vmap(env.reset))
-  a, b, c = (reset(_keys(s, 32)).info["fault"] for s in (1, 1, 2))
+def test_random_fault_spec_same_key_same_faults(jit_reset_random):
+  a, b, c = (jit_reset_random(_keys(s, 256)).info["fault"] for s in (1, 1, 2))
   for k in ("free", "locked", "onset_s"):
     np.testing.assert_array_equal(np.asarray(getattr(a, k)), np.asarray(getattr(b, k)))
   assert not all(np.array_equal(np.asarray(getattr(a, k)), np.asarray(getattr(c, k))) for k in ("free", "locked"))
@@ -303,6 +303,7 @@ def test_nan_robot_is_contained(jit_reset, jit_step, random_actions, nbatch):
     np.testing.assert_allclose(x, y, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow  # own MJX compile (~15-30 s on 2 CPU cores)
 def test_nan_robot_is_auto_reset(jit_auto_reset, jit_auto_step, random_actions, nbatch):
   s0 = jit_auto_reset(_keys(16, nbatch))
   acts = jnp.asarray(0.3 * random_actions(17, 1)[0])
@@ -329,8 +330,8 @@ def test_nan_robot_is_auto_reset(jit_auto_reset, jit_auto_step, random_actions, 
 # ============================================================================
 # bad input
 # ============================================================================
-def test_wrong_action_shape_raises(env_none):
-  s = env_none.reset(jax.random.PRNGKey(0))
+def test_wrong_action_shape_raises(env_none, state_single):
+  s = state_single
   with pytest.raises(ValueError, match=r"\(11,\)"):
     env_none.step(s, jnp.zeros(11))
   with pytest.raises(ValueError, match=r"\(4, 12\)"):

@@ -215,14 +215,18 @@ def test_sample_deterministic_spec_equals_parse():
       np.testing.assert_array_equal(st[k][b], ref[k])
 
 
-def test_env_random_spec_draws_per_robot_faults():
-  env = QuadrupedEnv(EnvConfig(fault="random", fault_sampler=FaultConfig(healthy_prob=0.25)))
-  s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 400))
+def test_env_random_spec_draws_per_robot_faults(env_random, jit_reset_random):
+  assert env_random.config.fault_sampler.healthy_prob == 0.25
+  s = jit_reset_random(jax.random.split(jax.random.PRNGKey(0), 256))
   st = _state_np(s.info["fault"])
   failed = st["free"] | st["locked"]
-  assert abs((failed.sum(1) == 0).mean() - 0.25) < 4 * math.sqrt(0.25 * 0.75 / 400)
-  assert (failed.sum(1) <= 1).all()
+  assert abs((failed.sum(1) == 0).mean() - 0.25) < 4 * math.sqrt(0.25 * 0.75 / 256)
+  assert (failed.sum(1) <= 1).all()  # max_joints = 1 by default
   assert len({tuple(r) for r in failed.astype(int)}) > 10  # robots differ
+  # onsets are 0 (default onset_range_s): the flags are on in the reset observation already
+  obs = np.asarray(s.obs)
+  np.testing.assert_array_equal(obs[:, OBS_FREE:OBS_LOCKED], st["free"].astype(np.float32))
+  np.testing.assert_array_equal(obs[:, OBS_LOCKED:OBS_LOCKED + 12], st["locked"].astype(np.float32))
 
 
 # ============================================================================
@@ -245,24 +249,23 @@ def test_active_and_mask_torque_onset_inclusive():
     np.testing.assert_array_equal(out, exp)
 
 
-def test_env_torque_masked_at_onset_not_before(env_none):
+def test_env_torque_masked_at_onset_not_before(jit_torque, data_single):
   """env.torque on one robot's data: full PD torque just before 0.2 s, exactly 0 from 0.2 s."""
-  s = env_none.reset(jax.random.PRNGKey(0))
   f = faults.parse("FR_knee:free@0.2")
   a = jnp.full(12, 0.7)
-  before = env_none.torque(s.pipeline_state.replace(time=jnp.float32(0.195)), a, f)
-  at = env_none.torque(s.pipeline_state.replace(time=jnp.float32(0.2)), a, f)
+  before = jit_torque(data_single.replace(time=jnp.float32(0.195)), a, f)
+  at = jit_torque(data_single.replace(time=jnp.float32(0.2)), a, f)
   assert abs(float(before[FR_KNEE])) > 1.0
   assert float(at[FR_KNEE]) == 0.0
+  np.testing.assert_array_equal(np.delete(np.asarray(at), FR_KNEE), np.delete(np.asarray(before), FR_KNEE))
   # the simulator's clock is a float32 sum of 5 ms timesteps: after 40 substeps it reads
   # 0.19999994 < float32(0.2), yet this is the substep at t = 0.2 s and the fault is on
   t40 = np.float32(0.0)
   for _ in range(40):
     t40 = np.float32(t40 + np.float32(0.005))
   assert t40 < np.float32(0.2)
-  at40 = env_none.torque(s.pipeline_state.replace(time=jnp.float32(t40)), a, f)
+  at40 = jit_torque(data_single.replace(time=jnp.float32(t40)), a, f)
   assert float(at40[FR_KNEE]) == 0.0
-  np.testing.assert_array_equal(np.delete(np.asarray(at), FR_KNEE), np.delete(np.asarray(before), FR_KNEE))
 
 
 # ============================================================================
@@ -363,7 +366,7 @@ def test_free_joint_keeps_passive_damping_and_swings_under_gravity(env_none, jit
   assert checked > 0  # the damping force was checked while the joint moved
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # own MJX compile (unbatched step, ~15-30 s)
 def test_batch_of_different_faults_matches_each_robot_alone(env_none, jit_reset, jit_step, jit_reset_single,
                                                             jit_step_single, stack_faults, rollout, nbatch):
   rnd = faults.sample(faults.parse_spec("random"),

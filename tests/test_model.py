@@ -167,15 +167,17 @@ def test_mjx_stands_under_pd_hold_for_2s(env_none, jit_reset, jit_step, nbatch):
   np.testing.assert_allclose(z_end, 0.262, atol=0.01)
 
 
-def test_mjx_matches_native_mujoco_one_control_step(env_none, jit_reset, jit_step, nbatch):
-  """From the exact home pose, one 25 ms PD step in MJX ~= native MuJoCo (5 substeps)."""
+def test_mjx_matches_native_mujoco_under_pd_hold(env_none, jit_reset, jit_step, nbatch):
+  """From the exact home pose, the 25 ms PD steps of MJX follow native MuJoCo (float64,
+  the PD law written out here) to float32 precision (measured ~1e-7 m, ~1e-5 m/s)."""
   m = env_none.mj_model
   s = jit_reset(jax.random.split(jax.random.PRNGKey(0), nbatch))
   home = jnp.asarray(m.key_qpos[m.key("home").id], jnp.float32)
-  ps = s.pipeline_state.replace(qpos=jnp.tile(home, (nbatch, 1)))
-  s = s.replace(pipeline_state=ps)
-  s = jit_step(s, jnp.zeros((nbatch, 12)))
-  d, _, _ = _native_pd_hold(m, 0.025)
-  for b in range(nbatch):
-    np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos[b]), d.qpos, atol=2e-4)
-    np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[b]), d.qvel, atol=2e-2)
+  s = s.replace(pipeline_state=s.pipeline_state.replace(qpos=jnp.tile(home, (nbatch, 1))))
+  for k in range(1, 21):
+    s = jit_step(s, jnp.zeros((nbatch, 12)))
+    if k in (1, 20):
+      d, _, _ = _native_pd_hold(m, 0.025 * k)
+      for b in range(nbatch):
+        np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos[b]), d.qpos, atol=2e-5)
+        np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[b]), d.qvel, atol=2e-3)

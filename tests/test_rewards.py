@@ -107,6 +107,7 @@ def test_seed_reward_of_an_env_step(env_none, jit_reset, jit_step, random_action
   assert checked_y > 0  # the lateral term was non-trivial
 
 
+@pytest.mark.slow  # own MJX compile (the torque/matlab env, ~15-30 s)
 def test_matlab_reward_of_an_env_step(env_torque_matlab, jit_reset_tm, jit_step_tm, random_actions, rollout,
                                       nbatch):
   cfg = env_torque_matlab.config

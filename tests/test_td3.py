@@ -237,19 +237,19 @@ def test_policy_delay_and_target_updates():
   traces = []
 
   @jax.jit
-  def update(state, batch, key, nets=nets, cfg=CFG):  # counts its traces: one for all four calls
+  def update(state, batch, key):  # counts its traces: one for all four calls
     traces.append(1)
-    return td3.update(state, batch, key, nets, cfg)
+    return td3.update(state, batch, key, nets, CFG)
 
   keys = jax.random.split(jax.random.key(1), 4)
-  s1, m1 = update(s0, make_batch(1), keys[0], nets=nets, cfg=CFG)
+  s1, m1 = update(s0, make_batch(1), keys[0])
   assert int(s1.num_updates) == 1 and float(m1["actor_updated"]) == 0.0 and float(m1["actor_loss"]) == 0.0
   assert not tree_allclose(s1.critic_params, s0.critic_params)
   assert tree_allclose(s1.actor_params, s0.actor_params, rtol=0, atol=0)
   assert tree_allclose(s1.target_actor_params, s0.target_actor_params, rtol=0, atol=0)
   assert tree_allclose(s1.target_critic_params, s0.target_critic_params, rtol=0, atol=0)
 
-  s2, m2 = update(s1, make_batch(2), keys[1], nets=nets, cfg=CFG)
+  s2, m2 = update(s1, make_batch(2), keys[1])
   assert int(s2.num_updates) == 2 and float(m2["actor_updated"]) == 1.0
   assert not tree_allclose(s2.actor_params, s1.actor_params)
   # The actor step uses the critic after this update's critic step.
@@ -261,11 +261,11 @@ def test_policy_delay_and_target_updates():
     for n, o, p in zip(jax.tree.leaves(tgt_new), jax.tree.leaves(tgt_old), jax.tree.leaves(online)):
       np.testing.assert_allclose(n, tau * np.asarray(p) + (1 - tau) * np.asarray(o), rtol=1e-5, atol=1e-7)
 
-  s3, m3 = update(s2, make_batch(3), keys[2], nets=nets, cfg=CFG)
+  s3, m3 = update(s2, make_batch(3), keys[2])
   assert float(m3["actor_updated"]) == 0.0
   assert tree_allclose(s3.actor_params, s2.actor_params, rtol=0, atol=0)
   assert tree_allclose(s3.target_critic_params, s2.target_critic_params, rtol=0, atol=0)
-  s4, m4 = update(s3, make_batch(4), keys[3], nets=nets, cfg=CFG)
+  s4, m4 = update(s3, make_batch(4), keys[3])
   assert float(m4["actor_updated"]) == 1.0 and not tree_allclose(s4.actor_params, s3.actor_params)
   assert len(traces) == 1
 

@@ -1,16 +1,18 @@
 """End-to-end: TD3 (replay + noise + td3.updates_scan, one jit per iteration) must
 learn to park a 1-D point mass at the origin.
 
-Task: state (pos, vel), force a in [-1, 1]; vel += DT * a, pos += DT * vel;
-reward -(pos^2) - 0.01 a^2; episodes of 50 steps ending by truncation (time
-limit: bootstrapped). Evaluated deterministically from 64 start positions
-evenly spaced in [-1, 1] at rest.
+Task: state (pos, vel), force a in [-1, 1]; vel += DT * a, pos += DT * vel, with
+walls at |pos| = 2 that stop the mass; reward -(pos^2) - 0.01 a^2; episodes of
+50 steps ending by truncation (time limit: bootstrapped). 16 robots, Gaussian
+exploration (sigma 0.3), 400 iterations of K=5 env steps and G=8 updates of
+B=256 (2000 steps per robot = 40 episodes; ~3000 updates); ~10 s on 2 CPU cores.
+Evaluated deterministically from 64 start positions evenly spaced in [-1, 1] at rest.
 
-Baselines on that evaluation (computed in the test, in numpy):
-uniform-random actions ~ -32.7, zero force ~ -17.2, the best hand-tuned PD
-controller a = clip(-8 pos - 4 vel) ~ -2.05. Threshold: recover 85% of the gap
-from zero force to PD, i.e. return >= -4.32. A learner with a sign-flipped actor
-gradient drives the mass away (return far below -17).
+Baselines on that evaluation (computed in the test, in numpy): uniform-random
+actions -29.7, zero force -17.2, the best hand-tuned PD controller
+a = clip(-8 pos - 4 vel) -2.05. Threshold: recover 85% of the gap from zero
+force to PD, i.e. return >= -4.32. Measured: -2.2 .. -2.8 over seeds 0-15;
+with the actor gradient sign-flipped, -156.
 """
 from __future__ import annotations
 
@@ -20,7 +22,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from mjx_quad import replay
 from mjx_quad.agent import noise, td3

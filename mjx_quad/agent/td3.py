@@ -30,6 +30,7 @@ _ACTOR_METRICS = ("actor_loss", "actor_grad_norm")
 
 @flax.struct.dataclass
 class TD3State:
+  """Online and target parameters (flax variable dicts), Adam states, update count."""
   actor_params: Params
   critic_params: Params
   target_actor_params: Params
@@ -40,6 +41,7 @@ class TD3State:
 
 
 class Networks(NamedTuple):
+  """The static half of the agent: modules and optimisers (no arrays)."""
   actor: Actor
   critic: TwinCritic
   actor_opt: optax.GradientTransformation

@@ -1,0 +1,1 @@
+"""Benchmark suite of mjx_quad (not part of the installed package): see benchmarks/README.md."""

@@ -1,0 +1,286 @@
+"""The MJX throughput rows: ceiling, env, rollout, training, memory, profile.
+
+Every row returns a flat dict (`row`, `num_envs`, the figures, `compile_s`, timing details);
+`benchmarks/run.py` prints and saves them. All rates count ENV CONTROL STEPS (one robot, one
+25 ms step = `substeps` physics steps) per second, as DESIGN.md's "Throughput" defines.
+
+Each timed call is one jitted chunk of K = `TrainConfig.env_steps_per_iter` control steps of
+all N robots (the training iteration's rollout length), so dispatch overhead is paid as in
+training: once per K steps.
+
+  ceiling   raw `mjx.step` of the same model, vmapped, `substeps` per control step in a
+            lax.scan, controls fixed at zero (robots start from the home pose and collapse:
+            contacts and joint limits stay active), no env logic at all.
+  env       `AutoReset(QuadrupedEnv(fault='random'))`.step: PD + torque clip + fault masks
+            every substep, reward terms, observation, termination, auto-reset; uniform
+            random actions.
+  rollout   `Trainer._env_step` scanned K times: env + actor (normalised obs) + exploration
+            noise + replay insert + running obs statistics (no TD3 update).
+  training  `Trainer.iteration`: the rollout above plus G TD3 updates of batch B.
+  memory    training state size (eval_shape, exact) and, where the backend reports it,
+            device memory after a few iterations.
+  profile   pieces of one iteration timed alone (physics, env step, actor forward, noise,
+            buffer insert, update scan).
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+from typing import Any, Dict, List, Optional
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from benchmarks import timing
+from mjx_quad import normalizer, replay
+from mjx_quad.agent import noise as noise_lib
+from mjx_quad.agent import td3
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.training import Trainer
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """How hard to measure, and the learner sizes (defaults = the package's TrainConfig)."""
+  repeats: int = 5
+  min_repeat_s: float = 0.5
+  fault: str = "random"
+  env_steps_per_iter: int = TrainConfig.env_steps_per_iter   # K
+  updates_per_iter: int = TrainConfig.updates_per_iter       # G (default UTD)
+  batch_size: int = TrainConfig.batch_size                   # B
+  buffer_size: int = TrainConfig.buffer_size
+  seed: int = 0
+
+  def train_config(self, num_envs: int, **kw) -> TrainConfig:
+    base = dict(num_envs=num_envs, env_steps_per_iter=self.env_steps_per_iter,
+                updates_per_iter=self.updates_per_iter, batch_size=self.batch_size,
+                buffer_size=self.buffer_size, seed=self.seed)
+    base.update(kw)
+    return TrainConfig(**base)
+
+  def env_config(self) -> EnvConfig:
+    return EnvConfig(fault=self.fault)
+
+
+def _rate_fields(m: timing.Measurement, steps_per_call: int) -> Dict[str, Any]:
+  return {"env_steps_per_s": steps_per_call / m.call_s, **m.summary()}
+
+
+def _reset_batch(env, n: int, seed: int):
+  keys = jax.random.split(jax.random.PRNGKey(seed), n)
+  reset = jax.jit(jax.vmap(env.reset))
+  state = reset(keys)
+  jax.block_until_ready(state)
+  return state
+
+
+# ----- 1. ceiling -----------------------------------------------------------------
+def ceiling(n: int, opts: Options) -> Dict[str, Any]:
+  base = QuadrupedEnv(opts.env_config())
+  model, substeps, k = base.mjx_model, base.substeps, opts.env_steps_per_iter
+  data = _reset_batch(base, n, opts.seed).pipeline_state
+
+  def one_robot(d):
+    def control_step(d, _):
+      d = jax.lax.scan(lambda d, _: (mjx.step(model, d), None), d, None, length=substeps)[0]
+      return d, None
+    return jax.lax.scan(control_step, d, None, length=k)[0]
+
+  fn = jax.jit(jax.vmap(one_robot), donate_argnums=0)
+  m = timing.measure(fn, data, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+  finite = bool(jnp.all(jnp.isfinite(m.state.qpos)))
+  return {"row": "ceiling", "num_envs": n, "substeps": substeps, "chunk": k,
+          "physics_steps_per_s": n * k * substeps / m.call_s, "finite": finite,
+          **_rate_fields(m, n * k)}
+
+
+# ----- 2. env -----------------------------------------------------------------------
+def env_chunk_fn(env, n: int, k: int):
+  """jit((state, key) -> (state, key)): K vmapped env steps under uniform random actions."""
+
+  def chunk(carry):
+    def body(c, _):
+      s, key = c
+      key, ka = jax.random.split(key)
+      a = jax.random.uniform(ka, (n, env.action_size), minval=-1.0, maxval=1.0)
+      return (jax.vmap(env.step)(s, a), key), None
+    return jax.lax.scan(body, carry, None, length=k)[0]
+
+  return jax.jit(chunk, donate_argnums=0)
+
+
+def env(n: int, opts: Options, row: str = "env", device: Optional[jax.Device] = None) -> Dict[str, Any]:
+  """The env row; with `device` (e.g. the host CPU on a GPU machine) everything runs there."""
+  with (jax.default_device(device) if device is not None else contextlib.nullcontext()):
+    e = AutoReset(QuadrupedEnv(opts.env_config()))
+    state = _reset_batch(e, n, opts.seed)
+    k = opts.env_steps_per_iter
+    m = timing.measure(env_chunk_fn(e, n, k), (state, jax.random.PRNGKey(opts.seed + 1)),
+                       repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+  s = m.state[0]
+  return {"row": row, "num_envs": n, "chunk": k, "fault": opts.fault,
+          "platform": next(iter(s.obs.devices())).platform,
+          "done_rate": float(jnp.mean(s.done)), "finite": bool(jnp.all(jnp.isfinite(s.obs))),
+          **_rate_fields(m, n * k)}
+
+
+# ----- 3. rollout -------------------------------------------------------------------
+def rollout_fn(trainer: Trainer):
+  k = trainer.train_config.env_steps_per_iter
+
+  def chunk(ts):
+    return jax.lax.scan(trainer._env_step, ts, jnp.arange(k))[0]
+
+  return jax.jit(chunk, donate_argnums=0)
+
+
+def rollout(n: int, opts: Options) -> Dict[str, Any]:
+  trainer = Trainer(opts.env_config(), TD3Config(), opts.train_config(n))
+  ts = trainer.init(jax.random.PRNGKey(opts.seed))
+  k = opts.env_steps_per_iter
+  m = timing.measure(rollout_fn(trainer), ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+  return {"row": "rollout", "num_envs": n, "chunk": k, "buffer_size": opts.buffer_size,
+          "buffer_filled": int(m.state.buffer.size), **_rate_fields(m, n * k)}
+
+
+# ----- 4. training ------------------------------------------------------------------
+def _fill_buffer(trainer: Trainer):
+  """before_timing hook: iterate until the updates branch (buffer >= batch) is what runs."""
+  tc = trainer.train_config
+
+  def hook(compiled, out):
+    ts = out[0]
+    per_iter = tc.num_envs * tc.env_steps_per_iter
+    for _ in range(math.ceil(max(tc.batch_size - int(ts.buffer.size), 0) / per_iter)):
+      out = compiled(out[0])
+    return out
+
+  return hook
+
+
+def training(n: int, opts: Options, updates_per_iter: Optional[int] = None,
+             buffer_size: Optional[int] = None, row: str = "training") -> Dict[str, Any]:
+  g = updates_per_iter or opts.updates_per_iter
+  tc = opts.train_config(n, updates_per_iter=g, buffer_size=buffer_size or opts.buffer_size)
+  trainer = Trainer(opts.env_config(), TD3Config(), tc)
+  ts = trainer.init(jax.random.PRNGKey(opts.seed))
+  state_mib = _tree_mib(ts)
+  m = timing.measure(trainer.iteration, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s,
+                     select=lambda out: out[0], before_timing=_fill_buffer(trainer))
+  ts, metrics = m.state
+  if int(ts.buffer.size) < tc.batch_size:
+    raise RuntimeError("training row timed the no-update branch (buffer smaller than a batch)")
+  k = tc.env_steps_per_iter
+  return {"row": row, "num_envs": n, "chunk": k, "updates_per_iter": g, "batch_size": tc.batch_size,
+          "buffer_size": tc.buffer_size, "updates_per_env_step": g / (n * k),
+          "updates_per_s": g / m.call_s, "samples_per_s": g * tc.batch_size / m.call_s,
+          "critic_loss": float(metrics["td3/critic_loss"]), "state_mib": state_mib,
+          **_rate_fields(m, n * k), **{f"device_{k_}": v for k_, v in timing.device_memory().items()}}
+
+
+def _tree_mib(tree) -> float:
+  return sum(x.size * jnp.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)) / 2**20
+
+
+# ----- memory at a given size (default: 2048 robots, 1M-transition buffer) ----------
+def memory(n: int, buffer_size: int, opts: Options, execute: bool) -> Dict[str, Any]:
+  """State size from shapes (no allocation); with execute, also run 2 iterations for the
+  device's memory figures and the executable's own memory analysis."""
+  tc = opts.train_config(n, buffer_size=buffer_size)
+  trainer = Trainer(opts.env_config(), TD3Config(), tc)
+  shapes = jax.eval_shape(trainer.init, jax.random.PRNGKey(opts.seed))
+  out = {"row": "memory", "num_envs": n, "buffer_size": buffer_size, "batch_size": tc.batch_size,
+         "state_mib": _tree_mib(shapes), "buffer_mib": trainer.buffer_bytes() / 2**20,
+         "executed": bool(execute)}
+  if execute:
+    ts = trainer.init(jax.random.PRNGKey(opts.seed))
+    compiled, compile_s = timing.compile_aot(trainer.iteration, ts)
+    for _ in range(max(2, math.ceil(tc.batch_size / (n * tc.env_steps_per_iter)) + 1)):
+      ts, metrics = compiled(ts)
+    jax.block_until_ready(ts)
+    out.update(compile_s=compile_s, **{f"exe_{k}": v for k, v in timing.executable_memory(compiled).items()},
+               **{f"device_{k}": v for k, v in timing.device_memory().items()})
+    del ts
+  return out
+
+
+# ----- profile: the pieces of one iteration, each alone -----------------------------
+def profile(n: int, opts: Options, known: Optional[Dict[str, Dict[str, Any]]] = None) -> List[Dict[str, Any]]:
+  """Seconds per ITERATION of each piece (K env steps / G updates), each compiled alone.
+
+  `known` may hold already-measured rows for this n ("ceiling", "env", "rollout", "training"),
+  so they are not compiled twice.
+  """
+  known = dict(known or {})
+  k = opts.env_steps_per_iter
+  for name, fn in (("ceiling", ceiling), ("env", env), ("rollout", rollout), ("training", training)):
+    if name not in known:
+      known[name] = fn(n, opts)
+  trainer = Trainer(opts.env_config(), TD3Config(), opts.train_config(n))
+  ts = trainer.init(jax.random.PRNGKey(opts.seed))
+  obs = ts.env_state.obs
+  rows = []
+
+  def piece(name, what, m: timing.Measurement):
+    rows.append({"row": "profile", "piece": name, "what": what, "num_envs": n,
+                 "iter_s": m.call_s, **m.summary()})
+
+  # actor forward on normalised observations, K times (carry-dependent, not hoisted)
+  def actor_chunk(carry):
+    o, params, stats = carry
+    def body(o, _):
+      a = trainer.policy(params, stats, o)
+      return o + 1e-7 * jnp.mean(a), None
+    o = jax.lax.scan(body, o, None, length=k)[0]
+    return o, params, stats
+  piece("actor_forward", f"actor MLP {tuple(trainer.td3_config.actor_hidden)} on [N, obs] x K",
+        timing.measure(jax.jit(actor_chunk), (obs, ts.agent.actor_params, ts.obs_stats),
+                       repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
+
+  def noise_chunk(carry):
+    ns, key = carry
+    def body(c, _):
+      ns, key = c
+      key, kn = jax.random.split(key)
+      ns, _ = noise_lib.sample(ns, kn, trainer.td3_config)
+      return (ns, key), None
+    return jax.lax.scan(body, (ns, key), None, length=k)[0]
+  piece("noise", f"{trainer.td3_config.exploration} exploration noise x K",
+        timing.measure(jax.jit(noise_chunk), (ts.noise, jax.random.PRNGKey(2)),
+                       repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
+
+  ex = trainer._example_transition()
+  batch = jax.tree.map(lambda x: jnp.ones((n,) + x.shape, x.dtype), ex)
+
+  def insert_chunk(carry):
+    buf, stats = carry
+    def body(c, _):
+      buf, stats = c
+      return (replay.insert(buf, batch), normalizer.update(stats, batch.obs)), None
+    return jax.lax.scan(body, (buf, stats), None, length=k)[0]
+  piece("buffer_insert", f"ring insert of N transitions (+ obs stats) x K into {opts.buffer_size:,d}",
+        timing.measure(jax.jit(insert_chunk, donate_argnums=0), (ts.buffer, ts.obs_stats),
+                       repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
+
+  # updates: G TD3 updates on minibatches sampled from a (filled) buffer
+  ts = ts.replace(buffer=ts.buffer.replace(size=jnp.int32(opts.buffer_size)))
+  upd = jax.jit(lambda ts: trainer._updates(ts)[0], donate_argnums=0)
+  piece("update_scan", f"sample [G={opts.updates_per_iter}, B={opts.batch_size}] + G TD3 updates",
+        timing.measure(upd, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
+
+  iter_s = {name: known[name]["call_s"] for name in known}
+  rows.insert(0, {"row": "profile", "piece": "physics", "what": "raw mjx.step x substeps x K (ceiling)",
+                  "num_envs": n, "iter_s": iter_s["ceiling"], "compile_s": known["ceiling"]["compile_s"]})
+  rows.insert(1, {"row": "profile", "piece": "env_step", "what": "AutoReset env.step x K (env row)",
+                  "num_envs": n, "iter_s": iter_s["env"], "compile_s": known["env"]["compile_s"]})
+  rows.append({"row": "profile", "piece": "rollout", "what": "env + actor + noise + insert x K (rollout row)",
+               "num_envs": n, "iter_s": iter_s["rollout"], "compile_s": known["rollout"]["compile_s"]})
+  rows.append({"row": "profile", "piece": "iteration", "what": "rollout + G updates (training row)",
+               "num_envs": n, "iter_s": iter_s["training"], "compile_s": known["training"]["compile_s"]})
+  total = iter_s["training"]
+  for r in rows:
+    r["share_of_iteration"] = r["iter_s"] / total
+  return rows

@@ -1,0 +1,324 @@
+#!/usr/bin/env python
+"""mjx_quad benchmark suite: prints a table and writes every figure to JSON.
+
+  python benchmarks/run.py --suite all --num-envs 1024 2048 8192 --json out/bench.json
+  python benchmarks/run.py --suite throughput --num-envs 256 1024 2048 4096 8192 16384 --profile
+  python benchmarks/run.py --smoke --json /tmp/smoke.json        # every row, tiny, CPU, minutes
+
+Suites (see benchmarks/README.md for what each row means):
+  throughput  at each --num-envs: ceiling (raw mjx.step), env, rollout, training (default G)
+  scaling     training at G = f x K for each --utd factor (at --utd-num-envs), and memory at
+              --memory-num-envs robots with a --memory-buffer transition buffer
+  peers       Brax SAC and PPO vs ours on the seed scenario at --peer-num-envs, --time-budget each
+  cpu         native MuJoCo (mujoco.rollout, all threads and 1) and our env on the host CPU
+  gait        time from `python train.py` launch to the target return (--time-budget at most)
+  all         all of the above (gait first: it needs the GPU before this process takes it)
+--profile adds, at each --num-envs, the pieces of one iteration timed apart.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+import traceback
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+
+SUITES = ("throughput", "scaling", "peers", "cpu", "gait")
+SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
+
+def build_parser() -> argparse.ArgumentParser:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--suite", nargs="+", default=["throughput"], choices=SUITES + ("all",))
+  p.add_argument("--num-envs", nargs="+", type=int, default=None,
+                 help="robots per batch for throughput/profile [default: 256 1024 2048 4096 8192 16384; "
+                 "--smoke: 4]")
+  p.add_argument("--json", default=None, help="write every figure here [default: none]")
+  p.add_argument("--smoke", action="store_true",
+                 help="every row at tiny sizes on the CPU with fast-compiling XLA flags and a "
+                 "compilation cache: checks the scripts run, the figures mean nothing")
+  p.add_argument("--profile", action="store_true", help="time the pieces of one iteration at each --num-envs")
+  p.add_argument("--repeats", type=int, default=None, help="timed repeats per figure (median) [5; smoke 2]")
+  p.add_argument("--min-repeat-s", type=float, default=None,
+                 help="calls per repeat are chosen so one repeat lasts about this long [0.3; smoke 0.02]")
+  p.add_argument("--utd", nargs="+", type=float, default=[0.5, 1.0, 4.0],
+                 help="scaling: G = factor x K updates per iteration (1 = the default G = K)")
+  p.add_argument("--utd-num-envs", nargs="+", type=int, default=None,
+                 help="scaling: robots for the update-ratio sweep [2048; smoke 4]")
+  p.add_argument("--memory-num-envs", type=int, default=2048)
+  p.add_argument("--memory-buffer", type=int, default=1_000_000)
+  p.add_argument("--peer-num-envs", nargs="+", type=int, default=None, help="peers: robots [2048; smoke 4]")
+  p.add_argument("--peer-methods", nargs="+", default=["ours", "sac", "ppo"], choices=["ours", "sac", "ppo"])
+  p.add_argument("--peer-evals", type=int, default=8, help="peers: evaluations per run (the first at t = 0)")
+  p.add_argument("--time-budget", type=float, default=45.0,
+                 help="seconds of wall clock (compile included) per peer method and for gait [45]")
+  p.add_argument("--gait-num-envs", type=int, default=2048)
+  p.add_argument("--gait-target", type=float, default=None, help="gait: target mean return [the reward's default]")
+  p.add_argument("--gait-args", default="", help="gait: extra train.py arguments, one string")
+  p.add_argument("--cpu-num-envs", nargs="+", type=int, default=None,
+                 help="cpu: robots for our env on the host CPU [64; smoke 4]")
+  p.add_argument("--native-num-envs", nargs="+", type=int, default=None,
+                 help="cpu: robots for native MuJoCo [64 1024; smoke 8]")
+  p.add_argument("--native-threads", nargs="+", type=int, default=None,
+                 help="cpu: native thread counts [all cores and 1]")
+  p.add_argument("--cache-dir", default=None,
+                 help="jax persistent compilation cache (compile times then measure cache loads) "
+                 "[off; smoke: a temp dir]")
+  p.add_argument("--fail-fast", action="store_true", help="stop at the first failing row")
+  return p
+
+
+def resolve(args) -> None:
+  """Fills the size/repeat defaults that depend on --smoke."""
+  s = args.smoke
+  args.num_envs = args.num_envs or ([4] if s else [256, 1024, 2048, 4096, 8192, 16384])
+  args.repeats = args.repeats or (2 if s else 5)
+  args.min_repeat_s = args.min_repeat_s if args.min_repeat_s is not None else (0.02 if s else 0.3)
+  args.utd_num_envs = args.utd_num_envs or ([4] if s else [2048])
+  args.peer_num_envs = args.peer_num_envs or ([4] if s else [2048])
+  args.cpu_num_envs = args.cpu_num_envs or ([4] if s else [64])
+  args.native_num_envs = args.native_num_envs or ([8] if s else [64, 1024])
+  args.native_threads = args.native_threads or sorted({os.cpu_count() or 1, 1}, reverse=True)
+  if s:
+    args.utd = [1.0]  # one update ratio: every extra one is a full MJX compile on a CPU
+    args.memory_num_envs = 4
+  suites = set(args.suite)
+  args.suites = list(SUITES) if "all" in suites else [x for x in SUITES if x in suites]
+  if s and args.cache_dir is None:
+    args.cache_dir = os.path.join(tempfile.gettempdir(), "mjx_quad_bench_smoke_cache")
+
+
+def setup_process(args) -> None:
+  """Environment that must be set before jax initialises."""
+  if args.smoke:
+    os.environ.setdefault("XLA_FLAGS", SMOKE_XLA_FLAGS)
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+  if args.cache_dir:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = args.cache_dir
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+
+
+# ----- table ---------------------------------------------------------------------------
+def _fmt(v, spec=",.0f"):
+  if v is None or (isinstance(v, float) and not math.isfinite(v)):
+    return "-"
+  return format(v, spec)
+
+
+def row_line(r) -> str:
+  name = r["row"]
+  if name == "profile":
+    name = f"profile:{r['piece']}"
+  elif name in ("training", "training_utd"):
+    name = f"training G={r['updates_per_iter']}"
+  elif name == "peer":
+    name = f"peer:{r['method']}"
+  elif name == "cpu_native":
+    name = f"cpu_native T={r['threads']}"
+  rate = r.get("env_steps_per_s")
+  extra = ""
+  if "updates_per_s" in r:
+    extra = f"{_fmt(r['updates_per_s'])} upd/s"
+  if r["row"] == "profile":
+    extra = f"{1e3 * r['iter_s']:.3f} ms/iter ({100 * r['share_of_iteration']:.0f}%)"
+  if r["row"] == "memory":
+    extra = (f"state {_fmt(r['state_mib'], ',.1f')} MiB, peak {_fmt(r.get('device_peak_in_use_mib'), ',.1f')} MiB")
+  if r["row"] == "peer":
+    extra = (f"best {_fmt(r['best_return'], '.2f')} | to common {_fmt(r.get('time_to_common_s'), '.1f')}s"
+             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s")
+  if r["row"] == "gait":
+    extra = (f"target {_fmt(r['target_return'], 'g')} at {_fmt(r['time_to_target_s'], '.1f')}s | best "
+             f"{_fmt(r['best_recent_return'], '.2f')} | first log {_fmt(r['first_log_s'], '.1f')}s")
+  comp = r.get("compile_s")
+  call = r.get("call_s")
+  return (f"{name:22s} {r.get('num_envs', ''):>6} {_fmt(rate):>14} {_fmt(comp, '.1f'):>8} "
+          f"{_fmt(None if call is None else 1e3 * call, '.3f'):>10}  {extra}")
+
+
+HEADER = f"{'row':22s} {'N':>6} {'env-steps/s':>14} {'compile':>8} {'ms/call':>10}  notes"
+
+
+# ----- suites --------------------------------------------------------------------------
+class Bench:
+  def __init__(self, args):
+    self.args = args
+    self.rows = []
+    self.errors = []
+    self.t0 = time.perf_counter()
+
+  def say(self, msg: str) -> None:
+    print(msg, flush=True)
+
+  def add(self, r) -> None:
+    r.setdefault("elapsed_s", time.perf_counter() - self.t0)
+    self.rows.append(r)
+    self.say(row_line(r))
+
+  def attempt(self, what: str, fn, *a, **kw):
+    try:
+      out = fn(*a, **kw)
+    except Exception as e:  # one broken row must not lose the others
+      if self.args.fail_fast:
+        raise
+      self.errors.append({"what": what, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+      self.say(f"{what}: FAILED {type(e).__name__}: {str(e)[:300]}")
+      return None
+    for r in (out if isinstance(out, list) else [out]):
+      self.add(r)
+    return out
+
+  def find(self, row: str, n: int, **match):
+    for r in self.rows:
+      if r["row"] == row and r.get("num_envs") == n and all(r.get(k) == v for k, v in match.items()):
+        return r
+    return None
+
+  # --- suites
+  def throughput(self, opts):
+    from benchmarks import rows
+    for n in sorted(self.args.num_envs):
+      self.say(f"-- throughput, {n} robots")
+      for name, fn in (("ceiling", rows.ceiling), ("env", rows.env), ("rollout", rows.rollout),
+                       ("training", rows.training)):
+        self.attempt(f"{name} N={n}", fn, n, opts)
+      if self.args.profile:
+        known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
+        self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
+
+  def profile_only(self, opts):
+    from benchmarks import rows
+    for n in sorted(self.args.num_envs):
+      known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
+      self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
+
+  def scaling(self, opts):
+    from benchmarks import rows
+    import jax
+    k = opts.env_steps_per_iter
+    for n in sorted(self.args.utd_num_envs):
+      self.say(f"-- scaling: update-to-data sweep, {n} robots")
+      for f in self.args.utd:
+        g = max(1, int(round(f * k)))
+        if g == opts.updates_per_iter and self.find("training", n, updates_per_iter=g):
+          continue  # measured by the throughput suite
+        self.attempt(f"training G={g} N={n}", rows.training, n, opts, updates_per_iter=g)
+    n, buf = self.args.memory_num_envs, self.args.memory_buffer
+    measured = self.find("training", n, updates_per_iter=opts.updates_per_iter, buffer_size=buf)
+    execute = jax.default_backend() != "cpu" or self.args.smoke
+    if measured and not self.args.smoke:
+      r = {"row": "memory", "num_envs": n, "buffer_size": buf, "state_mib": measured["state_mib"],
+           "from": "training row", **{k_: v for k_, v in measured.items() if k_.startswith(("device_", "exe_"))}}
+      self.add(r)
+    else:
+      self.attempt(f"memory N={n} buffer={buf}", rows.memory, n, buf, opts, execute and not self.args.smoke)
+
+  def cpu(self, opts):
+    import jax
+    from benchmarks import native, rows
+    self.say("-- cpu: native MuJoCo (mujoco.rollout) and our env on the host CPU")
+    for n in self.args.native_num_envs:
+      for t in self.args.native_threads:
+        self.attempt(f"cpu_native N={n} T={t}", native.native_rollout, n, t,
+                     repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+    cpu = jax.devices("cpu")[0]
+    for n in self.args.cpu_num_envs:
+      same = self.find("env", n) if jax.default_backend() == "cpu" else None
+      if same is not None:  # on a CPU-only machine the env row already is this figure
+        self.add(dict(same, row="cpu_env", from_row="env", elapsed_s=time.perf_counter() - self.t0))
+      else:
+        self.attempt(f"cpu_env N={n}", rows.env, n, opts, row="cpu_env", device=cpu)
+
+  def peers(self, opts):
+    from benchmarks import peers, rows
+    for n in self.args.peer_num_envs:
+      self.say(f"-- peers at {n} robots, {self.args.time_budget:g}s each")
+      env_r = self.find("env", n)
+      train_r = self.find("training", n, updates_per_iter=opts.updates_per_iter)
+      if not self.args.smoke:
+        # the step budget handed to Brax comes from these rates (the time budget stops the run)
+        env_r = env_r or self.attempt(f"env N={n}", rows.env, n, opts)
+        train_r = train_r or self.attempt(f"training N={n}", rows.training, n, opts)
+      est_env = env_r["env_steps_per_s"] if env_r else 1e3
+      est_train = train_r["env_steps_per_s"] if train_r else 1e3
+      self.attempt(f"peers N={n}", peers.run_all, n, self.args.time_budget, est_env, est_train,
+                   num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
+                   methods=self.args.peer_methods, say=self.say)
+
+  def gait(self, opts):
+    from benchmarks import gait
+    import shlex
+    self.say(f"-- gait: train.py until the target return, {self.args.time_budget:g}s at most")
+    self.attempt("gait", gait.run, self.args.gait_num_envs, self.args.time_budget,
+                 target=self.args.gait_target, extra_args=shlex.split(self.args.gait_args),
+                 smoke=self.args.smoke, say=self.say)
+
+
+def main(argv=None) -> int:
+  args = build_parser().parse_args(argv)
+  resolve(args)
+  setup_process(args)
+  bench = Bench(args)
+  started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+  # gait first: train.py must find the GPU free (jax preallocates it in the first process)
+  if "gait" in args.suites:
+    bench.gait(None)
+  import jax
+  from benchmarks import rows, timing
+  if args.smoke:
+    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, batch_size=16,
+                        buffer_size=4096)
+  else:
+    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s)
+  meta = timing.environment_facts(ROOT)
+  meta.update(command=" ".join([os.path.basename(sys.executable)] + sys.argv), started=started,
+              smoke=args.smoke, suites=args.suites, profile=args.profile,
+              options={k: getattr(opts, k) for k in opts.__dataclass_fields__},
+              compilation_cache=args.cache_dir)
+  bench.say(f"mjx_quad benchmarks on {meta['device']} ({meta['platform']}), jax {meta['jax']}, mujoco "
+            f"{meta['mujoco']}, mjx {meta['mujoco_mjx']}, brax {meta['brax']}, commit {meta['git_commit']}")
+  bench.say(HEADER)
+  for suite in args.suites:
+    if suite != "gait":
+      getattr(bench, suite)(opts)
+  if args.profile and "throughput" not in args.suites:
+    bench.profile_only(opts)
+  meta["total_s"] = time.perf_counter() - bench.t0
+  result = {"meta": meta, "rows": bench.rows, "errors": bench.errors}
+  bench.say("")
+  bench.say(HEADER)
+  for r in bench.rows:
+    bench.say(row_line(r))
+  bench.say(f"total {meta['total_s']:.1f}s, {len(bench.rows)} rows, {len(bench.errors)} errors")
+  if args.json:
+    d = os.path.dirname(os.path.abspath(args.json))
+    os.makedirs(d, exist_ok=True)
+    with open(args.json, "w") as f:
+      json.dump(result, f, indent=1, default=_jsonable)
+    bench.say(f"wrote {args.json}")
+  return 1 if bench.errors else 0
+
+
+def _jsonable(x):
+  try:
+    import numpy as np
+    if isinstance(x, np.generic):
+      return x.item()
+    if isinstance(x, np.ndarray):
+      return x.tolist()
+  except ImportError:
+    pass
+  if isinstance(x, tuple):
+    return list(x)
+  return str(x)
+
+
+if __name__ == "__main__":
+  sys.exit(main())
