@@ -143,7 +143,7 @@ def rollout(n: int, opts: Options) -> Dict[str, Any]:
   k = opts.env_steps_per_iter
   m = timing.measure(rollout_fn(trainer), ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
   return {"row": "rollout", "num_envs": n, "chunk": k, "buffer_size": opts.buffer_size,
-          "buffer_filled": int(m.state.buffer.size), **_rate_fields(m, n * k)}
+          "buffer_filled": _buffer_rows(m.state.buffer), **_rate_fields(m, n * k)}
 
 
 # ----- 4. training ------------------------------------------------------------------
@@ -154,7 +154,7 @@ def _fill_buffer(trainer: Trainer):
   def hook(compiled, out):
     ts = out[0]
     per_iter = tc.num_envs * tc.env_steps_per_iter
-    for _ in range(math.ceil(max(tc.batch_size - int(ts.buffer.size), 0) / per_iter)):
+    for _ in range(math.ceil(max(tc.batch_size - _buffer_rows(ts.buffer), 0) / per_iter)):
       out = compiled(out[0])
     return out
 
@@ -171,7 +171,7 @@ def training(n: int, opts: Options, updates_per_iter: Optional[int] = None,
   m = timing.measure(trainer.iteration, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s,
                      select=lambda out: out[0], before_timing=_fill_buffer(trainer))
   ts, metrics = m.state
-  if int(ts.buffer.size) < tc.batch_size:
+  if _buffer_rows(ts.buffer) < tc.batch_size:
     raise RuntimeError("training row timed the no-update branch (buffer smaller than a batch)")
   k = tc.env_steps_per_iter
   return {"row": row, "num_envs": n, "chunk": k, "updates_per_iter": g, "batch_size": tc.batch_size,
@@ -179,6 +179,20 @@ def training(n: int, opts: Options, updates_per_iter: Optional[int] = None,
           "updates_per_s": g / m.call_s, "samples_per_s": g * tc.batch_size / m.call_s,
           "critic_loss": float(metrics["td3/critic_loss"]), "state_mib": state_mib,
           **_rate_fields(m, n * k), **{f"device_{k_}": v for k_, v in timing.device_memory().items()}}
+
+
+def _buffer_rows(buf) -> int:
+  """Transitions held, summed over the replay rings (the Trainer keeps one per shard)."""
+  return int(jnp.sum(buf.size))
+
+
+def _insert(buf, trans):
+  """`replay.insert` into the Trainer's buffer: [S] rings, robots split evenly between them."""
+  if jnp.ndim(buf.size) == 0:
+    return replay.insert(buf, trans)
+  s = buf.size.shape[0]
+  trans = jax.tree.map(lambda x: x.reshape((s, -1) + x.shape[1:]), trans)
+  return jax.vmap(replay.insert)(buf, trans)
 
 
 def _tree_mib(tree) -> float:
@@ -256,17 +270,20 @@ def profile(n: int, opts: Options, known: Optional[Dict[str, Dict[str, Any]]] = 
   batch = jax.tree.map(lambda x: jnp.ones((n,) + x.shape, x.dtype), ex)
 
   def insert_chunk(carry):
-    buf, stats = carry
+    buf, stats, batch = carry
     def body(c, _):
       buf, stats = c
-      return (replay.insert(buf, batch), normalizer.update(stats, batch.obs)), None
-    return jax.lax.scan(body, (buf, stats), None, length=k)[0]
+      return (_insert(buf, batch), normalizer.update(stats, batch.obs)), None
+    buf, stats = jax.lax.scan(body, (buf, stats), None, length=k)[0]
+    return buf, stats, batch
   piece("buffer_insert", f"ring insert of N transitions (+ obs stats) x K into {opts.buffer_size:,d}",
-        timing.measure(jax.jit(insert_chunk, donate_argnums=0), (ts.buffer, ts.obs_stats),
+        timing.measure(jax.jit(insert_chunk, donate_argnums=0),  # donated copy: in place, as in training
+                       jax.tree.map(jnp.copy, (ts.buffer, ts.obs_stats)) + (batch,),
                        repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
 
   # updates: G TD3 updates on minibatches sampled from a (filled) buffer
-  ts = ts.replace(buffer=ts.buffer.replace(size=jnp.int32(opts.buffer_size)))
+  ts = ts.replace(buffer=ts.buffer.replace(
+      size=jnp.full_like(ts.buffer.size, ts.buffer.capacity)))
   upd = jax.jit(lambda ts: trainer._updates(ts)[0], donate_argnums=0)
   piece("update_scan", f"sample [G={opts.updates_per_iter}, B={opts.batch_size}] + G TD3 updates",
         timing.measure(upd, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
@@ -282,5 +299,6 @@ def profile(n: int, opts: Options, known: Optional[Dict[str, Dict[str, Any]]] = 
                "num_envs": n, "iter_s": iter_s["training"], "compile_s": known["training"]["compile_s"]})
   total = iter_s["training"]
   for r in rows:
+    r.setdefault("call_s", r["iter_s"])
     r["share_of_iteration"] = r["iter_s"] / total
   return rows

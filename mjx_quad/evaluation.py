@@ -188,21 +188,21 @@ def load(path: str) -> LoadedPolicy:
       float(meta[k])
     for k in ("joints", "mode", "home_joints", "target_range_rad", "kp", "kd", "torque_limit"):
       meta["action"][k]
-    terms = meta["observation"]["terms"]
+    size = sum(int(t["size"]) for t in meta["observation"]["terms"])
   except (KeyError, TypeError, ValueError) as e:
-    raise PolicyError(f"policy.json in {path!r} lacks or has a bad field: {e}") from None
-  if [int(t["size"]) for t in terms] and sum(int(t["size"]) for t in terms) != pol.obs_size:
-    raise PolicyError(f"policy.json in {path!r}: observation terms do not add up to size {pol.obs_size}")
+    raise PolicyError(f"policy.json in {path!r} lacks or has a bad field: {type(e).__name__} {e}") from None
+  if size != pol.obs_size:
+    raise PolicyError(f"policy.json in {path!r}: observation terms add up to {size}, not {pol.obs_size}")
   return LoadedPolicy(path=path, policy=pol, meta=meta, env_config=cfg)
 
 
 def actor_params(pol: export.Policy) -> Dict[str, Any]:
-  """The numpy Policy's arrays as a pytree for `jax_actor`."""
-  norm = pol._mean is not None
+  """The numpy Policy's arrays (float32, as `export.Policy` casts them) as a pytree for `jax_actor`."""
+  norm = pol.meta["observation"].get("normalizer")
   return {
-      "mean": pol._mean if norm else np.zeros(pol.obs_size, np.float32),
-      "std": pol._std if norm else np.ones(pol.obs_size, np.float32),
-      "clip": np.float32(pol._clip if norm else np.inf),
+      "mean": np.asarray(norm["mean"], np.float32) if norm else np.zeros(pol.obs_size, np.float32),
+      "std": np.asarray(norm["std"], np.float32) if norm else np.ones(pol.obs_size, np.float32),
+      "clip": np.float32(norm["clip"] if norm else np.inf),
       "kernels": [k for k, _ in pol.layers],
       "biases": [b for _, b in pol.layers],
   }
@@ -210,13 +210,15 @@ def actor_params(pol: export.Policy) -> Dict[str, Any]:
 
 def jax_actor(activations: Tuple[str, ...]):
   """(params, obs [..., D]) -> action, the numpy Policy written in jnp ops."""
+  import jax
   import jax.numpy as jnp
   acts = {"relu": lambda x: jnp.maximum(x, 0.0), "tanh": jnp.tanh, "linear": lambda x: x}
 
   def apply(params, obs):
     x = jnp.clip((obs.astype(jnp.float32) - params["mean"]) / params["std"], -params["clip"], params["clip"])
     for k, b, a in zip(params["kernels"], params["biases"], activations):
-      x = acts[a](x @ k + b)
+      # full float32 matmuls (GPUs default to TF32, ~1e-3 off the numpy Policy)
+      x = acts[a](jnp.matmul(x, k, precision=jax.lax.Precision.HIGHEST) + b)
     return x
 
   return apply
@@ -236,7 +238,7 @@ def resolve_fault(spec: str, n: int, seed: int, cfg: EnvConfig):
     one = faults.parse(spec)
     return jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], n, 0), one)
   keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), 7919), n)
-  return jax.device_get(jax.vmap(lambda k: faults.sample(fs, cfg.fault_sampler, k))(keys))
+  return jax.device_get(jax.jit(jax.vmap(lambda k: faults.sample(fs, cfg.fault_sampler, k)))(keys))
 
 
 def stack_faults(items: Sequence[Any]):
@@ -278,8 +280,9 @@ def get_env(cfg: EnvConfig):
 
 
 def _check_layout(env, lp: LoadedPolicy) -> None:
-  got = [(n, s) for n, s, *_ in env.obs_layout()]
-  want = [(t["name"], int(t["size"])) for t in lp.meta["observation"]["terms"]]
+  got = [(n, int(s), float(sc), src) for n, s, sc, src in env.obs_layout()]
+  want = [(t["name"], int(t["size"]), float(t["scale"]), t.get("source"))
+          for t in lp.meta["observation"]["terms"]]
   if got != want:
     raise PolicyError(f"policy {lp.path!r}: observation terms {want} do not match the environment's {got}")
 
@@ -672,8 +675,10 @@ def _fmt(v, spec=".1f"):
 def scenario_table(metrics: Dict[str, Any]) -> str:
   head = (f"{'run':8s} {'fell':>4s} {'t_fall s':>8s} {'dist m':>7s} {'v m/s':>7s} {'drift mm':>8s} "
           f"{'max|dx| mm':>10s} {'max|dy| mm':>10s}")
+  f0 = metrics.get("fault_episode0", metrics["fault"])
+  drawn = "" if f0 == metrics["fault"] else f", drawn {f0}"
   lines = [f"fault {metrics['fault']} ({metrics['backend']}, {metrics['duration_s']:g} s, "
-           f"episode 0 of {metrics['episodes']})", head, "-" * len(head)]
+           f"episode 0 of {metrics['episodes']}{drawn})", head, "-" * len(head)]
   for name in ("faulty", "healthy"):
     r = metrics[name]
     lines.append(f"{name:8s} {_fmt(r['fell']):>4s} {_fmt(r['time_to_fall_s'], '.2f'):>8s} "
@@ -689,19 +694,22 @@ def scenario_table(metrics: Dict[str, Any]) -> str:
 
 def matrix_table(metrics: Dict[str, Any]) -> str:
   h = metrics["healthy"]
-  sub = f"{'succ':>5s} {'v/v_h':>5s} {'drift':>6s} {'|dy|':>6s}"
-  head = f"{'joint':8s} | free: {sub} | locked: {sub}"
+  cols = f"{'succ':>5s} {'v/v_h':>6s} {'drift':>7s} {'max|dy|':>7s}"
+  w = len(cols)
   lines = [f"fault-tolerance matrix ({metrics['episodes']} starts each, {metrics['duration_s']:g} s, "
            f"{metrics['backend']}); healthy: success {h['success_rate']:.0%}, "
-           f"v {h['mean_speed_mps']:.3f} m/s, drift {h['mean_lateral_drift_mm']:.1f} mm; drift/|dy| in mm",
-           head, "-" * len(head)]
+           f"v {h['mean_speed_mps']:.3f} m/s, drift {h['mean_lateral_drift_mm']:.1f} mm "
+           f"(drift, max|dy|: episode means, mm)",
+           f"{'':8s} | {'free':^{w}s} | {'locked':^{w}s}",
+           f"{'joint':8s} | {cols} | {cols}"]
+  lines.append("-" * len(lines[-1]))
   for j, row in metrics["matrix"].items():
     cells = []
     for k in ("free", "locked"):
       r = row[k]
-      cells.append(f"{r['success_rate']:5.0%} {_fmt(r['speed_rel_healthy'], '5.2f'):>5s} "
-                   f"{r['mean_lateral_drift_mm']:6.1f} {r['mean_max_dy_mm']:6.1f}")
-    lines.append(f"{j:8s} |       {cells[0]} |         {cells[1]}")
+      cells.append(f"{r['success_rate']:5.0%} {_fmt(r['speed_rel_healthy'], '.2f'):>6s} "
+                   f"{r['mean_lateral_drift_mm']:7.1f} {r['mean_max_dy_mm']:7.1f}")
+    lines.append(f"{j:8s} | {cells[0]} | {cells[1]}")
   return "\n".join(lines)
 
 

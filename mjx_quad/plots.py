@@ -70,7 +70,8 @@ def com_deviation(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, ti
     for k, c in (("max_dx_mm", "C0"), ("max_dy_mm", "C1")):
       if k in targets_mm:
         for s in (1, -1):
-          ax.axhline(s * targets_mm[k], color=c, ls=":", lw=0.8)
+          ax.axhline(s * targets_mm[k], color=c, ls=":", lw=0.8,
+                     label=f"seed bound |{k[4:6]}| <= {targets_mm[k]:g} mm" if s > 0 else None)
   _mark_onset(ax, onset)
   ax.set_xlabel("time (s)")
   ax.set_ylabel("COM deviation (mm)")

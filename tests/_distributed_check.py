@@ -11,6 +11,7 @@ of the sharded result. Prints 'OK' (and a JSON line of facts) on success.
 from __future__ import annotations
 
 import json
+import time
 import os
 import sys
 
@@ -47,14 +48,14 @@ def main() -> int:
 
   mesh = distributed.make_mesh(4)
   shardings = distributed.shard(trainer, mesh)
-  ts_s = trainer.init(key)
+  t0 = time.time(); ts_s = trainer.init(key); print("init_s", time.time() - t0, flush=True)
   # (0) the sharded init draws the same state
   _compare("init", jax.device_get(ts_s), host0)
 
   ts_p = ts0
   for i in range(ITERS):
-    ts_s, m_s = trainer.iteration(ts_s)
-    ts_p, m_p = plain_iter(ts_p)
+    t0 = time.time(); ts_s, m_s = jax.block_until_ready(trainer.iteration(ts_s)); print("sharded", time.time() - t0, flush=True)
+    t0 = time.time(); ts_p, m_p = jax.block_until_ready(plain_iter(ts_p)); print("plain", time.time() - t0, flush=True)
   ts_s, m_s, ts_p, m_p = jax.device_get((ts_s, m_s)) + jax.device_get((ts_p, m_p))
   assert float(m_p["td3/critic_loss"]) > 0.0, "the TD3 update branch did not run"
   assert int(ts_p.agent.num_updates) == 2 * ITERS
@@ -66,7 +67,7 @@ def main() -> int:
   devs = set(jax.devices())
   obs_sh = ts.env_state.obs.sharding
   assert set(obs_sh.device_set) == devs and not obs_sh.is_fully_replicated, obs_sh
-  assert len({s.index for s in ts.env_state.obs.addressable_shards}) == 4
+  assert len({str(s.index) for s in ts.env_state.obs.addressable_shards}) == 4
   for leaf in jax.tree.leaves(ts.buffer) + jax.tree.leaves(ts.noise) + jax.tree.leaves(ts.env_state):
     assert leaf.sharding.spec == jax.sharding.PartitionSpec("d"), leaf.sharding
     assert leaf.addressable_shards[0].data.shape[0] == leaf.shape[0] // 4, (leaf.shape, leaf.sharding)

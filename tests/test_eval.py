@@ -258,14 +258,11 @@ def _check_pngs(out, names):
 def test_eval_cli_scenario_writes_every_file(eval_policy_dir, tmp_path, capsys):
   out = str(tmp_path / "seed-onset")
   rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--scenario", "seed-onset",
-                          "--episodes", "2", "--out", out, "--video")
+                          "--episodes", "2", "--out", out)
   assert rc == 0, err
   for n in SCENARIO_FILES:
     assert os.path.isfile(os.path.join(out, n)), n
   _check_pngs(out, [n for n in SCENARIO_FILES if n.endswith(".png")])
-  # the video: written where an off-screen GL context exists, else a one-line reason
-  videos = [n for n in os.listdir(out) if n.startswith("rollout.")]
-  assert videos or "video skipped: no off-screen OpenGL context" in err, err
   with open(os.path.join(out, "metrics.json")) as f:
     m = json.load(f)
   assert m["scenario"] == "seed-onset" and m["fault"] == "FR_knee:free@0.2"
@@ -290,7 +287,8 @@ def test_eval_cli_scenario_writes_every_file(eval_policy_dir, tmp_path, capsys):
 @pytest.mark.slow
 def test_eval_cli_matrix(eval_policy_dir, tmp_path, capsys):
   out = str(tmp_path / "matrix")
-  rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--matrix", "--episodes", "1", "--out", out)
+  rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--matrix", "--episodes", "1",
+                          "--duration", "2", "--out", out)
   assert rc == 0, err
   _check_pngs(out, ["matrix.png"])
   with open(os.path.join(out, "matrix.json")) as f:
@@ -308,17 +306,51 @@ def test_eval_cli_matrix(eval_policy_dir, tmp_path, capsys):
     assert j in stdout
 
 
+def _has_video_or_reason(out, err):
+  """A video where an off-screen GL context exists, else the one-line reason on stderr."""
+  videos = [n for n in os.listdir(out) if n.startswith("rollout.")]
+  if videos:
+    assert videos[0] in ("rollout.mp4", "rollout.gif") and os.path.getsize(os.path.join(out, videos[0])) > 1000
+    return True
+  lines = [ln for ln in err.splitlines() if ln.startswith("video skipped:")]
+  assert len(lines) == 1 and "no off-screen OpenGL context" in lines[0] and "MUJOCO_GL" in lines[0], err
+  assert "Traceback" not in err
+  return False
+
+
 def test_eval_cli_native_backend(eval_policy_dir, tmp_path, capsys):
-  """--backend mujoco: no compilation; a 1 s seed-sim run writes the same files."""
+  """--backend mujoco: no compilation; a 1 s seed-sim run writes the same files (+ video or reason)."""
   out = str(tmp_path / "native")
   rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--scenario", "seed-sim", "--backend", "mujoco",
-                          "--duration", "1", "--out", out)
+                          "--duration", "1", "--out", out, "--video")
   assert rc == 0, err
   for n in SCENARIO_FILES:
     assert os.path.isfile(os.path.join(out, n)), n
   m = json.load(open(os.path.join(out, "metrics.json")))
   assert m["backend"] == "mujoco" and m["steps"] == 40 and m["onset_s"] == 0.0
   assert "mujoco" in stdout
+  _has_video_or_reason(out, err)
+
+
+def test_video_with_egl(eval_policy_dir, tmp_path):
+  """MUJOCO_GL=egl in a fresh process (the GL platform is chosen at `import mujoco`): renders where
+  EGL exists (Mesa or a GPU), else reports why in one line."""
+  out = str(tmp_path / "video")
+  env = dict(os.environ, PYTHONPATH=REPO, MUJOCO_GL="egl")
+  p = subprocess.run([sys.executable, os.path.join(REPO, "eval.py"), "--policy", eval_policy_dir,
+                      "--scenario", "seed-sim", "--backend", "mujoco", "--duration", "0.5", "--video",
+                      "--out", out], capture_output=True, text=True, env=env, cwd=REPO, timeout=300)
+  assert p.returncode == 0, p.stderr
+  _has_video_or_reason(out, p.stderr)
+
+
+def test_distribution_spec_is_sampled_per_episode(fixture_lp):
+  res = ev.run_scenario(fixture_lp, "random", episodes=6, seed=3, backend="mujoco", duration_s=0.1)
+  f = res["fault"]
+  failed = np.asarray(f.free) | np.asarray(f.locked)
+  assert not failed[6:].any()  # the healthy twins
+  assert len({tuple(r) for r in failed[:6]}) > 1  # per-episode faults
+  assert len(res["metrics"]["per_episode"]["faulty"]) == 6
 
 
 # ============================================================================ MJX vs native MuJoCo
