@@ -8,6 +8,10 @@ A policy directory holds:
                 normaliser statistics, the action -> joint target / torque mapping,
                 control period, model file hash, training config, fault scenario.
 
+  actor.onnx    the same function (normaliser included) as an ONNX graph, written when the
+                `onnx` package is installed (built node by node with onnx.helper: MatMul, Add,
+                Relu, Tanh; input "obs" [batch, D] float32, output "action" [batch, 12])
+
 `load_policy(path)` imports numpy only (never jax), so it runs on a robot.
 """
 from __future__ import annotations
@@ -139,8 +143,49 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
     np.savez(os.path.join(tmp, "actor.npz"), **arrays)
     with open(os.path.join(tmp, "policy.json"), "w") as f:
       json.dump(meta, f, indent=1)
+    try:
+      import onnx  # optional
+    except ImportError:
+      return
+    save_onnx(os.path.join(tmp, "actor.onnx"), Policy(meta, layers))
 
   atomic_write_dir(path, write)
+
+
+def save_onnx(path: str, policy: "Policy") -> None:
+  """Writes `policy` (normaliser + MLP) as an ONNX model: obs [batch, D] -> action [batch, A]."""
+  import onnx
+  from onnx import TensorProto, helper, numpy_helper
+
+  nodes, inits = [], []
+  x = "obs"
+  if policy._mean is not None:
+    inits += [numpy_helper.from_array(policy._mean, "obs_mean"),
+              numpy_helper.from_array(policy._std, "obs_std"),
+              numpy_helper.from_array(np.float32(-policy._clip), "clip_lo"),
+              numpy_helper.from_array(np.float32(policy._clip), "clip_hi")]
+    nodes += [helper.make_node("Sub", [x, "obs_mean"], ["centred"]),
+              helper.make_node("Div", ["centred", "obs_std"], ["scaled"]),
+              helper.make_node("Clip", ["scaled", "clip_lo", "clip_hi"], ["normed"])]
+    x = "normed"
+  for i, ((k, b), spec) in enumerate(zip(policy.layers, policy.meta["network"]["layers"])):
+    inits += [numpy_helper.from_array(k, f"layer{i}_kernel"), numpy_helper.from_array(b, f"layer{i}_bias")]
+    nodes += [helper.make_node("MatMul", [x, f"layer{i}_kernel"], [f"mm{i}"]),
+              helper.make_node("Add", [f"mm{i}", f"layer{i}_bias"], [f"pre{i}"])]
+    out = "action" if i == len(policy.layers) - 1 else f"h{i}"
+    act = {"relu": "Relu", "tanh": "Tanh", "linear": "Identity"}[spec["activation"]]
+    nodes.append(helper.make_node(act, [f"pre{i}"], [out]))
+    x = out
+  graph = helper.make_graph(
+      nodes, "mjx_quad_actor",
+      [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", policy.obs_size])],
+      [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", policy.layers[-1][1].shape[0]])],
+      inits)
+  model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)],
+                            producer_name="mjx_quad")
+  model.ir_version = 8  # readable by onnxruntime >= 1.14
+  onnx.checker.check_model(model)
+  onnx.save(model, path)
 
 
 def _joint_names():

@@ -204,3 +204,25 @@ def test_train_cli_rejects_bad_input():
     r = _train(*args, "--total-steps", "8", "--out", "/tmp/never", check=False)
     assert r.returncode == 2, (args, r.stderr[-500:])
     assert needle in r.stderr.strip().splitlines()[-1], (args, r.stderr[-500:])
+
+
+def test_onnx_export_matches_numpy_policy(tmp_path):
+  ort = pytest.importorskip("onnxruntime")
+  from mjx_quad import normalizer
+  from mjx_quad.agent import td3
+  from mjx_quad.env import QuadrupedEnv
+  env = QuadrupedEnv(EnvConfig())
+  nets = td3.make_networks(12, TD3Config())
+  st = td3.init(jax.random.PRNGKey(3), env.observation_size, 12, nets, TD3Config())
+  rng = np.random.default_rng(0)
+  stats = normalizer.update(normalizer.init(env.observation_size),
+                            jnp.asarray(rng.normal(2.0, 3.0, (64, env.observation_size)), jnp.float32))
+  path = str(tmp_path / "pol")
+  export.save_policy(path, jax.device_get(st.actor_params), env=env, obs_stats=jax.device_get(stats))
+  pol = export.load_policy(path)
+  obs = rng.normal(2.0, 3.0, (7, env.observation_size)).astype(np.float32)
+  sess = ort.InferenceSession(os.path.join(path, "actor.onnx"), providers=["CPUExecutionProvider"])
+  got = sess.run(["action"], {"obs": obs})[0]
+  np.testing.assert_allclose(got, pol(obs), atol=1e-5)
+  want = np.asarray(nets.actor.apply(st.actor_params, normalizer.normalize(stats, jnp.asarray(obs))))
+  np.testing.assert_allclose(got, want, atol=1e-5)
