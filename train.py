@@ -130,9 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
                  "[default: runs/<fault>-<time>]")
   p.add_argument("--resume", default=None, metavar="DIR",
                  help="continue the run in DIR from its latest checkpoint (its saved configs are used; "
-                 "only --total-steps/--max-episodes/--target-return/--max-time and the logging/checkpoint "
-                 "intervals may change)")
+                 "only --total-steps/--max-episodes/--target-return/--max-time, --devices and the "
+                 "logging/checkpoint intervals may change)")
   p.add_argument("--max-time", type=float, default=None, help="stop (and save) after this many seconds")
+  p.add_argument("--devices", default="1", metavar="all|N",
+                 help="data-parallel training over 'all' devices or the first N (robots, replay buffer "
+                 "and minibatch split evenly: --num-envs, --buffer-size and --batch-size must divide by "
+                 "N); allowed with --resume [default: 1]")
   p.add_argument("--quiet", action="store_true", help="no progress lines")
   return p
 
@@ -156,6 +160,8 @@ def configs_from_args(args, has_gpu: bool):
 
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
+  from mjx_quad import distributed
+  distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
   from mjx_quad import checkpoint, faults, runner
   has_gpu = jax.default_backend() == "gpu"
@@ -176,7 +182,7 @@ def main(argv=None) -> int:
       out = args.out or os.path.join(
           "runs", f"{env_cfg.fault.replace(':', '-').replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
     summary = runner.run(env_cfg, td3_cfg, train_cfg, out, resume=bool(args.resume),
-                         max_time_s=args.max_time, quiet=args.quiet)
+                         max_time_s=args.max_time, quiet=args.quiet, devices=args.devices)
   except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2

@@ -36,8 +36,9 @@ def run(num_envs: int, budget_s: float, target: Optional[float] = None,
         levels: Sequence[float] = (0.0, 5.0, 10.0, 15.0, 20.0),
         env: Optional[Dict[str, str]] = None, say: Callable[[str], None] = print) -> Dict[str, Any]:
   out_dir = tempfile.mkdtemp(prefix="mjx_quad_gait_")
+  # smoke: a step budget of a few iterations ends the run; the clock must not cut it first
   args = [sys.executable, os.path.join(ROOT, "train.py"), "--out", os.path.join(out_dir, "run"),
-          "--max-time", str(budget_s)]
+          "--max-time", str(max(budget_s, 1800.0) if smoke else budget_s)]
   if smoke:
     args += smoke_args()
   else:

@@ -30,7 +30,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
-SUITES = ("throughput", "scaling", "peers", "cpu", "gait")
+SUITES = ("throughput", "scaling", "cpu", "peers", "gait")
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 
 
@@ -294,7 +294,9 @@ def main(argv=None) -> int:
   result = {"meta": meta, "rows": bench.rows, "errors": bench.errors}
   bench.say("")
   bench.say(HEADER)
-  for r in bench.rows:
+  order = {"ceiling": 0, "env": 1, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
+           "cpu_native": 6, "cpu_env": 7, "peer": 8, "gait": 9}
+  for r in sorted(bench.rows, key=lambda r: (order.get(r["row"], 99), r.get("num_envs") or 0)):
     bench.say(row_line(r))
   bench.say(f"total {meta['total_s']:.1f}s, {len(bench.rows)} rows, {len(bench.errors)} errors")
   if args.json:

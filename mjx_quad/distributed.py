@@ -116,6 +116,9 @@ def make_mesh(devices: Union[str, int] = 1) -> Mesh:
     if n > len(available):
       raise ValueError(f"--devices {devices}: only {len(available)} {available[0].platform} "
                        f"device(s) available")
+  if jax.process_count() > 1 and n != len(available):
+    raise ValueError(f"--devices {devices}: with {jax.process_count()} processes the mesh must span "
+                     f"all {len(available)} devices: use --devices all")
   # Mesh(...) keeps the Auto axis type (GSPMD propagation); jax.make_mesh defaults to
   # Explicit axes in these jax versions, which would change how unannotated ops are typed.
   return Mesh(np.asarray(available[:n]), (AXIS,))

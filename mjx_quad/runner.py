@@ -14,12 +14,12 @@ import os
 import signal
 import sys
 import time
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Union
 
 import jax
 import numpy as np
 
-from mjx_quad import checkpoint, export, training
+from mjx_quad import checkpoint, distributed, export, training
 from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, env_config_from_dict,
                              td3_config_from_dict, train_config_from_dict)
 
@@ -76,20 +76,35 @@ def _atomic_json(path: str, obj) -> None:
 
 
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
-        resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False) -> Dict[str, Any]:
-  """Trains until the step budget, the target return or max_time_s; returns a summary."""
+        resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False,
+        devices: Union[str, int] = 1) -> Dict[str, Any]:
+  """Trains until the step budget, the target return or max_time_s; returns a summary.
+
+  devices: 'all' or N: data-parallel over the first N of jax.devices() (mjx_quad.distributed);
+  1 = one device, unsharded. With several processes (multi-host) only process 0 prints and
+  writes metrics, config and the policy; every process takes part in checkpoints.
+  """
   t_start = time.time()
-  say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+  main_process = distributed.is_main_process()
+  say = (lambda *a: None) if quiet or not main_process else (lambda *a: print(*a, flush=True))
   ckpt_dir = os.path.join(out_dir, CKPT_SUBDIR)
   configs = training.configs_dict(env_config, td3_config, train_config)
   if not resume and checkpoint.latest_step(ckpt_dir) is not None:
     raise checkpoint.CheckpointError(
         f"{out_dir!r} already holds checkpoints; continue with --resume {out_dir} or choose a new --out")
+  # devices and shard counts are checked before anything is written
+  mesh = distributed.make_mesh(devices)
+  multi_process = jax.process_count() > 1
+  if multi_process and train_config.save_buffer:
+    raise ValueError("save_buffer: a replay buffer split over several processes cannot be restored "
+                     "(checkpoint.restore gathers arrays to the host); run with --save-buffer 0")
+  trainer = training.Trainer(env_config, td3_config, train_config, num_shards=mesh.size)
+  if mesh.size > 1 or multi_process:
+    distributed.shard(trainer, mesh)
   os.makedirs(out_dir, exist_ok=True)
-  if not resume:
+  if not resume and main_process:
     _atomic_json(os.path.join(out_dir, "config.json"), configs)
 
-  trainer = training.Trainer(env_config, td3_config, train_config)
   tc = train_config
   budget = training.step_budget(tc, env_config)
   target = training.target_return(tc, env_config)
@@ -100,15 +115,30 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   say(f"  replay buffer {tc.buffer_size:,d} transitions = {trainer.buffer_bytes() / 2**20:,.1f} MiB on device; "
       f"{steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
   say(f"  budget {budget:,d} env steps; stop at mean return(100) >= {target:g}; out {out_dir}")
+  say(f"  devices: {distributed.describe(mesh)}"
+      + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
+         f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
 
   key = jax.random.PRNGKey(tc.seed)
+  if multi_process:  # a global (replicated) key, the same on every process
+    key = distributed.put(key, distributed.replicated(mesh))
   t0 = time.time()
   ts = trainer.init(key)
   if resume:
-    tree, meta, step = checkpoint.restore(
-        ckpt_dir, trainer.checkpoint_tree(ts),
-        expect={"configs": {k: configs[k] for k in ("env", "td3")}})
+    expect = {"configs": {k: configs[k] for k in ("env", "td3")}}
+    if tc.save_buffer:  # the buffer's leading axis is its shard (device) count
+      expect["buffer_shards"] = trainer.num_shards
+    try:
+      tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
+    except checkpoint.CheckpointError as e:
+      if "'buffer_shards'" not in str(e):
+        raise
+      raise checkpoint.CheckpointError(
+          f"{e}: its replay buffer is split into that many per-device rings; resume with that "
+          f"--devices count (this run has {trainer.num_shards})") from None
     ts = trainer.from_checkpoint_tree(ts, tree)
+    if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
+      ts = distributed.put(ts, trainer.state_shardings)
     # fresh robots and noise for the resumed run, drawn from the restored RNG
     ts = ts.replace(env_state=trainer.init(jax.random.fold_in(ts.rng, int(ts.iteration))).env_state)
     say(f"  resumed from {ckpt_dir}/{step} (iteration {int(ts.iteration)}, "
@@ -117,10 +147,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   init_s = time.time() - t0
 
   metrics_path = os.path.join(out_dir, "metrics.jsonl")
-  metrics_file = open(metrics_path, "a")
+  metrics_file = open(metrics_path if main_process else os.devnull, "a")
   try:
     from tensorboardX import SummaryWriter
-    tb = SummaryWriter(os.path.join(out_dir, "tb"))
+    tb = SummaryWriter(os.path.join(out_dir, "tb")) if main_process else None
   except ImportError:  # optional
     tb = None
 
@@ -128,9 +158,14 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     it = int(jax.device_get(ts.iteration))
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
-            "wall_s": time.time() - t_start}
-    path = checkpoint.save(ckpt_dir, it, jax.device_get(trainer.checkpoint_tree(ts)), meta,
+            "wall_s": time.time() - t_start, "buffer_shards": trainer.num_shards}
+    tree = trainer.checkpoint_tree(ts)
+    # one process: host copies (restorable on any device count); several: global arrays, which
+    # orbax writes cooperatively (every process calls save)
+    path = checkpoint.save(ckpt_dir, it, tree if multi_process else jax.device_get(tree), meta,
                            keep=tc.keep_checkpoints)
+    if not main_process:
+      return path
     export.save_policy(os.path.join(out_dir, POLICY_SUBDIR), jax.device_get(ts.agent.actor_params),
                        env=trainer.base_env, obs_stats=jax.device_get(ts.obs_stats) if tc.normalize_obs else None,
                        train_config=tc, td3_config=td3_config,
@@ -166,7 +201,16 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       env_steps = it * steps_per_iter
       done_budget = env_steps >= budget
       timed_out = max_time_s is not None and now - t_start >= max_time_s
-      if now - last_log_t >= tc.log_every_s or done_budget or timed_out or interrupted:
+      log_due = now - last_log_t >= tc.log_every_s
+      ckpt_due = now - last_ckpt_t >= tc.checkpoint_every_s
+      intr = list(interrupted)  # one snapshot per iteration (the handler may append any time)
+      if multi_process:  # every process must take the same branches: saves are collective
+        agreed = distributed.agree({"log": log_due, "ckpt": ckpt_due, "timed_out": timed_out,
+                                    "interrupted": bool(intr)}, any_of=("interrupted",))
+        log_due, ckpt_due, timed_out = agreed["log"], agreed["ckpt"], agreed["timed_out"]
+        if agreed["interrupted"] and not intr:
+          intr = ["signal on another process"]
+      if log_due or done_budget or timed_out or intr:
         m = jax.device_get(m)
         now = time.time()
         rate = (it - last_log_it) * steps_per_iter / max(now - last_log_t, 1e-9)
@@ -190,11 +234,11 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         stop_reason = f"step budget {budget:,d} reached"
       if timed_out and stop_reason is None:
         stop_reason = f"max time {max_time_s:g}s reached"
-      if interrupted and stop_reason is None:
-        stop_reason = f"interrupted ({interrupted[0]}): saved"
+      if intr and stop_reason is None:
+        stop_reason = f"interrupted ({intr[0]}): saved"
       if stop_reason:
         break
-      if time.time() - last_ckpt_t >= tc.checkpoint_every_s:
+      if ckpt_due:
         save("periodic")
         last_ckpt_t = time.time()
   except KeyboardInterrupt:

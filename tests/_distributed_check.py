@@ -11,6 +11,7 @@ of the sharded result. Prints 'OK' (and a JSON line of facts) on success.
 from __future__ import annotations
 
 import json
+import re
 import time
 import os
 import sys
@@ -43,19 +44,25 @@ def main() -> int:
   key = jax.random.PRNGKey(3)
   plain_init = jax.jit(trainer._init)
   plain_iter = jax.jit(trainer._iteration)  # no donation: ts0 is compared below
-  ts0 = plain_init(key)
+  # committed to device 0 like the iteration's outputs, so the plain jit compiles once
+  ts0 = jax.device_put(plain_init(key), jax.devices()[0])
   host0 = jax.device_get(ts0)
 
   mesh = distributed.make_mesh(4)
   shardings = distributed.shard(trainer, mesh)
-  t0 = time.time(); ts_s = trainer.init(key); print("init_s", time.time() - t0, flush=True)
+  ts_s = trainer.init(key)
   # (0) the sharded init draws the same state
   _compare("init", jax.device_get(ts_s), host0)
 
   ts_p = ts0
-  for i in range(ITERS):
-    t0 = time.time(); ts_s, m_s = jax.block_until_ready(trainer.iteration(ts_s)); print("sharded", time.time() - t0, flush=True)
-    t0 = time.time(); ts_p, m_p = jax.block_until_ready(plain_iter(ts_p)); print("plain", time.time() - t0, flush=True)
+  secs = {"sharded": [], "plain": []}
+  for _ in range(ITERS):
+    t0 = time.time()
+    ts_s, m_s = jax.block_until_ready(trainer.iteration(ts_s))
+    secs["sharded"].append(round(time.time() - t0, 2))
+    t0 = time.time()
+    ts_p, m_p = jax.block_until_ready(plain_iter(ts_p))
+    secs["plain"].append(round(time.time() - t0, 2))
   ts_s, m_s, ts_p, m_p = jax.device_get((ts_s, m_s)) + jax.device_get((ts_p, m_p))
   assert float(m_p["td3/critic_loss"]) > 0.0, "the TD3 update branch did not run"
   assert int(ts_p.agent.num_updates) == 2 * ITERS
@@ -81,7 +88,12 @@ def main() -> int:
   hlo = trainer.iteration.lower(ts).compile().as_text()
   coll = _collectives(hlo)
   assert coll["all-reduce"] > 0, coll
-  facts = {"state_leaves": n_state, "metric_leaves": n_metrics, "collectives": coll,
+  # all-gathers only of per-robot scalars (the finished-episode mask/returns for the recent
+  # ring): nothing of the buffer or the [G, B] minibatch
+  for shape in re.findall(r"= \(?(\w+\[[\d,]*\])[^=]* all-gather(?:-start)?\(", hlo):
+    n = int(np.prod([int(v) for v in re.findall(r"\d+", shape.split("[")[1])] or [1]))
+    assert n <= 2 * tc.num_envs, f"unexpected all-gather of {shape}"
+  facts = {"seconds_per_iteration": secs, "state_leaves": n_state, "metric_leaves": n_metrics, "collectives": coll,
            "devices": [str(d) for d in mesh.devices.flat]}
   print(json.dumps(facts))
   print("OK")

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from mjx_quad import evaluation as ev
-from mjx_quad import export, faults, robot
+from mjx_quad import faults, robot
 from mjx_quad.env import quat_to_rpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

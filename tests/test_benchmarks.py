@@ -1,0 +1,98 @@
+"""The benchmark scripts must keep running: a `--smoke` run of every suite writes every row.
+
+The smoke run takes ~1.5 min with a warm compilation cache (benchmarks/run.py --smoke keeps one
+in the temp dir) and ~6-8 min cold on 2 CPU cores: almost all of it is MJX/XLA compilation
+(brax's SAC and PPO compile their own env steps).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+RATE_ROWS = ("ceiling", "env", "rollout", "training", "cpu_native", "cpu_env", "peer", "gait")
+PIECES = ("physics", "env_step", "actor_forward", "noise", "buffer_insert", "update_scan", "rollout",
+          "iteration")
+
+
+def _positive(x) -> bool:
+  return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+def test_brax_compat_replicates_like_old_jax():
+  import jax
+  import jax.numpy as jnp
+  from benchmarks import brax_compat
+  tree = {"a": jnp.arange(3.0), "b": jnp.float32(2.0)}
+  rep = brax_compat.device_put_replicated(tree, jax.local_devices()[:1])
+  assert rep["a"].shape == (1, 3) and rep["b"].shape == (1,)
+  # what brax's _unpmap reads back
+  back = jax.tree.map(lambda x: x.addressable_shards[0].data.squeeze(0), rep)
+  assert jnp.array_equal(back["a"], tree["a"]) and float(back["b"]) == 2.0
+  assert jax.pmap(lambda t: t["a"].sum() + t["b"])(rep).shape == (1,)
+
+
+def test_table_and_plot_series_from_rows(tmp_path):
+  from benchmarks import plot, run
+  rows = [{"row": "ceiling", "num_envs": 1024, "env_steps_per_s": 2e5, "compile_s": 3.0, "call_s": 0.04},
+          {"row": "training", "num_envs": 1024, "env_steps_per_s": 5e4, "updates_per_iter": 8,
+           "updates_per_s": 50.0, "compile_s": 9.0, "call_s": 0.16},
+          {"row": "peer", "method": "brax_ppo", "num_envs": 1024, "env_steps_per_s": 1e5,
+           "best_return": 3.0, "time_to_common_s": 12.0, "time_to_target_s": None}]
+  for r in rows:
+    assert run.row_line(r).split()[0] in ("ceiling", "training", "peer:brax_ppo")
+  s = plot.series(rows)
+  assert s["ceiling: raw mjx.step"] == [(1024, 2e5)] and s["Brax PPO"] == [(1024, 1e5)]
+  png = plot.plot({"meta": {"device": "test"}, "rows": rows}, str(tmp_path / "p.png"))
+  assert os.path.getsize(png) > 1000
+
+
+@pytest.mark.slow
+def test_smoke_run_writes_every_row(tmp_path):
+  out = tmp_path / "smoke.json"
+  env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+  cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--smoke", "--suite", "all",
+         "--profile", "--json", str(out)]
+  proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+  assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+  result = json.loads(out.read_text())
+  assert result["errors"] == []
+  meta = result["meta"]
+  for k in ("device", "jax", "mujoco", "mujoco_mjx", "brax", "flax"):
+    assert meta[k], k
+  rows = result["rows"]
+  by_row = {}
+  for r in rows:
+    by_row.setdefault(r["row"], []).append(r)
+  for name in RATE_ROWS + ("profile", "memory"):
+    assert name in by_row, f"no {name} row"
+  for name in RATE_ROWS:
+    for r in by_row[name]:
+      assert _positive(r["env_steps_per_s"]), (name, r)
+  for name in ("ceiling", "env", "rollout", "training"):
+    for r in by_row[name]:
+      assert _positive(r["compile_s"]) and _positive(r["call_s"]), (name, r)
+  for r in by_row["training"]:
+    assert _positive(r["updates_per_s"]) and _positive(r["samples_per_s"]) and math.isfinite(r["critic_loss"])
+  assert {r["piece"] for r in by_row["profile"]} == set(PIECES)
+  for r in by_row["profile"]:
+    assert _positive(r["iter_s"]), r
+  assert _positive(by_row["memory"][0]["state_mib"])
+  assert {r["method"] for r in by_row["peer"]} == {"ours_td3", "brax_sac", "brax_ppo"}
+  for r in by_row["peer"]:
+    assert r["evals"] >= 2 and math.isfinite(r["best_return"]) and _positive(r["wall_s"]), r
+  threads = {r["threads"] for r in by_row["cpu_native"]}
+  assert 1 in threads
+  g = by_row["gait"][0]
+  for k in ("total_s", "compile_s", "first_log_s", "env_steps"):
+    assert _positive(g[k]), (k, g)
+  # the plot script reads what run.py wrote
+  subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "plot.py"), str(out)], cwd=ROOT,
+                 env=env, check=True, capture_output=True, timeout=120)
+  assert (tmp_path / "smoke.png").stat().st_size > 1000
