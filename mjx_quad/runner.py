@@ -134,8 +134,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       if "'buffer_shards'" not in str(e):
         raise
       raise checkpoint.CheckpointError(
-          f"{e}: its replay buffer is split into that many per-device rings; resume with that "
-          f"--devices count (this run has {trainer.num_shards})") from None
+          f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
+          f"resume with --devices set to the saved count") from None
     ts = trainer.from_checkpoint_tree(ts, tree)
     if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
       ts = distributed.put(ts, trainer.state_shardings)
