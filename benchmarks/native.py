@@ -53,8 +53,9 @@ def native_rollout(nbatch: int, nthread: Optional[int] = None, control_steps: in
         once()
       per_call.append((time.perf_counter() - t0) / calls)
   call_s = statistics.median(per_call)
+  spread = (max(per_call) - min(per_call)) / call_s
   return {"row": "cpu_native", "num_envs": nbatch, "threads": nthread, "substeps": substeps,
           "control_steps_per_call": control_steps, "env_steps_per_s": nbatch * control_steps / call_s,
           "physics_steps_per_s": nbatch * nstep / call_s, "call_s": call_s, "calls_per_repeat": calls,
-          "repeats": repeats, "repeat_call_s": per_call, "first_call_s": first,
+          "repeats": repeats, "repeat_call_s": per_call, "spread": spread, "first_call_s": first,
           "compile_s": 0.0, "finite": bool(np.all(np.isfinite(out_state[:, -1])))}

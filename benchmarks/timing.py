@@ -152,6 +152,17 @@ def _common_dir(git: str) -> str:
   return git
 
 
+def _cpu_model() -> Optional[str]:
+  try:
+    with open("/proc/cpuinfo") as f:
+      for line in f:
+        if line.startswith("model name"):
+          return line.split(":", 1)[1].strip()
+  except OSError:
+    pass
+  return platform.processor() or None
+
+
 def environment_facts(root: str) -> Dict[str, Any]:
   import brax
   import flax
@@ -171,6 +182,6 @@ def environment_facts(root: str) -> Dict[str, Any]:
       "host": platform.node(), "python": sys.version.split()[0],
       "jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco_mjx": mjx_version,
       "brax": brax.__version__, "flax": flax.__version__, "optax": optax.__version__,
-      "numpy": np.__version__, "git_commit": git_commit(root),
+      "numpy": np.__version__, "git_commit": git_commit(root), "cpu_model": _cpu_model(),
       "xla_flags": os.environ.get("XLA_FLAGS", ""),
   }

@@ -43,27 +43,31 @@ def main() -> int:
                              num_shards=4)
   key = jax.random.PRNGKey(3)
   plain_init = jax.jit(trainer._init)
-  plain_iter = jax.jit(trainer._iteration)  # no donation: ts0 is compared below
-  # committed to device 0 like the iteration's outputs, so the plain jit compiles once
+  plain_iter = jax.jit(trainer._iteration)
+  # (b) first, before `shard` sets the Trainer's batch_sharding hook: one device. Committed to
+  # device 0 like the iteration's outputs, so the plain jit compiles once.
   ts0 = jax.device_put(plain_init(key), jax.devices()[0])
   host0 = jax.device_get(ts0)
+  secs = {"sharded": [], "plain": []}
+  ts_p = ts0
+  for _ in range(ITERS):
+    t0 = time.time()
+    ts_p, m_p = jax.block_until_ready(plain_iter(ts_p))
+    secs["plain"].append(round(time.time() - t0, 2))
+  assert all(leaf.sharding.device_set == {jax.devices()[0]} for leaf in jax.tree.leaves(ts_p))
+  ts_p, m_p = jax.device_get((ts_p, m_p))
 
+  # (a) sharded over 4 devices, from the same initial state placed on the mesh; the sharded
+  # init draws that same state too
   mesh = distributed.make_mesh(4)
   shardings = distributed.shard(trainer, mesh)
-  ts_s = trainer.init(key)
-  # (0) the sharded init draws the same state
-  _compare("init", jax.device_get(ts_s), host0)
-
-  ts_p = ts0
-  secs = {"sharded": [], "plain": []}
+  _compare("init", jax.device_get(trainer.init(key)), host0)
+  ts_s = distributed.put(host0, shardings)
   for _ in range(ITERS):
     t0 = time.time()
     ts_s, m_s = jax.block_until_ready(trainer.iteration(ts_s))
     secs["sharded"].append(round(time.time() - t0, 2))
-    t0 = time.time()
-    ts_p, m_p = jax.block_until_ready(plain_iter(ts_p))
-    secs["plain"].append(round(time.time() - t0, 2))
-  ts_s, m_s, ts_p, m_p = jax.device_get((ts_s, m_s)) + jax.device_get((ts_p, m_p))
+  ts_s, m_s = jax.device_get((ts_s, m_s))
   assert float(m_p["td3/critic_loss"]) > 0.0, "the TD3 update branch did not run"
   assert int(ts_p.agent.num_updates) == 2 * ITERS
   n_state = _compare("state", ts_s, ts_p)
