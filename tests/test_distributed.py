@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -60,6 +61,19 @@ def test_train_cli_on_4_devices_resumes_on_1(tmp_path, equality_check):
   assert lines[-1]["td3/critic_loss"] > 0  # the sharded update ran
   assert os.path.isfile(os.path.join(out, "policy", "policy.json"))
 
+  # a copy whose config says save_buffer: its checkpoints would hold 4 per-device rings, so a
+  # 1-device resume must refuse with a clear message (checked on the meta, before any array)
+  refused = str(tmp_path / "run4_buffer")
+  shutil.copytree(out, refused)
+  with open(os.path.join(refused, "config.json")) as f:
+    cfg = json.load(f)
+  cfg["train"]["save_buffer"] = True
+  with open(os.path.join(refused, "config.json"), "w") as f:
+    json.dump(cfg, f)
+  p = subprocess.Popen([sys.executable, os.path.join(ROOT, "train.py"), "--resume", refused, "--devices", "1",
+                        "--total-steps", "48"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True, env=_env(1))
+
   # the 4-device checkpoint restores on 1 device (no fake devices) and training goes on
   r = _train("--resume", out, "--total-steps", "48", "--log-every", "0", "--devices", "1", devices=1)
   assert "devices: 1 of 1 cpu device(s)" in r.stdout, r.stdout
@@ -67,6 +81,11 @@ def test_train_cli_on_4_devices_resumes_on_1(tmp_path, equality_check):
   lines = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
   assert lines[-1]["env_steps"] == 48 and lines[-1]["iteration"] == 3
   assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 3
+
+  _, err = p.communicate(timeout=300)
+  last = err.strip().splitlines()[-1]
+  assert p.returncode == 2 and last.startswith("error: ") and "Traceback" not in err, err[-2000:]
+  assert "'buffer_shards' differs (saved 4, now 1)" in last and "--devices" in last, last
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-# First GPU session: three trainings side by side on one GPU (each 30% of its memory), 380 s each,
+# First GPU session: three trainings side by side on one GPU (each 30% of its memory), 350 s each,
 # then each policy evaluated:
 #   A  fr_knee_free specialist, the seed reward exactly            -> eval seed-sim, seed-onset
 #   B  fr_knee_free specialist, the seed reward + fall penalty -10 -> eval seed-sim, seed-onset
@@ -10,7 +10,7 @@ source benchmarks/gpu/common.sh
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3
 run() {  # name, eval-kind, train args...
   name=$1; kind=$2; shift 2
-  python train.py --num-envs 2048 --updates-per-iter 16 --out /tmp/$name --max-time 380 --log-every 15 \
+  python train.py --num-envs 2048 --updates-per-iter 16 --out /tmp/$name --max-time 350 --log-every 15 \
     --checkpoint-every 120 "$@" > /tmp/$name.log 2>&1
   grep -v warp /tmp/$name.log > /tmp/$name/train.log
   if [ $kind = gait ]; then
