@@ -6,7 +6,9 @@ N x --robots-per-device robots, N x --batch-per-device minibatch and N x --buffe
 replay rows, sharded over the first N devices by `distributed.shard`, timed as
 benchmarks/timing.measure times every row (AOT compile apart, warm-up until the update
 branch runs, median of repeats). Reports env steps/s (robot control steps, all devices),
-per device, and the scaling efficiency throughput(N) / (N x throughput(1)).
+per device, and the scaling efficiency throughput(N) / (N x throughput(1)), throughput(1)
+being the same sharded program on one device. A last row ('1 plain') times the unsharded
+Trainer on one device (train.py --devices 1), to show what the sharded path costs there.
 
   python benchmarks/multi_gpu.py                                  # all GPUs, 2048 robots each
   python benchmarks/multi_gpu.py --smoke --cpu-devices 4          # tiny, 4 fake CPU devices
@@ -41,6 +43,9 @@ def parse_args(argv=None):
   p.add_argument("--repeats", type=int, default=5)
   p.add_argument("--min-repeat-s", type=float, default=0.5)
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--no-unsharded", action="store_true",
+                 help="skip the extra 1-device row of the plain (unsharded) Trainer, today's train.py "
+                 "--devices 1, which shows what the sharded code path costs on one device")
   p.add_argument("--smoke", action="store_true", help=f"tiny sizes ({SMOKE})")
   p.add_argument("--cpu-devices", type=int, default=None,
                  help="run on this many fake CPU devices (sets JAX_PLATFORMS=cpu and "
@@ -70,7 +75,7 @@ def device_counts(spec, available: int):
   return counts
 
 
-def one_row(n: int, args, base_rate=None):
+def one_row(n: int, args, base_rate=None, sharded: bool = True):
   import jax
   from benchmarks import timing
   from mjx_quad import distributed, training
@@ -81,7 +86,8 @@ def one_row(n: int, args, base_rate=None):
                    buffer_size=args.buffer_per_device * n, env_steps_per_iter=args.env_steps_per_iter,
                    updates_per_iter=args.updates_per_iter, warmup_steps=0, seed=args.seed)
   trainer = training.Trainer(EnvConfig(fault=args.fault), TD3Config(), tc, num_shards=n)
-  distributed.shard(trainer, mesh)
+  if sharded:
+    distributed.shard(trainer, mesh)
   ts = trainer.init(jax.random.PRNGKey(args.seed))
   per_shard_batch = tc.batch_size // n
 
@@ -103,7 +109,7 @@ def one_row(n: int, args, base_rate=None):
       st = {}
     if "peak_bytes_in_use" in st:
       mem[str(d.id)] = st["peak_bytes_in_use"] / 2**20
-  row = {"devices": n, "device_ids": [d.id for d in mesh.devices.flat],
+  row = {"devices": n, "sharded": sharded, "device_ids": [d.id for d in mesh.devices.flat],
          "device_kind": mesh.devices.flat[0].device_kind, "num_envs": tc.num_envs,
          "robots_per_device": args.robots_per_device, "batch_size": tc.batch_size,
          "buffer_size": tc.buffer_size, "env_steps_per_iter": tc.env_steps_per_iter,
@@ -152,16 +158,24 @@ def main(argv=None) -> int:
             f"{row['efficiency'] if row['efficiency'] is None else format(row['efficiency'], '.3f')} "
             f"(compile {row['compile_s']:.1f}s, {time.time() - t0:.0f}s in all)", flush=True)
     rows.append(row)
+  if not args.no_unsharded:
+    try:
+      row = one_row(1, args, base, sharded=False)
+      print(f"  N=1 unsharded (plain jit): {row['env_steps_per_s']:,.0f} env steps/s", flush=True)
+    except Exception as e:
+      row = {"devices": 1, "sharded": False, "error": f"{type(e).__name__}: {str(e)[:500]}"}
+    rows.append(row)
 
   print()
   print(f"{'devices':>7} {'robots':>8} {'batch':>7} {'iter ms':>9} {'env steps/s':>13} {'per device':>12} "
         f"{'efficiency':>10}")
   for r in rows:
     if "error" in r:
-      print(f"{r['devices']:>7} {'error: ' + r['error'][:60]}")
+      print(f"{r['devices']:>7} error: {r['error'][:60]}")
       continue
     eff = "n/a" if r["efficiency"] is None else f"{r['efficiency']:.3f}"
-    print(f"{r['devices']:>7} {r['num_envs']:>8,d} {r['batch_size']:>7,d} {1e3 * r['iteration_s']:>9.2f} "
+    label = f"{r['devices']}" + ("" if r.get("sharded", True) else " plain")
+    print(f"{label:>7} {r['num_envs']:>8,d} {r['batch_size']:>7,d} {1e3 * r['iteration_s']:>9.2f} "
           f"{r['env_steps_per_s']:>13,.0f} {r['env_steps_per_s_per_device']:>12,.0f} {eff:>10}")
   out = {"benchmark": "multi_gpu", "scaling": "weak (fixed robots, batch and buffer per device)",
          "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "smoke": args.smoke,

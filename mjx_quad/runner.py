@@ -133,9 +133,13 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     except checkpoint.CheckpointError as e:
       if "'buffer_shards'" not in str(e):
         raise
-      raise checkpoint.CheckpointError(
-          f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
-          f"resume with --devices set to the saved count") from None
+      if "(saved None, now 1)" not in str(e):
+        raise checkpoint.CheckpointError(
+            f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
+            f"resume with --devices set to the saved count") from None
+      # saved before the count was recorded: single-device runs, one ring
+      del expect["buffer_shards"]
+      tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
     ts = trainer.from_checkpoint_tree(ts, tree)
     if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
       ts = distributed.put(ts, trainer.state_shardings)
