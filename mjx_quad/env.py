@@ -161,7 +161,8 @@ class QuadrupedEnv(brax_base.Env):
     truncated = (steps >= cfg.episode_steps) & ~terminated
     reward = jnp.where(finite, reward + cfg.fall_penalty * fell, 0.0)
     obs = jnp.where(finite, self._obs(data, action, fault), 0.0)
-    metrics = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
+    # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
+    metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
     info = dict(state.info, prev_action=action, lock_q=lock_q,
                 truncation=truncated.astype(jnp.float32))
