@@ -144,7 +144,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
       ts = distributed.put(ts, trainer.state_shardings)
     # fresh robots and noise for the resumed run, drawn from the restored RNG
-    ts = ts.replace(env_state=trainer.init(jax.random.fold_in(ts.rng, int(ts.iteration))).env_state)
+    fresh = trainer.init(jax.random.fold_in(ts.rng, int(ts.iteration)))
+    ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise)
     say(f"  resumed from {ckpt_dir}/{step} (iteration {int(ts.iteration)}, "
         f"{int(ts.iteration) * steps_per_iter:,d} env steps)")
   jax.block_until_ready(ts)
