@@ -9,6 +9,7 @@ timeout 100 python benchmarks/run.py --suite throughput --num-envs 2048 --repeat
 python train.py --num-envs 2048 --updates-per-iter 16 --fault FR_knee:free@0..12 --fall-penalty -10 \
   --out /tmp/B --max-time 300 --log-every 15 --checkpoint-every 100 2>&1 | grep -v warp > /tmp/B.log
 cp /tmp/B.log /tmp/B/train.log; tail -4 /tmp/B.log
+tar czf $OUT/B.tgz --exclude tb -C /tmp B
 timeout 60 python eval.py --policy /tmp/B/policy --scenario seed-sim --out /tmp/B/eval_sim 2>&1 | grep -v warp | tail -12
 timeout 40 python eval.py --policy /tmp/B/policy --scenario seed-onset --out /tmp/B/eval_onset 2>&1 | grep -v warp | tail -3
-tar czf $OUT/B.tgz --exclude tb -C /tmp B
+tar czf $OUT/B_eval.tgz -C /tmp/B eval_sim eval_onset
