@@ -4,10 +4,10 @@
 # some time: one policy for seed-sim (onset 0) and seed-onset (0.2 s)), then evaluated.
 # Results: $OUT/bench.{txt,json}, $OUT/B.tgz (run dir without tb/, train.log, eval dirs).
 source benchmarks/gpu/common.sh
-timeout 100 python benchmarks/run.py --suite throughput --num-envs 2048 --repeats 3 --json $OUT/bench.json \
+timeout 80 python benchmarks/run.py --suite throughput --num-envs 2048 --repeats 3 --json $OUT/bench.json \
   2>&1 | grep -v warp | tee $OUT/bench.txt
 python train.py --num-envs 2048 --updates-per-iter 16 --fault FR_knee:free@0..12 --fall-penalty -10 \
-  --out /tmp/B --max-time 300 --log-every 15 --checkpoint-every 100 2>&1 | grep -v warp > /tmp/B.log
+  --out /tmp/B --max-time 280 --log-every 15 --checkpoint-every 100 2>&1 | grep -v warp > /tmp/B.log
 cp /tmp/B.log /tmp/B/train.log; tail -4 /tmp/B.log
 tar czf $OUT/B.tgz --exclude tb -C /tmp B
 timeout 60 python eval.py --policy /tmp/B/policy --scenario seed-sim --out /tmp/B/eval_sim 2>&1 | grep -v warp | tail -12
