@@ -38,7 +38,7 @@ def com_xy(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: st
     c = traj["com"][i, :n]
     ax.plot(c[:, 0], c[:, 1] * 1e3, style, lw=1.5, label=name)
     if traj["fell"][i].any():
-      ax.plot(c[-1, 0], c[-1, 1] * 1e3, "x", color=style[0] if style[0] != "k" else "k", ms=10,
+      ax.plot(c[-1, 0], c[-1, 1] * 1e3, "x", color="k" if style.startswith("k") else style[:2], ms=10,
               label=f"{name} fell at {t[n - 1]:.2f} s")
   if onset is not None and onset > 0:
     k = int(round(onset / (t[1] - t[0])))
