@@ -1,0 +1,60 @@
+"""Learning curve of one training run (possibly resumed) from its metrics.jsonl.
+
+  python benchmarks/learning_curve.py RUN_DIR/metrics.jsonl --out curve.png [--json curve.json]
+
+A resumed run appends to the same metrics.jsonl with its wall clock restarting at 0: segments are
+joined end to end, so the x axis is the cumulative wall-clock time of all training processes
+(start-up and compilation included).
+"""
+import argparse
+import json
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def load(path):
+  rows, offset, last = [], 0.0, 0.0
+  for line in open(path):
+    r = json.loads(line)
+    if r["wall_s"] < last:  # a resumed segment starts
+      offset += last
+    last = r["wall_s"]
+    r["cum_wall_s"] = offset + r["wall_s"]
+    rows.append(r)
+  return rows
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("metrics")
+  p.add_argument("--out", required=True)
+  p.add_argument("--json", default=None)
+  p.add_argument("--title", default="")
+  a = p.parse_args(argv)
+  rows = load(a.metrics)
+  t = [r["cum_wall_s"] / 60 for r in rows]
+  fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+  ax1.plot(t, [r["recent_return"] for r in rows], "o-", ms=3)
+  ax1.axhline(25, color="k", ls=":", lw=1, label="largest possible seed return (25)")
+  ax1.set_ylabel("mean return, last 100 episodes")
+  ax1.legend(fontsize=8)
+  ax1.grid(alpha=0.3)
+  ax1.set_title(a.title)
+  ax2.plot(t, [100 * r["fall_rate"] for r in rows], "o-", ms=3, label="falls per 100 robot-steps")
+  ax2.plot(t, [r["speed"] for r in rows], "s-", ms=3, label="mean forward speed (m/s)")
+  ax2.set_xlabel("wall-clock (min), start-up and compile included")
+  ax2.legend(fontsize=8)
+  ax2.grid(alpha=0.3)
+  fig.tight_layout()
+  fig.savefig(a.out, dpi=110)
+  if a.json:
+    keep = ("cum_wall_s", "env_steps", "recent_return", "fall_rate", "speed", "env_steps_per_s")
+    json.dump([{k: r[k] for k in keep} for r in rows], open(a.json, "w"), indent=1)
+  print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+  main()
