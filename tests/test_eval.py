@@ -11,7 +11,7 @@ MJX (float32) vs native MuJoCo (float64), measured on this model over the first 
 steps (0.5 s), healthy / FR_knee free / FR_knee locked / locked+free with onsets inside the
 window: max |qpos| difference <= 2e-6, max |qvel| difference <= 3e-5 (both for the fixture
 policy closed-loop and for a scripted sinusoid). Tolerances: QPOS_TOL = 1e-4 and
-QVEL_TOL = 2e-3 (>= 50x margin).
+QVEL_TOL = 1e-2 (see below).
 """
 from __future__ import annotations
 
@@ -34,7 +34,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_fixtures import REPO, make_fixture_policy, policy_dir  # noqa: E402
 
 QPOS_TOL = 1e-4
-QVEL_TOL = 2e-3
+# qvel: measured 2.7e-5 with the untrained fixture policy and 2.9e-3 with the shipped trained
+# policy, whose gait swings joints at up to ~20 rad/s (1.5e-4 relative); 1e-2 keeps >= 3x margin.
+QVEL_TOL = 1e-2
 COMPARE_STEPS = 20
 DT = 0.025
 # 4 robots = one compile shared with `eval.py --episodes 2` (2 faulty + 2 healthy)
@@ -397,10 +399,13 @@ def test_mjx_faults_behave_in_the_rollout(compare_runs):
   for name in ("mjx", "closed"):
     tr = compare_runs[name]
     q = tr["joint_pos"][2, :COMPARE_STEPS + 1, knee]  # FR_knee:locked from t = 0
-    assert np.abs(q - q[0]).max() < 2e-3, (name, np.abs(q - q[0]).max())
+    # the brake is a soft equality constraint: under the trained gait's loads the knee deflects
+    # by up to 6e-3 rad (0.34 deg, measured); the spec holds a locked joint within 1 degree
+    lock_tol = np.deg2rad(1.0)
+    assert np.abs(q - q[0]).max() < lock_tol, (name, np.abs(q - q[0]).max())
     hip = robot.joint_index("RL_hip")  # RL_hip:locked@0.2
     q = tr["joint_pos"][3, :COMPARE_STEPS + 1, hip]
-    assert np.abs(q[8:] - q[8]).max() < 2e-3
+    assert np.abs(q[8:] - q[8]).max() < lock_tol
     np.testing.assert_allclose(tr["qpos"][:, 0], tr["qpos"][0:1, 0].repeat(4, 0))  # same start
 
 
