@@ -27,6 +27,19 @@ def _upto(valid: np.ndarray) -> int:
   return int(np.sum(valid))
 
 
+def _finish(plt, fig, ax, path: str, xlabel: str, ylabel: str, title: str) -> str:
+  """Labels, grid and legend of a one-axes figure; saves it to `path` and closes it."""
+  ax.set_xlabel(xlabel)
+  ax.set_ylabel(ylabel)
+  ax.set_title(title)
+  ax.grid(alpha=0.3)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
 def com_xy(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
            onset: Optional[float] = None) -> str:
   """COM path in the horizontal plane, faulty robot i_f against healthy robot i_h."""
@@ -45,15 +58,7 @@ def com_xy(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: st
     if k < traj["com"].shape[1] and traj["valid"][i_f, k]:
       ax.plot(traj["com"][i_f, k, 0], traj["com"][i_f, k, 1] * 1e3, "ro", label=f"onset {onset:g} s")
   ax.plot(traj["com"][i_f, 0, 0], traj["com"][i_f, 0, 1] * 1e3, "ks", ms=5, label="start")
-  ax.set_xlabel("COM x (m)")
-  ax.set_ylabel("COM y (mm)")
-  ax.set_title(title)
-  ax.grid(alpha=0.3)
-  ax.legend(fontsize=8)
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _finish(plt, fig, ax, path, "COM x (m)", "COM y (mm)", title)
 
 
 def com_deviation(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
@@ -73,15 +78,7 @@ def com_deviation(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, ti
           ax.axhline(s * targets_mm[k], color=c, ls=":", lw=0.8,
                      label=f"seed bound |{k[4:6]}| <= {targets_mm[k]:g} mm" if s > 0 else None)
   _mark_onset(ax, onset)
-  ax.set_xlabel("time (s)")
-  ax.set_ylabel("COM deviation (mm)")
-  ax.set_title(title)
-  ax.grid(alpha=0.3)
-  ax.legend(fontsize=8)
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _finish(plt, fig, ax, path, "time (s)", "COM deviation (mm)", title)
 
 
 def attitude(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
