@@ -2,12 +2,21 @@
 """Train a fault-tolerant quadruped gait with TD3 on MJX-batched robots.
 
   python train.py --num-envs 2048                       # the seed scenario, FR_knee free-swinging
+  python train.py --preset seed                          # the paper's Table 1 recipe
   python train.py --fault random --out runs/random       # faults of any joint, drawn per robot
+  python train.py --sweep "tau=0.005,0.05;gamma=0.97,0.99" --seeds 3   # 12 learners in one jit
   python train.py --resume runs/random                   # continue from the latest checkpoint
 
-Defaults follow the seed paper's Table 1 (actor lr 4e-4, critic lr 2e-3, tau 0.001,
-target-noise clip 0.5, 400 steps per 10 s episode, 25 N*m, +-45 deg, 20,000 episodes).
-On a machine without a GPU the defaults shrink to a CPU-sized run (see --num-envs).
+Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is the recipe measured fastest to a
+working gait on the GPU; 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
+tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
+20,000 episodes). Explicit flags override the preset; the [default: ...] values shown below
+are the dataclass defaults under the preset. Without a GPU the preset shrinks to a CPU-sized run.
+
+A run stops (--stop-on gait, the default) when the deterministic policy walks: success
+(no fall in 10 s, mean speed within 20 % of the target) >= 95 % on the healthy and the faulty
+robot in two gait evals in a row; or at --max-time / the step budget. RUN/policy is the best
+eval's policy; the run ends by evaluating it on seed-sim and seed-onset.
 """
 from __future__ import annotations
 
@@ -17,11 +26,9 @@ import os
 import sys
 import time
 
+from mjx_quad import presets
 from mjx_quad.config import EnvConfig, FaultConfig, TD3Config, TrainConfig
 
-# Defaults used when no GPU is present (explicit flags always win).
-CPU_DEFAULTS = {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000,
-                "total_steps": 200_000}
 
 
 def _floats(n):
@@ -53,16 +60,27 @@ def _pos_int(s):
   return v
 
 
+def _widths(s):
+  try:
+    v = tuple(int(x) for x in s.split(","))
+  except ValueError:
+    raise argparse.ArgumentTypeError(f"expected comma-separated layer widths, got {s!r}")
+  if not v or min(v) <= 0:
+    raise argparse.ArgumentTypeError(f"layer widths must be positive, got {s!r}")
+  return v
+
+
 # TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
 RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
-             "keep_checkpoints")
+             "keep_checkpoints", "max_time_s", "eval_every_s")
 
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
     # environment / scenario
     ("--fault", "env", "fault", str, "fault spec: none | random | FR_knee:free | FR_knee:free@0.2 | "
      "FR_knee:free@0..3 | RL_hip:locked@1.5,FR_knee:free (see mjx_quad/faults.py)"),
-    ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab"),
+    ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab | track (seed reward, "
+     "movement incentive paid on the reference path x = v_target*t; mjx_quad/rewards.py)"),
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
     ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),
     ("--nominal-height", "env", "nominal_height", float, "z_nom of r_Fs, m"),
@@ -75,6 +93,9 @@ FLAGS = [
     ("--control-mode", "env", "control_mode", str, "pd (action -> joint target, PD) | torque (action * limit)"),
     ("--kp", "env", "kp", float, "PD stiffness, N*m/rad"),
     ("--kd", "env", "kd", float, "PD damping, N*m*s/rad"),
+    ("--robot", "env", "robot", str, "robot spec JSON (mjx_quad/robot_spec.py; 'go2' = the vendored Unitree Go2, "
+     "models/go2/go2.json); its gains and nominal height fill --kp/--kd/--torque-limit/--nominal-height "
+     "left at their defaults (default: our robot, models/quadruped.xml)"),
     ("--observe-fault", "env", "observe_fault", int, "1: fault flags in the observation, 0: hidden"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
@@ -92,9 +113,14 @@ FLAGS = [
     ("--expl-sigma", "td3", "expl_sigma", float, "exploration noise scale"),
     ("--ou-theta", "td3", "ou_theta", float, "OU mean reversion per step"),
     ("--max-grad-norm", "td3", "max_grad_norm", float, "clip gradients to this global norm (default: off)"),
+    ("--sigma-min", "td3", "sigma_min", float, "'mixed' exploration: smallest per-robot noise scale"),
+    ("--sigma-max", "td3", "sigma_max", float, "'mixed' exploration: largest per-robot noise scale"),
+    ("--actor-hidden", "td3", "actor_hidden", _widths, "actor hidden widths, e.g. 256,256"),
+    ("--critic-hidden", "td3", "critic_hidden", _widths, "critic hidden widths, e.g. 512,512"),
+    ("--critic-layer-norm", "td3", "critic_layer_norm", int, "1: LayerNorm in the critics' hidden layers"),
     # training loop
     ("--num-envs", "train", "num_envs", _pos_int, f"robots in lockstep (default 2048 on GPU, "
-     f"{CPU_DEFAULTS['num_envs']} without one)"),
+     f"{presets.CPU[presets.DEFAULT]['num_envs']} without one)"),
     ("--env-steps-per-iter", "train", "env_steps_per_iter", _pos_int, "K: control steps per jitted iteration"),
     ("--updates-per-iter", "train", "updates_per_iter", _pos_int, "G: TD3 updates per jitted iteration"),
     ("--batch-size", "train", "batch_size", _pos_int, "minibatch size per update"),
@@ -114,25 +140,50 @@ FLAGS = [
     ("--checkpoint-every", "train", "checkpoint_every_s", float, "seconds between checkpoints"),
     ("--keep-checkpoints", "train", "keep_checkpoints", _pos_int, "checkpoints kept"),
     ("--save-buffer", "train", "save_buffer", int, "1: include the replay buffer in checkpoints"),
+    ("--stop-on", "train", "stop_on", str, "gait (gait eval success, see above) | return (--target-return) | "
+     "none (budget / --max-time only)"),
+    ("--eval-every", "train", "eval_every_s", float, "seconds between gait evals"),
+    ("--eval-episodes", "train", "eval_episodes", _pos_int, "random starts per gait eval case"),
+    ("--gait-success", "train", "gait_success", float, "gait stop: success rate needed on every case"),
+    ("--max-time", "train", "max_time_s", float, "stop (and save) after this many seconds of wall-clock"),
 ]
+BOOL_FIELDS = ("observe_fault", "normalize_obs", "save_buffer", "critic_layer_norm")
 
 
 def build_parser() -> argparse.ArgumentParser:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   defaults = {"env": EnvConfig(), "td3": TD3Config(), "train": TrainConfig(), "fault": FaultConfig()}
+  fast = presets.overrides(presets.DEFAULT, has_gpu=True)
   for flag, group, field, typ, help_ in FLAGS:
     d = getattr(defaults[group], field)
     if isinstance(d, bool):
       d = int(d)
+    shown = f"{d}"
+    if field in fast.get(group, {}):
+      shown = f"{fast[group][field]} under --preset {presets.DEFAULT} on a GPU; dataclass default {d}"
     p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
-                   help=f"{help_} [default: {d}]")
+                   help=f"{help_} [default: {shown}]")
+  p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),
+                 help="training recipe: fast (measured fastest to a gait) | seed (the paper's Table 1) "
+                      f"[default: {presets.DEFAULT}]")
+  p.add_argument("--population", type=_pos_int, default=None, metavar="P",
+                 help="train P learners (seeds --seed .. --seed+P-1) in one jit on one device")
+  p.add_argument("--sweep", default=None, metavar="SPEC",
+                 help="a population over hyperparameters: 'tau=0.005,0.05;gamma=0.97,0.99' (grid) or a "
+                      "JSON file ({'grid': {...}, 'seeds': 3} or {'members': [{...}, ...]}); fields: "
+                      "actor_lr critic_lr gamma tau target_noise target_noise_clip expl_sigma ou_theta "
+                      "sigma_min sigma_max fall_penalty. Writes RUN/sweep.json and prints the ranking")
+  p.add_argument("--seeds", type=_pos_int, default=1, metavar="N", help="seeds per --sweep configuration [1]")
+  p.add_argument("--export-all", action="store_true",
+                 help="population: also export every learner's best policy to RUN/members/m<i>/policy")
+  p.add_argument("--final-eval", type=int, default=1, metavar="0|1",
+                 help="1: evaluate the exported policy on seed-sim and seed-onset at the end [1]")
   p.add_argument("--out", default=None, help="run directory (metrics.jsonl, tb/, checkpoints/, policy/) "
                  "[default: runs/<fault>-<time>]")
   p.add_argument("--resume", default=None, metavar="DIR",
                  help="continue the run in DIR from its latest checkpoint (its saved configs are used; "
                  "only --total-steps/--max-episodes/--target-return/--max-time, --devices and the "
                  "logging/checkpoint intervals may change)")
-  p.add_argument("--max-time", type=float, default=None, help="stop (and save) after this many seconds")
   p.add_argument("--devices", default="1", metavar="all|N",
                  help="data-parallel training over 'all' devices or the first N (robots, replay buffer "
                  "and minibatch split evenly: --num-envs, --buffer-size and --batch-size must divide by "
@@ -142,16 +193,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def configs_from_args(args, has_gpu: bool):
+  """Dataclass defaults < the preset (CPU-sized without a GPU) < explicit flags."""
   values = {"env": {}, "td3": {}, "train": {}, "fault": {}}
+  values.update(presets.overrides(getattr(args, "preset", presets.DEFAULT), has_gpu))
+  values.setdefault("fault", {})
   for flag, group, field, _, _ in FLAGS:
     v = getattr(args, field)
     if v is not None:
-      if field in ("observe_fault", "normalize_obs", "save_buffer"):
+      if field in BOOL_FIELDS:
         v = bool(v)
       values[group][field] = v
-  if not has_gpu:
-    for k, v in CPU_DEFAULTS.items():
-      values["train"].setdefault(k, v)
   env_kw = values["env"]
   if values["fault"]:
     env_kw["fault_sampler"] = FaultConfig(**values["fault"])
@@ -176,17 +227,63 @@ def main(argv=None) -> int:
         return 2
       train_cfg = dataclasses.replace(train_cfg, **budget)
       out = args.resume
+      if args.population or args.sweep:
+        print("error: --resume uses the run's saved population; drop --population/--sweep", file=sys.stderr)
+        return 2
+      members = runner.load_run_members(args.resume)
     else:
       env_cfg, td3_cfg, train_cfg, _ = configs_from_args(args, has_gpu)
       faults.parse_spec(env_cfg.fault)  # fail fast on a bad spec
+      members = _members(args, train_cfg.seed)
       out = args.out or os.path.join(
           "runs", f"{env_cfg.fault.replace(':', '-').replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
     summary = runner.run(env_cfg, td3_cfg, train_cfg, out, resume=bool(args.resume),
-                         max_time_s=args.max_time, quiet=args.quiet, devices=args.devices)
+                         quiet=args.quiet, devices=args.devices, members=members,
+                         export_all=args.export_all)
+    if args.final_eval and not summary["stop_reason"].startswith("interrupted"):
+      _final_eval(os.path.join(out, runner.POLICY_SUBDIR), out, quiet=args.quiet)
   except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   return 130 if summary["stop_reason"].startswith("interrupted") else 0
+
+
+def _members(args, seed: int):
+  from mjx_quad import population
+  if args.sweep and args.population:
+    raise ValueError("give --population (seeds of one configuration) or --sweep, not both")
+  if args.sweep:
+    return population.parse_sweep(args.sweep, seeds=args.seeds, base_seed=seed)
+  if args.population and args.population > 1:
+    return population.seeds_only(args.population, base_seed=seed)
+  return None
+
+
+def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
+  """The exported policy on the paper's two scenarios (MJX, exact home pose): fell, speed, drift."""
+  from mjx_quad import evaluation as ev
+  lp = ev.load(policy_dir)
+  rows, result = [], {}
+  for name in ("seed-sim", "seed-onset"):
+    m = ev.run_scenario(lp, ev.SCENARIOS[name])["metrics"]
+    result[name] = {"faulty": m["faulty"], "healthy": m["healthy"]}
+    for robot_kind in ("faulty", "healthy"):
+      r = m[robot_kind]
+      rows.append(f"  {name:<10} {robot_kind:<7} {'FELL at %.2fs' % r['time_to_fall_s'] if r['fell'] else 'walks':<14} "
+                  f"{r['mean_speed_mps']:+.3f} m/s  {r['distance_m']:.2f} m  drift {r['lateral_drift_mm']:.0f} mm"
+                  + (f"  |dx| {r['max_dx_mm']:.0f} mm |dy| {r['max_dy_mm']:.0f} mm" if robot_kind == "faulty" else ""))
+  with open(os.path.join(out, "final_eval.json"), "w") as f:
+    import json
+    json.dump(result, f, indent=1, default=float)
+  target = lp.env_config.target_speed
+  ok = all(not result[n][k]["fell"] and abs(result[n][k]["mean_speed_mps"] - target) <= 0.2 * target
+           for n in result for k in ("faulty", "healthy"))
+  if quiet:
+    return
+  print(f"exported policy {policy_dir} (target speed {target:g} m/s; dx/dy = faulty vs healthy COM path):")
+  print("\n".join(rows))
+  print(f"  => {'a working gait: no fall, speed within 20 % of the target, healthy and faulty' if ok else 'NOT a working gait yet (fell or off the target speed): train longer (--max-time) or see README'}")
+  print(f"  look closer: python eval.py --policy {policy_dir} --scenario seed-sim --out {os.path.join(out, 'eval', 'seed-sim')}")
 
 
 if __name__ == "__main__":

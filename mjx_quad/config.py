@@ -9,7 +9,9 @@ of `jax.jit` and never changes under a compiled function.
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional, Tuple
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +55,7 @@ class EnvConfig:
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
   lock_kp, lock_kd: gains of the stiff joint brake that realises a locking fault
     (not clipped by the torque limit: it is a mechanism, not the motor).
-  reward: 'seed' or 'matlab'.
+  reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward.
   target_speed: desired forward speed v_target (m/s). 0.2 by default: under the
     seed reward a step earns K4*Ts/Tf = 0.0625 - (v_x - v_target)^2 - ..., so
@@ -68,6 +70,11 @@ class EnvConfig:
   min_height: torso height (m) under which the robot has fallen.
   max_tilt_deg: roll or pitch past which the robot has fallen.
   init_noise: uniform noise (rad) added to the home joint angles at reset.
+  robot: path of a robot spec (JSON, see `mjx_quad/robot_spec.py`; 'go2' names the
+    vendored models/go2/go2.json) whose world `mjx_quad/world.py` builds; None = our
+    packaged robot, loaded as is. With a spec, kp, kd, torque_limit and
+    nominal_height that keep the defaults above take the robot's values (its spec,
+    else its position servos); values set explicitly win.
   """
   control_dt: float = 0.025
   episode_steps: int = 400
@@ -90,12 +97,13 @@ class EnvConfig:
   max_tilt_deg: float = 60.0
   init_noise: float = 0.05
   model_path: Optional[str] = None  # None = the packaged models/quadruped.xml
+  robot: Optional[str] = None  # robot spec path; None = our robot (see above)
 
   def __post_init__(self):
     if self.control_mode not in ("pd", "torque"):
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
-    if self.reward not in ("seed", "matlab"):
-      raise ValueError(f"EnvConfig.reward must be 'seed' or 'matlab', got {self.reward!r}")
+    if self.reward not in ("seed", "matlab", "track"):
+      raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab' or 'track', got {self.reward!r}")
     if self.episode_steps <= 0:
       raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
     if self.control_dt <= 0:
@@ -104,6 +112,8 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.torque_limit must be > 0, got {self.torque_limit!r}")
     if len(self.reward_weights) != 4:
       raise ValueError(f"EnvConfig.reward_weights needs 4 numbers (K1..K4), got {self.reward_weights!r}")
+    if self.robot is not None and self.model_path is not None:
+      raise ValueError("EnvConfig.robot and EnvConfig.model_path are exclusive (a robot spec names its MJCF)")
 
   @property
   def episode_s(self) -> float:
@@ -116,6 +126,9 @@ class TD3Config:
 
   exploration: 'ou' (the seed's Ornstein-Uhlenbeck, per robot), 'gaussian',
     or 'mixed' (per-robot sigma drawn log-uniform in [sigma_min, sigma_max]).
+  critic_layer_norm: LayerNorm after each hidden Dense of the critics.
+  The scalar fields (learning rates, gamma, tau, noise scales) are the defaults
+  of `mjx_quad.hparams.HParams`, which a population varies per learner.
   """
   actor_lr: float = 4e-4
   critic_lr: float = 2e-3
@@ -127,6 +140,7 @@ class TD3Config:
   actor_hidden: Tuple[int, ...] = (256, 256)
   critic_hidden: Tuple[int, ...] = (256, 256)
   max_grad_norm: Optional[float] = None
+  critic_layer_norm: bool = False
   exploration: str = "ou"
   expl_sigma: float = 0.2
   ou_theta: float = 0.15
@@ -154,9 +168,17 @@ class TrainConfig:
   warmup_steps: env steps (summed over robots) with uniform random actions.
   total_steps: env-step budget summed over robots (0 = from max_episodes).
   max_episodes: the seed's cap, counted as a step budget max_episodes * 400.
-  target_return: stop when the mean of the last 100 episode returns reaches it
-    (None = the reward variant's documented default).
+  target_return: with stop_on='return': stop when the mean of the last 100
+    episode returns reaches it (None = the reward variant's documented default).
   normalize_obs: running mean/var observation normalisation.
+  stop_on: 'gait' (stop when the gait eval's success rate is >= gait_success
+    on every eval case in gait_consecutive evals in a row), 'return', or 'none'
+    (budget / time only).
+  eval_every_s: seconds between gait evals (deterministic policy, own robots).
+  eval_episodes: random starts per eval case.
+  max_time_s: wall-clock cap of the run in seconds (None = none).
+  A run also stops at the step budget (total_steps, else max_episodes x 400;
+  both 0 = no step budget).
   """
   num_envs: int = 2048
   env_steps_per_iter: int = 8
@@ -173,8 +195,26 @@ class TrainConfig:
   checkpoint_every_s: float = 120.0
   keep_checkpoints: int = 3
   save_buffer: bool = False
+  stop_on: str = "gait"
+  eval_every_s: float = 20.0
+  eval_episodes: int = 16
+  gait_success: float = 0.95
+  gait_consecutive: int = 2
+  max_time_s: Optional[float] = None
 
   def __post_init__(self):
+    if self.stop_on not in ("gait", "return", "none"):
+      raise ValueError(f"TrainConfig.stop_on must be 'gait', 'return' or 'none', got {self.stop_on!r}")
+    for name in ("eval_episodes", "gait_consecutive"):
+      v = getattr(self, name)
+      if not isinstance(v, int) or v <= 0:
+        raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+    if not self.eval_every_s > 0:
+      raise ValueError(f"TrainConfig.eval_every_s must be > 0, got {self.eval_every_s!r}")
+    if not 0.0 < self.gait_success <= 1.0:
+      raise ValueError(f"TrainConfig.gait_success must be in (0, 1], got {self.gait_success!r}")
+    if self.max_time_s is not None and not self.max_time_s > 0:
+      raise ValueError(f"TrainConfig.max_time_s must be > 0, got {self.max_time_s!r}")
     for name in ("num_envs", "env_steps_per_iter", "updates_per_iter", "batch_size", "buffer_size"):
       v = getattr(self, name)
       if not isinstance(v, int) or v <= 0:
@@ -183,6 +223,28 @@ class TrainConfig:
       v = getattr(self, name)
       if not isinstance(v, int) or v < 0:
         raise ValueError(f"TrainConfig.{name} must be a non-negative integer, got {v!r}")
+
+
+def to_jsonable(x):
+  """Config dataclasses (and numpy values, lists, dicts of them) -> plain JSON types (NaN -> None)."""
+  if dataclasses.is_dataclass(x):
+    return {k: to_jsonable(v) for k, v in dataclasses.asdict(x).items()}
+  if isinstance(x, dict):
+    return {k: to_jsonable(v) for k, v in x.items()}
+  if isinstance(x, (list, tuple)):
+    return [to_jsonable(v) for v in x]
+  if isinstance(x, np.ndarray):
+    return x.tolist()
+  if isinstance(x, (np.floating, np.integer)):
+    x = x.item()
+  if isinstance(x, float) and x != x:
+    return None
+  return x
+
+
+def configs_dict(env: "EnvConfig", td3: "TD3Config", train: "TrainConfig") -> Dict[str, Any]:
+  """The three configs as the JSON dict a run directory's config.json holds."""
+  return {"env": to_jsonable(env), "td3": to_jsonable(td3), "train": to_jsonable(train)}
 
 
 def _coerce(cls, d: dict):

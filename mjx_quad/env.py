@@ -25,10 +25,13 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs import base as brax_base
-from mujoco import mjx
 
-from mjx_quad import faults, rewards, robot
+from mjx_quad.quiet_import import mjx as _quiet_mjx
+
+mjx = _quiet_mjx()  # before brax, which imports it too
+from brax.envs import base as brax_base  # noqa: E402
+
+from mjx_quad import faults, rewards, robot, world  # noqa: E402
 from mjx_quad.config import EnvConfig
 
 State = brax_base.State
@@ -48,9 +51,11 @@ class QuadrupedEnv(brax_base.Env):
   """A 12-joint quadruped on MJX; one robot per call, vmapped by callers."""
 
   def __init__(self, config: EnvConfig = EnvConfig()):
+    # our packaged MJCF as is (robot None), else the world built from the robot spec; the spec's
+    # gains / nominal height fill the config fields left at their defaults (world.effective_config)
+    self.mj_model, self.robot, self.world = world.load(config)
+    config = world.effective_config(config, self.world)
     self.config = config
-    self.mj_model = robot.load_model(config.model_path)
-    self.robot = robot.resolve(self.mj_model, config.model_path)
     self.fault_spec = faults.parse_spec(config.fault)
     ratio = config.control_dt / self.robot.physics_dt
     self.substeps = int(round(ratio))
@@ -60,7 +65,7 @@ class QuadrupedEnv(brax_base.Env):
           f"{self.robot.physics_dt!r}")
     self.mjx_model = mjx.put_model(self.mj_model)
     d = mujoco.MjData(self.mj_model)
-    mujoco.mj_resetDataKeyframe(self.mj_model, d, self.mj_model.key(robot.HOME_KEY).id)
+    mujoco.mj_resetDataKeyframe(self.mj_model, d, self.robot.home_key_id)
     mujoco.mj_forward(self.mj_model, d)
     self._data0 = mjx.put_data(self.mj_model, d)
     r = self.robot
@@ -216,7 +221,7 @@ class QuadrupedEnv(brax_base.Env):
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
     return rewards.RewardInputs(
         v_x=data.qvel[0], y=data.qpos[1], z=data.qpos[2],
-        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action)
+        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time)
 
 
 class AutoReset(brax_base.Wrapper):

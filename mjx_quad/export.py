@@ -16,7 +16,6 @@ A policy directory holds:
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import shutil
@@ -24,6 +23,8 @@ import tempfile
 from typing import Any, Dict, Optional
 
 import numpy as np
+
+from mjx_quad.config import to_jsonable
 
 FORMAT = "mjx_quad.policy/1"
 ACTIVATIONS = {
@@ -35,20 +36,6 @@ ACTIVATIONS = {
 
 class PolicyError(ValueError):
   """A policy directory that is missing, corrupt or of an unknown format."""
-
-
-def _to_jsonable(x):
-  if dataclasses.is_dataclass(x):
-    return {k: _to_jsonable(v) for k, v in dataclasses.asdict(x).items()}
-  if isinstance(x, dict):
-    return {k: _to_jsonable(v) for k, v in x.items()}
-  if isinstance(x, (list, tuple)):
-    return [_to_jsonable(v) for v in x]
-  if isinstance(x, np.ndarray):
-    return x.tolist()
-  if isinstance(x, (np.floating, np.integer)):
-    return x.item()
-  return x
 
 
 def atomic_write_dir(final: str, write_fn) -> None:
@@ -127,13 +114,16 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
       "control_dt": cfg.control_dt,
       "physics_dt": r.physics_dt,
       "model": {"file": os.path.basename(r.model_path), "sha256": r.model_sha256},
-      "env_config": _to_jsonable(cfg),
+      # the robot spec (None = our robot) with its fields and the sha256 of every file it read;
+      # eval.py refuses this policy on a robot whose identity differs (mjx_quad.world.same_robot)
+      "robot": _robot_identity(env),
+      "env_config": to_jsonable(cfg),
       "fault": cfg.fault,
-      "train_config": _to_jsonable(train_config),
-      "td3_config": _to_jsonable(td3_config),
+      "train_config": to_jsonable(train_config),
+      "td3_config": to_jsonable(td3_config),
   }
   if extra:
-    meta.update(_to_jsonable(extra))
+    meta.update(to_jsonable(extra))
 
   def write(tmp):
     arrays = {}
@@ -186,6 +176,13 @@ def save_onnx(path: str, policy: "Policy") -> None:
   model.ir_version = 8  # readable by onnxruntime >= 1.14
   onnx.checker.check_model(model)
   onnx.save(model, path)
+
+
+def _robot_identity(env) -> dict:
+  from mjx_quad import world  # mujoco only, not jax
+  ident = world.identity(env.config, getattr(env, "world", None))
+  ident["model_joints"] = list(getattr(env.robot, "joint_names", _joint_names()))
+  return ident
 
 
 def _joint_names():

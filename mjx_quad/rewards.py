@@ -9,6 +9,13 @@
 `matlab` (MathWorks' quadruped DDPG example, the seed's ancestor):
           r = v_x + 25*Ts/Tf - 50*(z - z_nom)^2 - 20*pitch^2 - 0.02*sum(u_prev^2)
         with u_prev the previous action in [-1, 1].
+`track`  (ours, beyond the paper): the seed reward with its movement incentive
+         paid only on the reference path, so the faulty robot follows where the
+         healthy one would be instead of only matching its speed on average:
+          r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km*r_track
+          r_track = exp(-((x - v_target*t) / TRACK_SIGMA_M)^2), x the torso's forward
+          position (0 at reset), t the episode time.
+        r_v keeps a gradient towards the speed when the robot is far off the path.
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
@@ -28,6 +35,11 @@ class RewardInputs(NamedTuple):
   z: jax.Array           # torso height, m
   pitch: jax.Array       # rad
   prev_action: jax.Array # [12] action of the previous step, in [-1, 1]
+  x: jax.Array = 0.0     # forward (world x) position of the torso, m (0 at reset)
+  t: jax.Array = 0.0     # time since the episode started, s
+
+
+TRACK_SIGMA_M = 0.05  # `track`: width of the path-tracking kernel (m)
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -66,7 +78,20 @@ def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Ar
   return sum(terms.values()), terms
 
 
-VARIANTS = {"seed": seed, "matlab": matlab}
+def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.exp(-jnp.square((x.x - cfg.target_speed * x.t) / TRACK_SIGMA_M))
+
+
+def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
+  terms["r_track"] = r_track(x, cfg)
+  k1, k2, k3, k4 = cfg.reward_weights
+  reward = (k1 * terms["r_v"] + k2 * terms["r_yo"] + k3 * terms["r_Fs"]
+            + k4 * terms["r_Km"] * terms["r_track"])
+  return reward, terms
+
+
+VARIANTS = {"seed": seed, "matlab": matlab, "track": track}
 
 # Stop targets (mean return of the last 100 episodes) that a walking policy reaches.
 # seed: the most an episode can earn is K4 * sum(Ts/Tf) = 25 (walking exactly at
@@ -74,7 +99,7 @@ VARIANTS = {"seed": seed, "matlab": matlab}
 # reached under its own reward. matlab: MathWorks stops at 190 for v ~ 0.45 m/s;
 # at v_target-like speeds (0.2 m/s) a walking episode earns ~ 400*(0.2+0.0625-eps)
 # ~ 90-100, so 80 is the reachable default.
-DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0}
+DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0}
 
 
 def max_episode_return(cfg: EnvConfig) -> float:

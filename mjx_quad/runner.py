@@ -1,57 +1,34 @@
-"""The host loop around the jitted iteration: log, checkpoint, export, stop.
+"""The host loop around the jitted iteration: evaluate, log, checkpoint, export, stop.
 
 Nothing here runs per environment step: the loop dispatches `Trainer.iteration`
-and syncs with the device only when it logs (every `log_every_s` seconds),
-checkpoints (every `checkpoint_every_s`), or stops. Ctrl-C (SIGINT) and SIGTERM
-save a checkpoint and the policy before exiting, so an interruption loses at
-most the work since the last iteration.
+and syncs with the device only when it evaluates the gait (every `eval_every_s`),
+logs (every `log_every_s`), checkpoints (every `checkpoint_every_s`), or stops.
+Ctrl-C (SIGINT) and SIGTERM save a checkpoint and the policy before exiting, so
+an interruption loses at most the work since the last iteration.
+
+Stop rules (TrainConfig.stop_on): 'gait' = every learner reached its gait
+(`stopping.GaitStop`); 'return' = mean return of the last 100 episodes >= target;
+always: the step budget and the wall-clock cap. The exported policy (RUN/policy)
+is, with stop_on='gait', the best eval's (population: of the best learner, see
+`stopping.GaitStop.best_learner`); otherwise the last.
 """
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
-import sys
 import time
-from typing import Any, Dict, Optional, Union
+from typing import Any, Dict, Optional, Sequence, Union
 
 import jax
 import numpy as np
 
-from mjx_quad import checkpoint, distributed, export, training
-from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, env_config_from_dict,
-                             td3_config_from_dict, train_config_from_dict)
+from mjx_quad import checkpoint, distributed, export, gait_eval, hparams, population, run_log, stopping, training
+from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, configs_dict, env_config_from_dict,
+                             td3_config_from_dict, to_jsonable, train_config_from_dict)
 
 CKPT_SUBDIR = "checkpoints"
 POLICY_SUBDIR = "policy"
-
-
-class _Stop(Exception):
-  pass
-
-
-def _format_line(rec: Dict[str, Any]) -> str:
-  terms = " ".join(f"{k[7:]}={rec[k]:+.4f}" for k in sorted(rec) if k.startswith("reward/")
-                   and k != "reward/total")
-  ret = rec.get("recent_return")
-  ret_s = "   n/a" if ret is None or (isinstance(ret, float) and math.isnan(ret)) else f"{ret:7.2f}"
-  return (f"[{rec['wall_s']:7.1f}s] steps {rec['env_steps']:>11,d} | ep {rec['episodes']:>8,d} | "
-          f"{rec['env_steps_per_s']:>9,.0f} st/s | return(100) {ret_s} | fall {rec['fall_rate']:.4f} | "
-          f"v {rec['speed']:+.3f} | closs {rec.get('td3/critic_loss', 0):.3g} | {terms}")
-
-
-def _device_memory() -> Dict[str, float]:
-  """Peak/current device memory in GiB where the backend reports it (GPU), else nothing."""
-  try:
-    stats = jax.devices()[0].memory_stats() or {}
-  except Exception:  # CPU backends may not implement it
-    return {}
-  out = {}
-  for k in ("peak_bytes_in_use", "bytes_in_use"):
-    if k in stats:
-      out["mem/" + k.replace("_bytes", "").replace("bytes_", "") + "_gib"] = stats[k] / 2**30
-  return out
 
 
 def load_run_configs(run_dir: str):
@@ -68,99 +45,142 @@ def load_run_configs(run_dir: str):
     raise checkpoint.CheckpointError(f"corrupt config.json in {run_dir!r}: {e}") from None
 
 
-def _atomic_json(path: str, obj) -> None:
+def load_run_members(run_dir: str) -> Optional[list]:
+  """The population saved in RUN_DIR/config.json (None for a single learner)."""
+  with open(os.path.join(run_dir, "config.json")) as f:
+    d = json.load(f)
+  return population.members_from_json(d["members"]) if d.get("members") else None
+
+
+def atomic_json(path: str, obj) -> None:
   tmp = path + ".tmp"
   with open(tmp, "w") as f:
-    json.dump(obj, f, indent=1)
+    json.dump(to_jsonable(obj), f, indent=1)
   os.replace(tmp, path)
+
+
+def _restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
+  tc = trainer.train_config
+  expect = {"configs": {k: configs[k] for k in ("env", "td3")}}
+  if tc.save_buffer:  # the buffer's leading axis is its shard (device) count
+    expect["buffer_shards"] = trainer.num_shards
+  try:
+    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
+  except checkpoint.CheckpointError as e:
+    if "'buffer_shards'" not in str(e):
+      raise
+    if "(saved None, now 1)" not in str(e):
+      raise checkpoint.CheckpointError(
+          f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
+          f"resume with --devices set to the saved count") from None
+    del expect["buffer_shards"]  # saved before the count was recorded: single-device runs, one ring
+    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
+  ts = trainer.from_checkpoint_tree(ts, tree)
+  if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
+    ts = distributed.put(ts, trainer.state_shardings)
+  # fresh robots and noise for the resumed run, drawn from the restored RNG
+  it = int(np.max(jax.device_get(ts.iteration)))
+  if trainer.population:
+    keys = jax.vmap(lambda k: jax.random.fold_in(k, it))(ts.rng)
+    fresh = trainer.init(keys, ts.hp)
+  else:
+    fresh = trainer.init(jax.random.fold_in(ts.rng, it))
+  ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise)
+  say(f"  resumed from {ckpt_dir}/{step} (iteration {it}, "
+      f"{it * trainer.train_config.num_envs * tc.env_steps_per_iter:,d} env steps)")
+  return ts, meta
+
+
+def export_learner(path: str, trainer, ts, i: int, extra: Dict[str, Any]) -> None:
+  """Writes learner i's current actor (and obs statistics) as a policy directory."""
+  m = jax.device_get(trainer.member(ts, i))
+  values = {k: float(v) for k, v in hparams.as_dict(m.hp).items()}
+  _, td3_cfg = hparams.apply_to_configs(trainer.env_config, trainer.td3_config, values)
+  export.save_policy(path, m.agent.actor_params, env=trainer.base_env,
+                     obs_stats=m.obs_stats if trainer.train_config.normalize_obs else None,
+                     train_config=trainer.train_config, td3_config=td3_cfg,
+                     extra=dict(extra, hparams=values, learner=i, seed=trainer.members[i].seed))
 
 
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
         resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False,
-        devices: Union[str, int] = 1) -> Dict[str, Any]:
-  """Trains until the step budget, the target return or max_time_s; returns a summary.
+        devices: Union[str, int] = 1, members: Optional[Sequence[training.Member]] = None,
+        export_all: bool = False) -> Dict[str, Any]:
+  """Trains until a stop rule fires (module docstring); returns a summary.
 
   devices: 'all' or N: data-parallel over the first N of jax.devices() (mjx_quad.distributed);
   1 = one device, unsharded. With several processes (multi-host) only process 0 prints and
   writes metrics, config and the policy; every process takes part in checkpoints.
+  members: a population (training.Member per learner), vmapped in one jit on one device;
+  export_all: also export every learner's best policy to RUN/members/m<i>/policy.
   """
   t_start = time.time()
+  tc = train_config
+  max_time_s = tc.max_time_s if max_time_s is None else max_time_s
   main_process = distributed.is_main_process()
   say = (lambda *a: None) if quiet or not main_process else (lambda *a: print(*a, flush=True))
   ckpt_dir = os.path.join(out_dir, CKPT_SUBDIR)
-  configs = training.configs_dict(env_config, td3_config, train_config)
+  configs = configs_dict(env_config, td3_config, train_config)
+  if members:
+    configs["members"] = population.members_to_json(members)
   if not resume and checkpoint.latest_step(ckpt_dir) is not None:
     raise checkpoint.CheckpointError(
         f"{out_dir!r} already holds checkpoints; continue with --resume {out_dir} or choose a new --out")
-  # devices and shard counts are checked before anything is written
-  mesh = distributed.make_mesh(devices)
+  mesh = distributed.make_mesh(devices)  # devices and shard counts are checked before any write
   multi_process = jax.process_count() > 1
-  if multi_process and train_config.save_buffer:
+  if multi_process and tc.save_buffer:
     raise ValueError("save_buffer: a replay buffer split over several processes cannot be restored "
                      "(checkpoint.restore gathers arrays to the host); run with --save-buffer 0")
-  trainer = training.Trainer(env_config, td3_config, train_config, num_shards=mesh.size)
+  trainer = training.Trainer(env_config, td3_config, tc, num_shards=mesh.size, members=members)
   if mesh.size > 1 or multi_process:
     distributed.shard(trainer, mesh)
+  P = max(trainer.population, 1)
   os.makedirs(out_dir, exist_ok=True)
   if not resume and main_process:
-    _atomic_json(os.path.join(out_dir, "config.json"), configs)
+    atomic_json(os.path.join(out_dir, "config.json"), configs)
 
-  tc = train_config
   budget = training.step_budget(tc, env_config)
   target = training.target_return(tc, env_config)
   steps_per_iter = tc.num_envs * tc.env_steps_per_iter
+  stop_txt = {"gait": f"every learner's gait eval success >= {tc.gait_success:.0%} on each case in "
+                      f"{tc.gait_consecutive} evals in a row",
+              "return": f"mean return(100) >= {target:g}", "none": "budget or time only"}[tc.stop_on]
   say(f"mjx_quad: {tc.num_envs} robots on {jax.devices()[0].device_kind} ({jax.default_backend()}), "
       f"fault '{env_config.fault}', reward '{env_config.reward}', obs {trainer.obs_size}, "
-      f"substeps {trainer.base_env.substeps}")
-  say(f"  replay buffer {tc.buffer_size:,d} transitions = {trainer.buffer_bytes() / 2**20:,.1f} MiB on device; "
-      f"{steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
-  say(f"  budget {budget:,d} env steps; stop at mean return(100) >= {target:g}; out {out_dir}")
-  say(f"  devices: {distributed.describe(mesh)}"
-      + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
-         f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
+      f"substeps {trainer.base_env.substeps}" + (f", population of {P} learners" if trainer.population else ""))
+  say(f"  replay buffer {tc.buffer_size:,d} transitions per learner = {trainer.buffer_bytes() / 2**20:,.1f} MiB "
+      f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
+  say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
+      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every {tc.eval_every_s:g}s "
+      f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
+  if mesh.size > 1:
+    say(f"  devices: {distributed.describe(mesh)}; {tc.num_envs // mesh.size} robots, "
+        f"{tc.buffer_size // mesh.size:,d} buffer rows and {tc.batch_size // mesh.size} samples per update on each")
 
-  key = jax.random.PRNGKey(tc.seed)
-  if multi_process:  # a global (replicated) key, the same on every process
-    key = distributed.put(key, distributed.replicated(mesh))
   t0 = time.time()
-  ts = trainer.init(key)
+  if multi_process:  # a global (replicated) key, the same on every process
+    ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))
+  else:
+    ts = trainer.initial_state()
   if resume:
-    expect = {"configs": {k: configs[k] for k in ("env", "td3")}}
-    if tc.save_buffer:  # the buffer's leading axis is its shard (device) count
-      expect["buffer_shards"] = trainer.num_shards
-    try:
-      tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
-    except checkpoint.CheckpointError as e:
-      if "'buffer_shards'" not in str(e):
-        raise
-      if "(saved None, now 1)" not in str(e):
-        raise checkpoint.CheckpointError(
-            f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
-            f"resume with --devices set to the saved count") from None
-      # saved before the count was recorded: single-device runs, one ring
-      del expect["buffer_shards"]
-      tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
-    ts = trainer.from_checkpoint_tree(ts, tree)
-    if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
-      ts = distributed.put(ts, trainer.state_shardings)
-    # fresh robots and noise for the resumed run, drawn from the restored RNG
-    fresh = trainer.init(jax.random.fold_in(ts.rng, int(ts.iteration)))
-    ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise)
-    say(f"  resumed from {ckpt_dir}/{step} (iteration {int(ts.iteration)}, "
-        f"{int(ts.iteration) * steps_per_iter:,d} env steps)")
+    ts, _ = _restore(trainer, ts, ckpt_dir, configs, say)
   jax.block_until_ready(ts)
   init_s = time.time() - t0
 
-  metrics_path = os.path.join(out_dir, "metrics.jsonl")
-  metrics_file = open(metrics_path if main_process else os.devnull, "a")
-  try:
-    from tensorboardX import SummaryWriter
-    tb = SummaryWriter(os.path.join(out_dir, "tb")) if main_process else None
-  except ImportError:  # optional
-    tb = None
+  log = run_log.RunLog(out_dir, enabled=main_process)
+  gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive)
+  best_exports = tc.stop_on == "gait"
+
+  def iteration_now():
+    return int(np.max(jax.device_get(ts.iteration)))
+
+  def export_policy(reason: str):
+    it = iteration_now()
+    extra = {"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter, "reason": reason}}
+    export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, ts, 0, extra)
 
   def save(reason: str):
-    it = int(jax.device_get(ts.iteration))
+    it = iteration_now()
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
             "wall_s": time.time() - t_start, "buffer_shards": trainer.num_shards}
@@ -169,13 +189,28 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     # orbax writes cooperatively (every process calls save)
     path = checkpoint.save(ckpt_dir, it, tree if multi_process else jax.device_get(tree), meta,
                            keep=tc.keep_checkpoints)
-    if not main_process:
-      return path
-    export.save_policy(os.path.join(out_dir, POLICY_SUBDIR), jax.device_get(ts.agent.actor_params),
-                       env=trainer.base_env, obs_stats=jax.device_get(ts.obs_stats) if tc.normalize_obs else None,
-                       train_config=tc, td3_config=td3_config,
-                       extra={"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter}})
+    if main_process and not (best_exports and any(b is not None for b in gait.best)):
+      export_policy(reason)  # no eval yet (or stop_on != gait): the current policy
     return path
+
+  def evaluate(wall_s: float, env_steps: int):
+    m = jax.device_get(trainer.run_evaluation(ts))
+    per = [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
+    summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
+    improved = gait.update(summaries, wall_s, env_steps)
+    if main_process and best_exports:
+      best = gait.best_learner()
+      for i in improved:
+        extra = {"eval": summaries[i], "checkpoint": {"iteration": iteration_now(), "env_steps": env_steps}}
+        if export_all and trainer.population:
+          export_learner(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, ts, i, extra)
+        if i == best:
+          export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, ts, i, extra)
+    rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
+           "learners": [{k: v for k, v in s.items()} for s in summaries],
+           "reached": [r is not None for r in gait.reached]}
+    log.write(rec)
+    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases))
 
   stop_reason = None
   interrupted = []
@@ -187,9 +222,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
 
   prev_handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
   compile_s = None
-  first_iter = int(ts.iteration)
-  it = first_iter
-  last_log_t, last_log_it = None, it
+  it = iteration_now()
+  last_log_t = last_eval_t = last_log_it = None
   last_ckpt_t = time.time()
   last_rec: Dict[str, Any] = {}
   try:
@@ -201,49 +235,46 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         jax.block_until_ready(m)
         compile_s = time.time() - t_it
         say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s")
-        last_log_t, last_log_it = time.time(), it
+        last_log_t = last_eval_t = time.time()
+        last_log_it = it
       now = time.time()
       env_steps = it * steps_per_iter
-      done_budget = env_steps >= budget
+      done_budget = bool(budget) and env_steps >= budget
       timed_out = max_time_s is not None and now - t_start >= max_time_s
-      log_due = now - last_log_t >= tc.log_every_s
-      ckpt_due = now - last_ckpt_t >= tc.checkpoint_every_s
-      intr = list(interrupted)  # one snapshot per iteration (the handler may append any time)
+      flags = {"log": now - last_log_t >= tc.log_every_s, "ckpt": now - last_ckpt_t >= tc.checkpoint_every_s,
+               "eval": now - last_eval_t >= tc.eval_every_s, "timed_out": timed_out,
+               "interrupted": bool(interrupted)}
       if multi_process:  # every process must take the same branches: saves are collective
-        agreed = distributed.agree({"log": log_due, "ckpt": ckpt_due, "timed_out": timed_out,
-                                    "interrupted": bool(intr)}, any_of=("interrupted",))
-        log_due, ckpt_due, timed_out = agreed["log"], agreed["ckpt"], agreed["timed_out"]
-        if agreed["interrupted"] and not intr:
-          intr = ["signal on another process"]
-      if log_due or done_budget or timed_out or intr:
+        flags = distributed.agree(flags, any_of=("interrupted",))
+      intr = list(interrupted) or (["signal on another process"] if flags["interrupted"] else [])
+      if flags["eval"]:
+        evaluate(now - t_start, env_steps)
+        last_eval_t = time.time()
+        if tc.stop_on == "gait" and gait.all_reached:
+          stop_reason = "gait reached" + (" by every learner" if trainer.population else "")
+      if flags["log"] or done_budget or flags["timed_out"] or intr or stop_reason:
         m = jax.device_get(m)
         now = time.time()
         rate = (it - last_log_it) * steps_per_iter / max(now - last_log_t, 1e-9)
-        rec = {k: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist()) for k, v in m.items()}
-        rec.update(iteration=it, env_steps=env_steps, episodes=int(m["episodes"]),
-                   env_steps_per_s=rate, wall_s=now - t_start, compile_s=compile_s,
-                   **_device_memory())
-        metrics_file.write(json.dumps(rec) + "\n")
-        metrics_file.flush()
-        if tb is not None:
-          for k, v in rec.items():
-            if isinstance(v, float) and math.isfinite(v):
-              tb.add_scalar(k, v, env_steps)
-        say(_format_line(rec))
-        last_rec = rec
-        last_log_t, last_log_it = now, it
-        recent_count = int(jax.device_get(ts.recent_count))
-        if recent_count >= training.RECENT and rec["recent_return"] >= target:
-          stop_reason = f"target return {target:g} reached ({rec['recent_return']:.2f})"
+        rec = run_log.host_record(m)
+        rec.update(iteration=it, env_steps=env_steps, env_steps_per_s=rate, wall_s=now - t_start,
+                   compile_s=compile_s, **run_log.device_memory())
+        log.write(rec)
+        say(run_log.line(rec))
+        last_rec, last_log_t, last_log_it = rec, now, it
+        recent = np.asarray(rec["recent_return"], np.float64)
+        count = np.asarray(jax.device_get(ts.recent_count))
+        if tc.stop_on == "return" and np.all(count >= training.RECENT) and np.all(recent >= target):
+          stop_reason = f"target return {target:g} reached ({np.min(recent):.2f})"
       if done_budget and stop_reason is None:
         stop_reason = f"step budget {budget:,d} reached"
-      if timed_out and stop_reason is None:
+      if flags["timed_out"] and stop_reason is None:
         stop_reason = f"max time {max_time_s:g}s reached"
       if intr and stop_reason is None:
         stop_reason = f"interrupted ({intr[0]}): saved"
       if stop_reason:
         break
-      if ckpt_due:
+      if flags["ckpt"]:
         save("periodic")
         last_ckpt_t = time.time()
   except KeyboardInterrupt:
@@ -257,10 +288,13 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       path = save(stop_reason)
       say(f"  stopped: {stop_reason}; checkpoint {path}; policy {os.path.join(out_dir, POLICY_SUBDIR)}")
     finally:
-      metrics_file.close()
-      if tb is not None:
-        tb.close()
-  summary = {"stop_reason": stop_reason, "iterations": it, "env_steps": it * steps_per_iter,
-             "episodes": int(jax.device_get(ts.episodes)), "wall_s": time.time() - t_start,
-             "compile_s": compile_s, "last": last_rec, "trainer": trainer, "state": ts}
-  return summary
+      log.close()
+  wall_s = time.time() - t_start
+  result = population.results(trainer, gait, configs, wall_s, stop_reason)
+  if main_process:
+    atomic_json(os.path.join(out_dir, "sweep.json" if trainer.population else "result.json"), result)
+    if trainer.population:
+      say(population.table(result))
+  return {"stop_reason": stop_reason, "iterations": it, "env_steps": it * steps_per_iter,
+          "episodes": np.asarray(jax.device_get(ts.episodes)).tolist(), "wall_s": wall_s,
+          "compile_s": compile_s, "last": last_rec, "trainer": trainer, "state": ts, "result": result}

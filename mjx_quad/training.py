@@ -10,31 +10,44 @@ One iteration:
      robots; running observation statistics updated.
   2. lax.scan over G TD3 updates on minibatches sampled as one [G, B] block,
      observations normalised with the current statistics.
-The Python loop outside (train.py) only logs, checkpoints and tests the stop
-rule; nothing here syncs with the host.
+The Python loop outside (mjx_quad/runner.py) only logs, evaluates, checkpoints
+and tests the stop rule; nothing here syncs with the host.
+
+Populations: `Trainer(..., members=[Member(seed, overrides), ...])` with P > 1
+members vmaps `init`, `iteration` and `evaluate` over a leading member axis of
+every TrainState leaf: P independent learners (their own parameters, optimiser
+states, replay rings, robots, noise and `hparams.HParams`) in one jit. Member i
+computes what a single run with its seed and hyperparameters computes.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, NamedTuple, Tuple
+from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 
 import flax.struct
 import jax
 import jax.numpy as jnp
 
-from mjx_quad import normalizer, replay
+from mjx_quad import gait_eval, hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict  # noqa: F401 (re-export)
 from mjx_quad.env import AutoReset, QuadrupedEnv
 from mjx_quad.rewards import DEFAULT_TARGET_RETURN
 
 RECENT = 100  # the stop rule's window: last 100 finished episodes
 
 
+class Member(NamedTuple):
+  """One learner of a population: its seed and its hyperparameter overrides (hparams names)."""
+  seed: int
+  overrides: Tuple[Tuple[str, float], ...] = ()
+
+
 @flax.struct.dataclass
 class TrainState:
   agent: td3.TD3State
+  hp: hparams.HParams       # this learner's scalar hyperparameters
   buffer: replay.ReplayBuffer  # leaves [S, capacity/S, ...]: one ring per shard (device)
   env_state: Any            # brax State, batched over robots
   noise: noise_lib.NoiseState
@@ -63,7 +76,8 @@ def _push_recent(ring, pos, count, values, mask):
 
 
 def step_budget(train: TrainConfig, env: EnvConfig) -> int:
-  """Env steps over all robots: --total-steps, else the seed's --max-episodes x 400."""
+  """Env steps over all robots (per learner): --total-steps, else the seed's --max-episodes x 400;
+  0 = no step budget."""
   return train.total_steps if train.total_steps > 0 else train.max_episodes * env.episode_steps
 
 
@@ -79,9 +93,11 @@ class Trainer:
   batch_sharding = None
 
   def __init__(self, env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
-               num_shards: int = 1):
+               num_shards: int = 1, members: Optional[Sequence[Member]] = None):
     """num_shards: replay rings (one per device when sharded; robots, buffer capacity and the
-    minibatch are split evenly between them, each robot writing only into its own shard's ring)."""
+    minibatch are split evenly between them, each robot writing only into its own shard's ring).
+    members: the learners of a population (None = one learner, seed train_config.seed, the
+    configs' hyperparameters; its state has no member axis)."""
     for name, v in (("num_envs", train_config.num_envs), ("buffer_size", train_config.buffer_size),
                     ("batch_size", train_config.batch_size)):
       if v % num_shards:
@@ -95,9 +111,39 @@ class Trainer:
     self.obs_size = self.base_env.observation_size
     self.action_size = self.base_env.action_size
     self.nets = td3.make_networks(self.action_size, td3_config)
-    self.init = jax.jit(self._init)
-    self.iteration = jax.jit(self._iteration, donate_argnums=0)
+    self.members = tuple(members) if members else (Member(train_config.seed),)
+    self.population = len(self.members) if members else 0  # 0: one learner, no member axis
+    if self.population and num_shards > 1:
+      raise ValueError("a population runs on one device: use --devices 1 with --population/--sweep")
+    hps = [hparams.make(env_config, td3_config, dict(m.overrides)) for m in self.members]
+    self.hp = hps[0]  # the single learner's (population: member 0's)
+    self.member_hp = hparams.stack(hps)
+    self.gait = gait_eval.GaitEval(self.base_env, gait_eval.cases_for(env_config),
+                                   train_config.eval_episodes)
+    if self.population:
+      self.init = jax.jit(jax.vmap(self._init))
+      self.iteration = jax.jit(jax.vmap(self._iteration), donate_argnums=0)
+      self.evaluate = jax.jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)))
+    else:
+      self.init = jax.jit(self._init)
+      self.iteration = jax.jit(self._iteration, donate_argnums=0)
+      self.evaluate = jax.jit(self._evaluate)
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
+
+  def initial_state(self) -> "TrainState":
+    """The run's first state: one learner from PRNGKey(seed), or every member from its own."""
+    if not self.population:
+      return self.init(jax.random.PRNGKey(self.train_config.seed))
+    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in self.members])
+    return self.init(keys, self.member_hp)
+
+  def member(self, ts: "TrainState", i: int) -> "TrainState":
+    """Learner i's state (the state itself for a single learner)."""
+    return jax.tree.map(lambda x: x[i], ts) if self.population else ts
+
+  def run_evaluation(self, ts: "TrainState") -> Dict[str, jax.Array]:
+    """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C])."""
+    return self.evaluate(ts.agent.actor_params, ts.obs_stats, self.gait.inputs)
 
   # ----- state ----------------------------------------------------------------
   def _example_transition(self) -> replay.Transition:
@@ -106,16 +152,18 @@ class Trainer:
     s = jnp.zeros((), jnp.float32)
     return replay.Transition(obs=o, action=a, reward=s, next_obs=o, terminated=s, truncated=s)
 
-  def _init(self, key: jax.Array) -> TrainState:
+  def _init(self, key: jax.Array, hp: Optional[hparams.HParams] = None) -> TrainState:
     tc = self.train_config
+    hp = self.hp if hp is None else hp
     k_agent, k_env, k_noise, k_rng = jax.random.split(key, 4)
     env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, tc.num_envs))
     return TrainState(
         agent=td3.init(k_agent, self.obs_size, self.action_size, self.nets, self.td3_config),
+        hp=hp,
         buffer=jax.vmap(lambda _: replay.init(self._example_transition(), tc.buffer_size // self.num_shards))(
             jnp.arange(self.num_shards)),
         env_state=env_state,
-        noise=noise_lib.init(k_noise, tc.num_envs, self.action_size, self.td3_config),
+        noise=noise_lib.init(k_noise, tc.num_envs, self.action_size, self.td3_config, hp),
         obs_stats=normalizer.init(self.obs_size),
         rng=k_rng,
         iteration=jnp.int32(0),
@@ -125,9 +173,10 @@ class Trainer:
     )
 
   def buffer_bytes(self) -> int:
+    """Replay bytes on the device, all learners."""
     ex = self._example_transition()
     row = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(ex))
-    return row * self.train_config.buffer_size
+    return row * self.train_config.buffer_size * max(self.population, 1)
 
   def normalize(self, stats: normalizer.RunningStats, obs: jax.Array) -> jax.Array:
     return normalizer.normalize(stats, obs) if self.train_config.normalize_obs else obs
@@ -136,12 +185,15 @@ class Trainer:
     """Deterministic action of the current actor on raw observations [N, D]."""
     return self.nets.actor.apply(actor_params, self.normalize(stats, obs))
 
+  def _evaluate(self, actor_params, stats, inputs) -> Dict[str, jax.Array]:
+    return self.gait.run(lambda obs: self.policy(actor_params, stats, obs), inputs)
+
   # ----- one iteration --------------------------------------------------------
   def _env_step(self, ts: TrainState, k: jax.Array):
     tc, cfg = self.train_config, self.td3_config
     rng, k_noise, k_rand, k_reset = jax.random.split(ts.rng, 4)
     obs = ts.env_state.obs
-    noise_state, eps = noise_lib.sample(ts.noise, k_noise, cfg)
+    noise_state, eps = noise_lib.sample(ts.noise, k_noise, cfg, ts.hp)
     action = jnp.clip(self.policy(ts.agent.actor_params, ts.obs_stats, obs) + eps, -1.0, 1.0)
     env_steps_so_far = (ts.iteration * tc.env_steps_per_iter + k) * tc.num_envs
     warm = env_steps_so_far < tc.warmup_steps
@@ -149,7 +201,9 @@ class Trainer:
     nxt = jax.vmap(self.env.step)(ts.env_state, action)
     done = nxt.done > 0
     trunc = nxt.info["truncation"]
-    trans = replay.Transition(obs=obs, action=action, reward=nxt.reward,
+    # the learner's fall penalty replaces the env config's (equal unless a population varies it)
+    reward = nxt.reward + (ts.hp.fall_penalty - self.env_config.fall_penalty) * nxt.metrics["fell"]
+    trans = replay.Transition(obs=obs, action=action, reward=reward,
                               next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
                               truncated=trunc)
     ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count,
@@ -159,7 +213,7 @@ class Trainer:
     trans = jax.tree.map(lambda x: x.reshape((self.num_shards, -1) + x.shape[1:]), trans)
     ts = ts.replace(
         buffer=jax.vmap(replay.insert)(ts.buffer, trans), env_state=nxt,
-        noise=noise_lib.reset(noise_state, done, k_reset, cfg), obs_stats=obs_stats, rng=rng,
+        noise=noise_lib.reset(noise_state, done, k_reset, cfg, ts.hp), obs_stats=obs_stats, rng=rng,
         episodes=ts.episodes + jnp.sum(done).astype(jnp.int32),
         falls=ts.falls + jnp.sum(nxt.metrics["fell"]).astype(jnp.int32),
         nonfinite=ts.nonfinite + jnp.sum(nxt.metrics["nonfinite"]).astype(jnp.int32),
@@ -183,7 +237,7 @@ class Trainer:
       batches = jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, self.batch_sharding), batches)
     batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),
                               next_obs=self.normalize(ts.obs_stats, batches.next_obs))
-    agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config)
+    agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config, ts.hp)
     return ts.replace(agent=agent, rng=rng), m
 
   def _iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
@@ -213,7 +267,7 @@ class Trainer:
   # ----- checkpointable part -------------------------------------------------
   def checkpoint_tree(self, ts: TrainState) -> Dict[str, Any]:
     """What a checkpoint holds. Env states and noise are re-drawn on resume."""
-    tree = {"agent": ts.agent, "obs_stats": ts.obs_stats, "rng": ts.rng,
+    tree = {"agent": ts.agent, "hp": ts.hp, "obs_stats": ts.obs_stats, "rng": ts.rng,
             "counters": {"iteration": ts.iteration, "episodes": ts.episodes, "falls": ts.falls,
                          "nonfinite": ts.nonfinite, "recent_returns": ts.recent_returns,
                          "recent_pos": ts.recent_pos, "recent_count": ts.recent_count}}
@@ -223,7 +277,7 @@ class Trainer:
 
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
     c = tree["counters"]
-    ts = ts.replace(agent=tree["agent"], obs_stats=tree["obs_stats"], rng=tree["rng"],
+    ts = ts.replace(agent=tree["agent"], hp=tree.get("hp", ts.hp), obs_stats=tree["obs_stats"], rng=tree["rng"],
                     iteration=c["iteration"], episodes=c["episodes"], falls=c["falls"],
                     nonfinite=c["nonfinite"], recent_returns=c["recent_returns"],
                     recent_pos=c["recent_pos"], recent_count=c["recent_count"])
@@ -231,8 +285,3 @@ class Trainer:
       ts = ts.replace(buffer=tree["buffer"])
     return ts
 
-
-def configs_dict(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig) -> Dict[str, Any]:
-  from mjx_quad.export import _to_jsonable
-  return {"env": _to_jsonable(env_config), "td3": _to_jsonable(td3_config),
-          "train": _to_jsonable(train_config)}

@@ -7,7 +7,8 @@ Parameter layout (what an exporter reads):
   `Dense_i` in forward order: relu after every layer except the last, tanh after
   the last. `y = x @ kernel + bias`.
 * `Critic`: same naming; input is `concat([obs, action], -1)`, the last layer
-  has one output, squeezed.
+  has one output, squeezed. With `layer_norm`, `LayerNorm_i` follows `Dense_i`
+  (before the relu) in every hidden layer.
 * `TwinCritic`: `{'params': {'critics': <Critic params with a leading axis of 2
   on every leaf>}}`; `critic_params_at(params, i)` slices out critic i.
 """
@@ -34,20 +35,25 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-  """(obs [..., O], action [..., A]) -> Q [...]."""
+  """(obs [..., O], action [..., A]) -> Q [...]. layer_norm: LayerNorm before each relu."""
   hidden: Sequence[int]
+  layer_norm: bool = False
 
   @nn.compact
   def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
     x = jnp.concatenate([obs, action], axis=-1)
     for h in self.hidden:
-      x = nn.relu(nn.Dense(h)(x))
+      x = nn.Dense(h)(x)
+      if self.layer_norm:
+        x = nn.LayerNorm()(x)
+      x = nn.relu(x)
     return nn.Dense(1)(x)[..., 0]
 
 
 class TwinCritic(nn.Module):
   """Two independently initialised critics: (obs, action) -> Q [2, ...]."""
   hidden: Sequence[int]
+  layer_norm: bool = False
 
   @nn.compact
   def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -59,7 +65,7 @@ class TwinCritic(nn.Module):
         out_axes=0,
         axis_size=2,
     )
-    return twin(self.hidden, name="critics")(obs, action)
+    return twin(self.hidden, self.layer_norm, name="critics")(obs, action)
 
 
 def critic_params_at(twin_params: dict, i: int) -> dict:

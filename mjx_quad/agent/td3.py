@@ -7,7 +7,9 @@ by Polyak averaging. Observations arrive already normalised.
 
 `nets` and `cfg` are static: jit with `static_argnames=("nets", "cfg")` or
 close over them with `functools.partial`. `nets` hashes by identity of its
-optax closures, so build it once per run.
+optax closures, so build it once per run. The scalar hyperparameters (learning
+rates, gamma, tau, target noise) are read from `hp` (`mjx_quad.hparams.HParams`,
+traced arrays, so a population vmaps over them); `hp=None` takes `cfg`'s values.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from mjx_quad import hparams
 from mjx_quad.agent.networks import Actor, Critic, TwinCritic, critic_params_at
 from mjx_quad.config import TD3Config
 from mjx_quad.replay import Transition
@@ -48,21 +51,29 @@ class Networks(NamedTuple):
   critic_opt: optax.GradientTransformation
 
 
-def _optimizer(lr: float, max_grad_norm: float | None) -> optax.GradientTransformation:
-  adam = optax.adam(lr)
+def _optimizer(max_grad_norm: float | None) -> optax.GradientTransformation:
+  """Adam's descent direction (-m/sqrt(v), state laid out as optax.adam's); the step size is
+  applied by `_step` from the traced `hp`, so learners of a population can differ in it."""
+  adam_direction = optax.chain(optax.scale_by_adam(), optax.scale(-1.0))
   if max_grad_norm is None:
-    return adam
-  return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam)
+    return adam_direction
+  return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam_direction)
+
+
+def _step(opt: optax.GradientTransformation, grads, opt_state, params, lr):
+  direction, opt_state = opt.update(grads, opt_state, params)
+  return optax.apply_updates(params, jax.tree.map(lambda u: lr * u, direction)), opt_state
 
 
 def make_networks(action_dim: int, cfg: TD3Config) -> Networks:
   """Actor/twin critic of `cfg`'s widths; Adam, after global-norm clipping if `cfg.max_grad_norm`."""
   return Networks(
       actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim),
-      critic=TwinCritic(hidden=tuple(cfg.critic_hidden)),
-      actor_opt=_optimizer(cfg.actor_lr, cfg.max_grad_norm),
-      critic_opt=_optimizer(cfg.critic_lr, cfg.max_grad_norm),
+      critic=TwinCritic(hidden=tuple(cfg.critic_hidden), layer_norm=cfg.critic_layer_norm),
+      actor_opt=_optimizer(cfg.max_grad_norm),
+      critic_opt=_optimizer(cfg.max_grad_norm),
   )
+
 
 
 def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3Config) -> TD3State:
@@ -86,18 +97,19 @@ def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3
 
 
 def target_q(nets: Networks, target_actor_params: Params, target_critic_params: Params,
-             batch: Transition, key: jax.Array, cfg: TD3Config) -> jax.Array:
+             batch: Transition, key: jax.Array, cfg: TD3Config, hp=None) -> jax.Array:
   """y = r + gamma * (1 - terminated) * min_i Q'_i(s', a'), gradient stopped.
 
   a' = clip(pi'(s') + clip(target_noise * N(0, 1), -c, c), -1, 1), with the
   normal drawn as `jax.random.normal(key, batch.action.shape)`. Truncation
   does not stop the bootstrap.
   """
-  noise = cfg.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
-  noise = jnp.clip(noise, -cfg.target_noise_clip, cfg.target_noise_clip)
+  hp = hparams.resolve(cfg, hp)
+  noise = hp.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
+  noise = jnp.clip(noise, -hp.target_noise_clip, hp.target_noise_clip)
   next_action = jnp.clip(nets.actor.apply(target_actor_params, batch.next_obs) + noise, -1.0, 1.0)
   next_q = jnp.min(nets.critic.apply(target_critic_params, batch.next_obs, next_action), axis=0)
-  y = batch.reward + cfg.gamma * (1.0 - batch.terminated) * next_q
+  y = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
   return jax.lax.stop_gradient(y)
 
 
@@ -113,7 +125,7 @@ def critic_loss(critic_params: Params, nets: Networks, y: jax.Array,
 def actor_loss(actor_params: Params, nets: Networks, critic_params: Params, obs: jax.Array) -> jax.Array:
   """-mean Q_1(s, pi(s)); only the first critic is evaluated."""
   action = nets.actor.apply(actor_params, obs)
-  q1 = Critic(hidden=nets.critic.hidden).apply(critic_params_at(critic_params, 0), obs, action)
+  q1 = Critic(hidden=nets.critic.hidden, layer_norm=nets.critic.layer_norm).apply(critic_params_at(critic_params, 0), obs, action)
   return -jnp.mean(q1)
 
 
@@ -123,25 +135,26 @@ def soft_update(target: Params, online: Params, tau: float) -> Params:
 
 
 def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
-           cfg: TD3Config) -> tuple[TD3State, dict[str, jax.Array]]:
+           cfg: TD3Config, hp=None) -> tuple[TD3State, dict[str, jax.Array]]:
   """One critic step; on every `policy_delay`-th call also an actor step and target updates.
 
   The actor step uses the freshly updated critic. Metrics are float32 scalars;
   `actor_loss`/`actor_grad_norm` are 0 and `actor_updated` is 0 on critic-only steps.
   """
-  y = target_q(nets, state.target_actor_params, state.target_critic_params, batch, key, cfg)
+  hp = hparams.resolve(cfg, hp)
+  y = target_q(nets, state.target_actor_params, state.target_critic_params, batch, key, cfg, hp)
   (c_loss, aux), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params, nets, y, batch)
-  c_updates, critic_opt_state = nets.critic_opt.update(c_grads, state.critic_opt_state, state.critic_params)
-  critic_params = optax.apply_updates(state.critic_params, c_updates)
+  critic_params, critic_opt_state = _step(nets.critic_opt, c_grads, state.critic_opt_state,
+                                          state.critic_params, hp.critic_lr)
   num_updates = state.num_updates + 1
 
   def actor_step(operand):
     actor_params, actor_opt_state, target_actor, target_critic = operand
     a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, nets, critic_params, batch.obs)
-    a_updates, actor_opt_state = nets.actor_opt.update(a_grads, actor_opt_state, actor_params)
-    actor_params = optax.apply_updates(actor_params, a_updates)
-    target_actor = soft_update(target_actor, actor_params, cfg.tau)
-    target_critic = soft_update(target_critic, critic_params, cfg.tau)
+    actor_params, actor_opt_state = _step(nets.actor_opt, a_grads, actor_opt_state, actor_params,
+                                          hp.actor_lr)
+    target_actor = soft_update(target_actor, actor_params, hp.tau)
+    target_critic = soft_update(target_critic, critic_params, hp.tau)
     out = (actor_params, actor_opt_state, target_actor, target_critic)
     return out, (a_loss, optax.tree.norm(a_grads), jnp.float32(1.0))
 
@@ -174,7 +187,7 @@ def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
 
 
 def updates_scan(state: TD3State, batches: Transition, key: jax.Array, nets: Networks,
-                 cfg: TD3Config) -> tuple[TD3State, dict[str, jax.Array]]:
+                 cfg: TD3Config, hp=None) -> tuple[TD3State, dict[str, jax.Array]]:
   """`update` over the leading axis G of `batches` ([G, B, ...]) with `lax.scan`.
 
   Metrics are means over the G updates; actor metrics are means over the actor
@@ -185,7 +198,7 @@ def updates_scan(state: TD3State, batches: Transition, key: jax.Array, nets: Net
 
   def body(s, xs):
     batch, k = xs
-    return update(s, batch, k, nets, cfg)
+    return update(s, batch, k, nets, cfg, hp)
 
   state, m = jax.lax.scan(body, state, (batches, keys))
   actor_steps = jnp.sum(m["actor_updated"])

@@ -1,0 +1,125 @@
+"""The gait eval inside training: does the deterministic policy walk?
+
+Every eval case (a deterministic fault spec) runs `episodes` robots from fixed
+random starts for one whole episode (10 s), no exploration noise, no auto-reset,
+all cases in one vmapped batch and one jitted `lax.scan`. Per robot:
+
+  fell      a fall (or non-finite physics) at any step of the episode
+  speed     (x(T) - x(0)) / T of the torso, m/s (counted only for robots up at T)
+  drift     max_t |y(t) - y(0)| of the torso while up, m
+  success   not fell and |speed - v_target| <= SPEED_TOL * v_target (the issue's
+            "within +-20 % of the target"; at least 2 cm/s when v_target is 0)
+
+and per case the mean of each (speed and drift over the robots that did not fall).
+Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower bound,
+plus the healthy robot; `random` runs the whole single-fault matrix (25 cases); `none`
+runs the healthy robot. The fault states and start keys are built once, on the host,
+and passed to the jitted function as arguments (`GaitEval.inputs`).
+"""
+from __future__ import annotations
+
+import re
+from typing import Callable, Dict, List, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_quad import faults
+from mjx_quad.config import EnvConfig
+from mjx_quad.evaluation import matrix_specs
+
+SPEED_TOL = 0.2
+MIN_SPEED_BAND = 0.02  # m/s: the success band when v_target is ~0
+EVAL_SEED = 12345       # the starts: fixed, so successive evals are comparable
+METRICS = ("success", "fell", "speed", "drift")
+
+
+def cases_for(env_config: EnvConfig) -> List[str]:
+  """The eval cases of a training fault spec (see the module docstring)."""
+  spec = env_config.fault.strip()
+  if spec == "random":
+    return matrix_specs()
+  if spec == "none":
+    return ["none"]
+  fixed = re.sub(r"@\s*([0-9.eE+-]+)\s*\.\.\s*[0-9.eE+-]+", r"@\1", spec)
+  faults.parse(fixed)  # deterministic now, or a clear error
+  return [fixed, "none"]
+
+
+class Inputs(NamedTuple):
+  keys: jax.Array        # [C*E] start keys (the same E starts in every case)
+  fault: faults.FaultState  # [C*E]
+
+
+class GaitEval:
+  """Builds the eval batch for `env` (the training env; faults are passed to its reset)."""
+
+  def __init__(self, env, cases: List[str], episodes: int, steps: int = 0):
+    if episodes < 1:
+      raise ValueError(f"eval episodes must be >= 1, got {episodes!r}")
+    self.env = env
+    self.cases = list(cases)
+    self.episodes = episodes
+    self.steps = steps or env.config.episode_steps
+    C, E = len(self.cases), episodes
+    keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED), E)
+    one = [faults.parse(s) for s in self.cases]
+    fault = jax.tree.map(lambda *x: jnp.repeat(jnp.stack(x), E, axis=0), *one)
+    self.inputs = Inputs(keys=jnp.tile(keys, (C, 1)), fault=fault)
+    v = env.config.target_speed
+    self.band = max(SPEED_TOL * abs(v), MIN_SPEED_BAND)
+
+  def run(self, policy: Callable[[jax.Array], jax.Array], inputs: Inputs) -> Dict[str, jax.Array]:
+    """policy(obs [B, D]) -> action [B, 12]; returns {metric: [C]} (see the module docstring)."""
+    env = self.env
+    state = jax.vmap(env.reset)(inputs.keys, inputs.fault)
+    x0 = state.pipeline_state.qpos[:, 0]
+    y0 = state.pipeline_state.qpos[:, 1]
+    B = x0.shape[0]
+
+    def body(carry, _):
+      state, fell, drift = carry
+      nxt = jax.vmap(env.step)(state, policy(state.obs))
+      fell = fell | (nxt.metrics["fell"] > 0) | (nxt.metrics["nonfinite"] > 0)
+      y = nxt.pipeline_state.qpos[:, 1]
+      drift = jnp.where(fell, drift, jnp.maximum(drift, jnp.abs(y - y0)))
+      return (nxt, fell, drift), None
+
+    init = (state, jnp.zeros(B, bool), jnp.zeros(B, jnp.float32))
+    (final, fell, drift), _ = jax.lax.scan(body, init, None, length=self.steps)
+    duration = self.steps * env.config.control_dt
+    speed = (final.pipeline_state.qpos[:, 0] - x0) / duration
+    up = ~fell
+    success = up & (jnp.abs(speed - env.config.target_speed) <= self.band)
+    C, E = len(self.cases), self.episodes
+
+    def per_case(x, mask=None):
+      x = x.astype(jnp.float32).reshape(C, E)
+      if mask is None:
+        return jnp.mean(x, axis=1)
+      m = mask.reshape(C, E).astype(jnp.float32)
+      return jnp.where(jnp.sum(m, 1) > 0, jnp.sum(x * m, 1) / jnp.maximum(jnp.sum(m, 1), 1.0), jnp.nan)
+
+    return {"success": per_case(success), "fell": per_case(fell),
+            "speed": per_case(speed, up), "drift": per_case(drift, up)}
+
+
+def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
+  """Scalars of one learner's eval ({metric: [C]} on the host): the score and the stop test use
+  `min_success` (the worst case)."""
+  s = np.asarray(m["success"], np.float64)
+  out = {"min_success": float(s.min()), "mean_success": float(s.mean())}
+  for c, spec in enumerate(cases):
+    tag = spec if len(cases) <= 4 else None
+    if tag is not None:
+      for k in METRICS:
+        out[f"{tag}/{k}"] = float(np.asarray(m[k])[c])
+  out["mean_speed"] = float(np.nanmean(np.asarray(m["speed"], np.float64))) if np.isfinite(
+      np.asarray(m["speed"], np.float64)).any() else float("nan")
+  return out
+
+
+def score(s: Dict[str, float]):
+  """Orders evals of a learner: worst-case success first, then mean success."""
+  return (s["min_success"], s["mean_success"])

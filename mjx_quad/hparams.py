@@ -1,0 +1,111 @@
+"""Per-learner scalar hyperparameters, carried as arrays so one jit trains many learners.
+
+A population (`Trainer(..., population=P)`) vmaps the whole TD3 state over P
+learners; whatever may differ between learners without changing an array shape
+lives here, as float32 scalars (shape [] for one learner, [P] for a population),
+instead of in the static (hashable) config dataclasses:
+
+  actor_lr, critic_lr         Adam step sizes
+  gamma, tau                  discount, Polyak coefficient
+  target_noise, target_noise_clip   TD3 target-policy smoothing
+  expl_sigma, ou_theta        exploration scale ('ou' / 'gaussian'), OU mean reversion
+  sigma_min, sigma_max        'mixed' exploration: per-robot scale range
+  fall_penalty                reward added on a fall (replaces EnvConfig.fall_penalty)
+
+Shapes (widths, batch, updates per iteration, robots) and discrete choices
+(exploration kind, reward variant) stay in the configs: runs that differ in them
+are separate processes.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Dict, Mapping
+
+import flax.struct
+import jax.numpy as jnp
+
+from mjx_quad.config import EnvConfig, TD3Config
+
+# field -> (config group, config field) it defaults from
+SOURCES = {
+    "actor_lr": ("td3", "actor_lr"),
+    "critic_lr": ("td3", "critic_lr"),
+    "gamma": ("td3", "gamma"),
+    "tau": ("td3", "tau"),
+    "target_noise": ("td3", "target_noise"),
+    "target_noise_clip": ("td3", "target_noise_clip"),
+    "expl_sigma": ("td3", "expl_sigma"),
+    "ou_theta": ("td3", "ou_theta"),
+    "sigma_min": ("td3", "sigma_min"),
+    "sigma_max": ("td3", "sigma_max"),
+    "fall_penalty": ("env", "fall_penalty"),
+}
+NAMES = tuple(SOURCES)
+
+
+@flax.struct.dataclass
+class HParams:
+  actor_lr: Any
+  critic_lr: Any
+  gamma: Any
+  tau: Any
+  target_noise: Any
+  target_noise_clip: Any
+  expl_sigma: Any
+  ou_theta: Any
+  sigma_min: Any
+  sigma_max: Any
+  fall_penalty: Any
+
+
+def defaults(env: EnvConfig, td3: TD3Config) -> Dict[str, float]:
+  """The configs' values of every field, as Python floats."""
+  groups = {"env": env, "td3": td3}
+  return {name: float(getattr(groups[g], f)) for name, (g, f) in SOURCES.items()}
+
+
+def validate(name: str, value: float) -> None:
+  """One-line error for an unknown field or an out-of-range value."""
+  if name not in SOURCES:
+    raise ValueError(f"unknown hyperparameter {name!r} (sweepable: {', '.join(NAMES)})")
+  v = float(value)
+  if name == "tau" and not 0.0 < v <= 1.0:
+    raise ValueError(f"tau must be in (0, 1], got {value!r}")
+  if name == "gamma" and not 0.0 <= v < 1.0:
+    raise ValueError(f"gamma must be in [0, 1), got {value!r}")
+  if name in ("actor_lr", "critic_lr", "sigma_min", "sigma_max") and not v > 0.0:
+    raise ValueError(f"{name} must be > 0, got {value!r}")
+  if name in ("target_noise", "target_noise_clip", "expl_sigma", "ou_theta") and not v >= 0.0:
+    raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+def make(env: EnvConfig, td3: TD3Config, overrides: Mapping[str, float] = ()) -> HParams:
+  """One learner's HParams: the configs' values, with `overrides` (validated) on top."""
+  values = defaults(env, td3)
+  for name, v in dict(overrides).items():
+    validate(name, v)
+    values[name] = float(v)
+  if values["sigma_min"] > values["sigma_max"]:
+    raise ValueError(f"sigma_min {values['sigma_min']} must be <= sigma_max {values['sigma_max']}")
+  return HParams(**{k: jnp.float32(v) for k, v in values.items()})
+
+
+def resolve(td3: TD3Config, hp) -> HParams:
+  """`hp`, or the values of `td3` (and EnvConfig's defaults) when hp is None."""
+  return make(EnvConfig(), td3) if hp is None else hp
+
+
+def stack(members) -> HParams:
+  """[HParams] -> HParams with a leading member axis on every field."""
+  return HParams(**{k: jnp.stack([getattr(m, k) for m in members]) for k in NAMES})
+
+
+def as_dict(hp: HParams) -> Dict[str, Any]:
+  return {k: getattr(hp, k) for k in NAMES}
+
+
+def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]):
+  """(EnvConfig, TD3Config) with `values` written into their fields (for export/records)."""
+  env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values}
+  td3_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "td3" and n in values}
+  return dataclasses.replace(env, **env_kw), dataclasses.replace(td3, **td3_kw)

@@ -1,0 +1,52 @@
+"""Named training recipes: `--preset seed` (the paper's Table 1) and `--preset fast` (the default).
+
+A preset is a set of config overrides on top of the dataclass defaults; explicit
+command-line flags override the preset. Each preset has a GPU form and, for a
+machine without a GPU, a CPU-sized form (fewer robots, smaller batches).
+
+seed  Table 1 of the paper exactly: actor lr 4e-4, critic lr 2e-3, tau 0.001,
+      target-noise clip 0.5, 400 steps per 10 s episode, 25 N*m, +-45 deg, OU
+      exploration, 20,000 episodes (counted as a step budget of 20,000 x 400 env
+      steps), the seed reward with no fall penalty. What the paper leaves open
+      (gamma 0.99, widths 256x256, batch, updates per step) is ours.
+fast  the recipe measured best on the GPU (see README, "Learning fast"): the
+      numbers below come from population sweeps there.
+"""
+from __future__ import annotations
+
+from typing import Dict
+
+SEED = {
+    "env": {"fall_penalty": 0.0, "reward": "seed"},
+    "td3": {"actor_lr": 4e-4, "critic_lr": 2e-3, "tau": 0.001, "target_noise_clip": 0.5,
+            "exploration": "ou"},
+    "train": {"max_episodes": 20_000, "total_steps": 0},
+}
+
+FAST = {
+    "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12"},
+    "td3": {"tau": 0.05, "gamma": 0.97, "exploration": "mixed", "sigma_min": 0.05, "sigma_max": 0.5,
+            "critic_hidden": (512, 512), "actor_hidden": (256, 256)},
+    "train": {"updates_per_iter": 32, "batch_size": 16384, "max_episodes": 0, "total_steps": 0,
+              "max_time_s": 600.0},
+}
+
+# Without a GPU: CPU-sized robots and batches (the learning settings stay the preset's).
+CPU = {
+    "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
+    "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
+             "warmup_steps": 5_000, "max_time_s": 3600.0},
+}
+
+PRESETS = {"seed": SEED, "fast": FAST}
+DEFAULT = "fast"
+
+
+def overrides(name: str, has_gpu: bool) -> Dict[str, Dict]:
+  """{'env': {...}, 'td3': {...}, 'train': {...}} for preset `name` on this machine."""
+  if name not in PRESETS:
+    raise ValueError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+  out = {g: dict(v) for g, v in PRESETS[name].items()}
+  if not has_gpu:
+    out["train"].update(CPU[name])
+  return out
