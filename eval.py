@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--video", action="store_true",
                  help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
                       "(MUJOCO_GL=egl)")
+  p.add_argument("--robot", default=None, metavar="SPEC",
+                 help="robot spec to evaluate on [default: the policy's own, from policy.json]; a policy "
+                      "is refused (one-line error) on a different robot or on robot files changed since export")
   p.add_argument("--quiet", action="store_true", help="no table")
   return p
 
@@ -90,7 +93,7 @@ def main(argv=None) -> int:
   try:
     if args.fault is not None:
       faults.parse_spec(args.fault)
-    lp = ev.load(args.policy)
+    lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))

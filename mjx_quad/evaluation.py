@@ -196,6 +196,39 @@ def load(path: str) -> LoadedPolicy:
   return LoadedPolicy(path=path, policy=pol, meta=meta, env_config=cfg)
 
 
+def check_robot(lp: LoadedPolicy, robot_path: Optional[str] = None) -> LoadedPolicy:
+  """The policy on its own robot, or on `robot_path` if that is the same robot; PolicyError (one
+  line) when the robot differs: another spec, or files changed since the policy was exported.
+
+  The policy's robot is policy.json's `robot` record (older policies: our robot, model hash from
+  `model`). A `robot_path` equal to the policy's robot replaces its spec path (a copied spec)."""
+  from mjx_quad import world
+  rec = lp.meta.get("robot")
+  if rec is None:  # exported before robot specs: our own robot
+    if robot_path is None:
+      return lp
+    rec = dict(world.identity(dataclasses.replace(lp.env_config, robot=None)),
+               mjcf_sha256=(lp.meta.get("model") or {}).get("sha256"))
+  cfg = lp.env_config if robot_path is None else dataclasses.replace(
+      lp.env_config, robot=robot_path, model_path=None)
+  try:
+    now = world.identity(cfg)
+  except (ValueError, OSError) as e:
+    raise PolicyError(f"policy {lp.path!r}: its robot cannot be loaded: {str(e).splitlines()[0]}") from None
+  same, what = world.same_robot(rec, now)
+  if not same:
+    trained = rec.get("spec") or "our robot (models/quadruped.xml)"
+    if robot_path is None:
+      raise PolicyError(f"policy {lp.path!r} was trained on robot {rec.get('name')!r} ({trained}), "
+                        f"whose {what} has changed since")
+    raise PolicyError(f"policy {lp.path!r} was trained on robot {rec.get('name')!r} ({trained}), "
+                      f"not on {now.get('name')!r} ({robot_path}): {what} differs")
+  if robot_path is None or cfg.robot == lp.env_config.robot:
+    return lp
+  meta = dict(lp.meta, env_config=dict(lp.meta["env_config"], robot=robot_path, model_path=None))
+  return dataclasses.replace(lp, meta=meta, env_config=cfg)
+
+
 def actor_params(pol: export.Policy) -> Dict[str, Any]:
   """The numpy Policy's arrays (float32, as `export.Policy` casts them) as a pytree for `jax_actor`."""
   norm = pol.meta["observation"].get("normalizer")
@@ -377,25 +410,35 @@ class NativeRobot:
     import mujoco
     meta = lp.meta
     self.lp = lp
-    path = model_path or lp.env_config.model_path or robot.DEFAULT_MODEL
-    self.model = robot.load_model(path)
-    want = (meta.get("model") or {}).get("sha256")
-    if want and want != robot.file_sha256(path):
-      print(f"warning: model {path!r} differs from the one the policy was exported with "
-            f"(sha256 {want[:12]}...)", file=sys.stderr)
-    m = self.model
     act = meta["action"]
     self.joints = list(act["joints"])
-    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joints]
-    if min(jid) < 0:
-      raise PolicyError(f"policy joints {self.joints} not all in model {path!r}")
-    self.qadr = np.asarray(m.jnt_qposadr[jid])
-    self.dadr = np.asarray(m.jnt_dofadr[jid])
-    self.act_id = np.asarray([[a for a in range(m.nu) if m.actuator_trnid[a, 0] == j][0] for j in jid])
-    self.eq_id = np.asarray([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"{n}_lock")
-                             for n in self.joints])
-    self.torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.TORSO_BODY)
-    self.key_home = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, robot.HOME_KEY)
+    if lp.env_config.robot is not None and model_path is None:
+      # the same world QuadrupedEnv builds from the policy's robot spec (mjx_quad.world)
+      from mjx_quad import world
+      self.model, info, _ = world.load(lp.env_config)
+      self.qadr, self.dadr = np.asarray(info.qpos_adr), np.asarray(info.dof_adr)
+      self.act_id, self.eq_id = np.asarray(info.actuator_id), np.asarray(info.lock_eq_id)
+      self.torso, self.key_home = int(info.torso_id), int(info.home_key_id)
+      path = info.model_path
+    else:
+      path = model_path or lp.env_config.model_path or robot.DEFAULT_MODEL
+      self.model = robot.load_model(path)
+      want = (meta.get("model") or {}).get("sha256")
+      if want and want != robot.file_sha256(path):
+        print(f"warning: model {path!r} differs from the one the policy was exported with "
+              f"(sha256 {want[:12]}...)", file=sys.stderr)
+      m = self.model
+      jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joints]
+      if min(jid) < 0:
+        raise PolicyError(f"policy joints {self.joints} not all in model {path!r}")
+      self.qadr = np.asarray(m.jnt_qposadr[jid])
+      self.dadr = np.asarray(m.jnt_dofadr[jid])
+      self.act_id = np.asarray([[a for a in range(m.nu) if m.actuator_trnid[a, 0] == j][0] for j in jid])
+      self.eq_id = np.asarray([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"{n}_lock")
+                               for n in self.joints])
+      self.torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.TORSO_BODY)
+      self.key_home = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, robot.HOME_KEY)
+    m = self.model
     self.mode = act["mode"]
     if self.mode not in ("pd", "torque"):
       raise PolicyError(f"policy {lp.path!r}: unknown action mode {self.mode!r}")

@@ -56,6 +56,11 @@ class RobotInfo:
   joint_range: np.ndarray   # [12, 2] physical limits (rad)
   physics_dt: float
   total_mass: float
+  # the model's own names (a robot spec maps them onto ours); defaults: our robot's
+  joint_names: Tuple[str, ...] = JOINT_NAMES  # [12] model joint names, JOINT_NAMES order
+  torso_name: str = TORSO_BODY
+  home_key: str = HOME_KEY
+  home_key_id: int = 0
 
   @property
   def nq(self) -> int:
@@ -76,24 +81,31 @@ def load_model(path: Optional[str] = None) -> mujoco.MjModel:
   return mujoco.MjModel.from_xml_path(path)
 
 
-def resolve(m: mujoco.MjModel, path: Optional[str] = None) -> RobotInfo:
-  """Resolves every id the environment needs by name."""
+def resolve(m: mujoco.MjModel, path: Optional[str] = None, spec=None) -> RobotInfo:
+  """Resolves every id the environment needs by name.
+
+  spec: a `robot_spec.RobotSpec` naming the model's joints, torso, feet and keyframe (None: our
+  robot's names). Locks are always `<ourjoint>_lock` (`world.build` adds them so)."""
   path = path or DEFAULT_MODEL
-  jid = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
-  for n, j in zip(JOINT_NAMES, jid):
+  names = tuple(spec.joints) if spec is not None else JOINT_NAMES
+  torso_name = spec.torso if spec is not None else TORSO_BODY
+  feet = tuple(spec.feet) if spec is not None else FOOT_GEOMS
+  home_key = spec.keyframe if spec is not None else HOME_KEY
+  jid = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+  for n, j in zip(names, jid):
     if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
       raise ValueError(f"joint {n!r} must be a hinge")
   act = []
-  for n, j in zip(JOINT_NAMES, jid):
+  for n, j in zip(names, jid):
     ids = [a for a in range(m.nu) if m.actuator_trnid[a, 0] == j
            and m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT]
     if len(ids) != 1:
       raise ValueError(f"joint {n!r} needs exactly one actuator, found {len(ids)}")
     act.append(ids[0])
   eq = [_id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"{n}_lock") for n in JOINT_NAMES]
-  key = _id(m, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
+  key = _id(m, mujoco.mjtObj.mjOBJ_KEY, home_key)
   qadr = m.jnt_qposadr[jid]
-  torso = _id(m, mujoco.mjtObj.mjOBJ_BODY, TORSO_BODY)
+  torso = _id(m, mujoco.mjtObj.mjOBJ_BODY, torso_name)
   return RobotInfo(
       model_path=os.path.abspath(path),
       model_sha256=file_sha256(path),
@@ -102,10 +114,14 @@ def resolve(m: mujoco.MjModel, path: Optional[str] = None) -> RobotInfo:
       actuator_id=np.asarray(act, np.int32),
       lock_eq_id=np.asarray(eq, np.int32),
       torso_id=torso,
-      foot_geom_id=np.asarray([_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FOOT_GEOMS], np.int32),
+      foot_geom_id=np.asarray([_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in feet], np.int32),
       home_qpos=np.array(m.key_qpos[key], np.float64),
       home_joints=np.array(m.key_qpos[key][qadr], np.float64),
       joint_range=np.array(m.jnt_range[jid], np.float64),
       physics_dt=float(m.opt.timestep),
       total_mass=float(m.body_subtreemass[torso]),
+      joint_names=names,
+      torso_name=torso_name,
+      home_key=home_key,
+      home_key_id=int(key),
   )
