@@ -53,8 +53,6 @@ class EnvConfig:
   torque_limit: |tau| clip in N*m (25, the seed's).
   action_range_deg: joint target range around the standing pose (45, the seed's).
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
-  lock_kp, lock_kd: gains of the stiff joint brake that realises a locking fault
-    (not clipped by the torque limit: it is a mechanism, not the motor).
   reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward.
   target_speed: desired forward speed v_target (m/s). 0.2 by default: under the
@@ -83,8 +81,6 @@ class EnvConfig:
   action_range_deg: float = 45.0
   kp: float = 60.0
   kd: float = 1.5
-  lock_kp: float = 2000.0
-  lock_kd: float = 20.0
   reward: str = "seed"
   reward_weights: Tuple[float, float, float, float] = (1.0, -20.0, -50.0, 25.0)
   target_speed: float = 0.2
@@ -247,9 +243,16 @@ def configs_dict(env: "EnvConfig", td3: "TD3Config", train: "TrainConfig") -> Di
   return {"env": to_jsonable(env), "td3": to_jsonable(td3), "train": to_jsonable(train)}
 
 
+# Fields that older config.json / policy.json files hold and that never had an effect: dropped on
+# load. EnvConfig.lock_kp / lock_kd were documented as the brake's gains, but the brake is the
+# joint equality's solref/solimp in the MJCF (models/quadruped.xml, class "lock"), its one place.
+_RETIRED = {"EnvConfig": ("lock_kp", "lock_kd")}
+
+
 def _coerce(cls, d: dict):
   """Rebuilds a config dataclass from its JSON dict (lists back to tuples); unknown keys are an error."""
   fields = {f.name: f for f in dataclasses.fields(cls)}
+  d = {k: v for k, v in d.items() if k not in _RETIRED.get(cls.__name__, ())}
   unknown = set(d) - set(fields)
   if unknown:
     raise ValueError(f"unknown {cls.__name__} fields {sorted(unknown)!r}")

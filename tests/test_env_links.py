@@ -246,3 +246,22 @@ def test_observation_without_fault_flags(env_none):
   with_flags = QuadrupedEnv(EnvConfig(fault="FR_knee:free"))
   f = np.asarray(with_flags.reset(key).obs)
   assert f.shape == (72,) and f[48 + FR_KNEE] == 1.0
+
+
+# ============================================================================ one place per number
+def test_lock_brake_lives_in_the_mjcf_only(env_none):
+  import dataclasses
+
+  from mjx_quad.config import env_config_from_dict
+  names = {f.name for f in dataclasses.fields(EnvConfig)}
+  assert not names & {"lock_kp", "lock_kd"}  # no config knob that nothing reads
+  # files written before (shipped policy.json, old config.json) still load; the old keys had no effect
+  d = dataclasses.asdict(EnvConfig())
+  assert env_config_from_dict(dict(d, lock_kp=2000.0, lock_kd=20.0)) == EnvConfig()
+  with pytest.raises(ValueError, match="lock_kq"):
+    env_config_from_dict(dict(d, lock_kq=1.0))
+  # the brake: the 12 lock equalities' solref (time constant 0.01 s, damping ratio 1)
+  m = env_none.mj_model
+  eq = np.asarray(env_none.robot.lock_eq_id)
+  assert len(eq) == 12
+  np.testing.assert_allclose(m.eq_solref[eq], np.tile([0.01, 1.0], (12, 1)))
