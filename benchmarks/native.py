@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from mjx_quad import robot
+from mjx_quad import world
 from mjx_quad.config import EnvConfig
 
 
@@ -26,11 +26,11 @@ def native_rollout(nbatch: int, nthread: Optional[int] = None, control_steps: in
                    env_config: EnvConfig = EnvConfig()) -> Dict[str, Any]:
   """nbatch robots x control_steps control steps (x substeps physics steps), zero controls."""
   nthread = nthread or os.cpu_count() or 1
-  m = robot.load_model(env_config.model_path)
+  m, info, _ = world.load(env_config)  # our MJCF, or the world built from env_config.robot
   substeps = int(round(env_config.control_dt / m.opt.timestep))
   nstep = control_steps * substeps
   d = mujoco.MjData(m)
-  mujoco.mj_resetDataKeyframe(m, d, m.key(robot.HOME_KEY).id)
+  mujoco.mj_resetDataKeyframe(m, d, info.home_key_id)
   mujoco.mj_forward(m, d)
   spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
   s0 = np.empty(mujoco.mj_stateSize(m, spec))

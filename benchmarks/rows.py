@@ -48,6 +48,7 @@ class Options:
   repeats: int = 5
   min_repeat_s: float = 0.5
   fault: str = "random"
+  robot: Optional[str] = None  # robot spec (EnvConfig.robot); None = our robot
   env_steps_per_iter: int = TrainConfig.env_steps_per_iter   # K
   updates_per_iter: int = TrainConfig.updates_per_iter       # G (default UTD)
   batch_size: int = TrainConfig.batch_size                   # B
@@ -62,7 +63,7 @@ class Options:
     return TrainConfig(**base)
 
   def env_config(self) -> EnvConfig:
-    return EnvConfig(fault=self.fault)
+    return EnvConfig(fault=self.fault, robot=self.robot)
 
 
 def _rate_fields(m: timing.Measurement, steps_per_call: int) -> Dict[str, Any]:

@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
                  help="jax persistent compilation cache (compile times then measure cache loads) "
                  "[off; smoke: a temp dir]")
   p.add_argument("--fail-fast", action="store_true", help="stop at the first failing row")
+  p.add_argument("--robot", default=None, metavar="SPEC",
+                 help="robot spec for the throughput/scaling/cpu rows (train.py --robot) [our robot]")
   return p
 
 
@@ -227,7 +229,7 @@ class Bench:
     for n in self.args.native_num_envs:
       for t in self.args.native_threads:
         self.attempt(f"cpu_native N={n} T={t}", native.native_rollout, n, t,
-                     repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+                     repeats=opts.repeats, min_repeat_s=opts.min_repeat_s, env_config=opts.env_config())
     cpu = jax.devices("cpu")[0]
     for n in self.args.cpu_num_envs:
       same = self.find("env", n) if jax.default_backend() == "cpu" else None
@@ -274,9 +276,9 @@ def main(argv=None) -> int:
   from benchmarks import rows, timing
   if args.smoke:
     opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, batch_size=16,
-                        buffer_size=4096)
+                        buffer_size=4096, robot=args.robot)
   else:
-    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s)
+    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot)
   meta = timing.environment_facts(ROOT)
   meta.update(command=" ".join([os.path.basename(sys.executable)] + sys.argv), started=started,
               smoke=args.smoke, suites=args.suites, profile=args.profile,
