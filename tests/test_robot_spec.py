@@ -245,7 +245,7 @@ def test_go2_mjx_step_matches_native_mujoco(go2_env):
         d.ctrl[info.actuator_id] = np.clip(tau, -cfg.torque_limit, cfg.torque_limit)
         mujoco.mj_step(m, d)
     assert d.ncon > 0  # the feet are down: contacts are part of the comparison
-    np.testing.assert_allclose(q_mjx[b], d.qpos, atol=2e-3)
+    np.testing.assert_allclose(q_mjx[b], d.qpos, atol=5e-4)  # measured 7e-5 (float32 vs 64)
 
 
 def test_policy_records_its_robot_and_eval_refuses_another(go2_env, tmp_path):
