@@ -19,6 +19,7 @@ from mjx_quad.config import EnvConfig, TD3Config
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHIPPED = os.path.join(REPO, "policies", "fr_knee_free")
 ACTION_SCALE = 0.3
+FIXTURE_NOTE = "test fixture: untrained actor"
 
 
 def make_fixture_policy(path: str, seed: int = 0, env_config: EnvConfig = EnvConfig()) -> str:
@@ -36,7 +37,7 @@ def make_fixture_policy(path: str, seed: int = 0, env_config: EnvConfig = EnvCon
   data[:, 0] += 0.26  # torso height
   stats = jax.device_get(normalizer.update(normalizer.init(obs_size), data))
   export.save_policy(path, params, env=env, obs_stats=stats, td3_config=cfg,
-                     extra={"note": "test fixture: untrained actor"})
+                     extra={"note": FIXTURE_NOTE})
   return path
 
 

@@ -7,11 +7,11 @@ per-process caches:
   * the matrix rollout of 25 robots (`--matrix --episodes 1`);
   * conftest's `jit_reset`/`jit_step` (4 robots) for the scripted (sinusoid) comparison.
 
-MJX (float32) vs native MuJoCo (float64), measured on this model over the first 20 control
-steps (0.5 s), healthy / FR_knee free / FR_knee locked / locked+free with onsets inside the
-window: max |qpos| difference <= 2e-6, max |qvel| difference <= 3e-5 (both for the fixture
-policy closed-loop and for a scripted sinusoid). Tolerances: QPOS_TOL = 1e-4 and
-QVEL_TOL = 1e-2 (see below).
+MJX (float32) vs native MuJoCo (float64) over the first 20 control steps (0.5 s), healthy /
+FR_knee free / FR_knee locked / locked+free with onsets inside the window. Each fixture has its
+own bounds (`BOUNDS`, below): the scripted sinusoid and the untrained fixture policy move gently
+and stay within a few float32 roundings of native; only the shipped trained gait gets the wider
+bound its contact-rich dynamics call for.
 """
 from __future__ import annotations
 
@@ -31,12 +31,39 @@ from mjx_quad import faults, robot
 from mjx_quad.env import quat_to_rpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from eval_fixtures import REPO, make_fixture_policy, policy_dir  # noqa: E402
+from eval_fixtures import FIXTURE_NOTE, REPO, make_fixture_policy, policy_dir  # noqa: E402
 
-QPOS_TOL = 1e-4
-# qvel: measured 2.7e-5 with the untrained fixture policy and 2.9e-3 with the shipped trained
-# policy, whose gait swings joints at up to ~20 rad/s (1.5e-4 relative); 1e-2 keeps >= 3x margin.
-QVEL_TOL = 1e-2
+# Bounds per fixture: max |qpos| (rad, m), max |qvel| (rad/s, m/s) over the window, and how far a
+# locked joint may move from its onset angle (rad).
+#  * scripted: conftest's env under an open-loop 0.3 rad sinusoid (init noise 0.05). No feedback
+#    amplifies rounding; the largest gap is the free-swinging FR knee (no PD holds it), where
+#    float32 vs float64 rounding accumulates over 100 substeps to ~2e-5 rad / 3e-4 rad/s.
+#  * fixture: the untrained policy (actions scaled by 0.3) closed loop: gentle, ~1e-6 / 3e-5; its
+#    locks deflect by <= 1e-3 rad (standing loads on the soft brake).
+#  * trained: the shipped gait. Its rollout is a closed loop through foot contacts that switch on
+#    and off within one 5 ms substep, at the 25 N*m torque limit and joint speeds up to ~20 rad/s.
+#    A rounding difference that moves a touchdown or a saturation by a fraction of a substep
+#    changes that substep's impulse by O(1) of its size, and the policy reacts to the changed
+#    state: the backends diverge exponentially in the number of contact events (chaotic contact
+#    dynamics), not linearly in the rounding error. Velocities show it first: a 1e-3 share of one
+#    substep's limit impulse on a shank (25 N*m * 5 ms * 1e-3 / ~0.013 kg m^2) is 1e-2 rad/s;
+#    positions integrate such a kick over a few substeps (1e-2 rad/s * 5 ms ~ 5e-5 rad) -> 1e-4.
+#    The brake is MuJoCo's soft equality (solref 0.01 s, damping ratio 1): a spring of stiffness
+#    k = 1 / (d_max * timeconst * dampratio)^2 ~ 1e4 s^-2 per unit joint inertia, so a locked
+#    joint deflects by its load acceleration / k; gait loads of hundreds of rad/s^2 give several
+#    mrad, and the fault definition allows 1 degree.
+BOUNDS = {
+    "scripted": dict(qpos=5e-5, qvel=1e-3),
+    "fixture": dict(qpos=1e-5, qvel=2e-4, lock=3e-3),
+    "trained": dict(qpos=1e-4, qvel=1e-2, lock=np.deg2rad(1.0)),
+}
+
+
+def bounds(lp: "ev.LoadedPolicy") -> dict:
+  """The trained bound for a trained policy, the fixture's for eval_fixtures' untrained actor."""
+  return BOUNDS["fixture" if lp.meta.get("note") == FIXTURE_NOTE else "trained"]
+
+
 COMPARE_STEPS = 20
 DT = 0.025
 # 4 robots = one compile shared with `eval.py --episodes 2` (2 faulty + 2 healthy)
@@ -358,17 +385,18 @@ def test_distribution_spec_is_sampled_per_episode(fixture_lp):
 # ============================================================================ MJX vs native MuJoCo
 @pytest.mark.slow
 @pytest.mark.parametrize("b", range(len(COMPARE_SPECS)), ids=COMPARE_SPECS)
-def test_mjx_matches_native_policy_rollout(compare_runs, b):
+def test_mjx_matches_native_policy_rollout(eval_lp, compare_runs, b):
   """The policy closed-loop (native obs from MjData as policy.json documents) and open loop
-  (native fed MJX's actions): first 20 control steps within QPOS_TOL / QVEL_TOL."""
+  (native fed MJX's actions): first 20 control steps within the policy's bounds."""
+  tol = bounds(eval_lp)
   m = compare_runs["mjx"]
   for name in ("closed", "open"):
     n = compare_runs[name]
     dq = np.abs(m["qpos"][b, :COMPARE_STEPS + 1] - n["qpos"][b]).max()
     dv = np.abs(m["qvel"][b, :COMPARE_STEPS + 1] - n["qvel"][b]).max()
-    assert dq < QPOS_TOL, (name, dq)
-    assert dv < QVEL_TOL, (name, dv)
-    np.testing.assert_allclose(m["com"][b, :COMPARE_STEPS + 1], n["com"][b], atol=QPOS_TOL)
+    assert dq < tol["qpos"], (name, dq)
+    assert dv < tol["qvel"], (name, dv)
+    np.testing.assert_allclose(m["com"][b, :COMPARE_STEPS + 1], n["com"][b], atol=tol["qpos"])
   np.testing.assert_allclose(m["action"][b, :COMPARE_STEPS], compare_runs["closed"]["action"][b], atol=1e-3)
 
 
@@ -393,15 +421,13 @@ def test_mjx_rollout_actions_are_the_numpy_policy_on_documented_obs(eval_lp, com
 
 
 @pytest.mark.slow
-def test_mjx_faults_behave_in_the_rollout(compare_runs):
+def test_mjx_faults_behave_in_the_rollout(eval_lp, compare_runs):
   """Locked joints hold their onset angle in both backends; identical starts (init noise 0)."""
   knee = robot.joint_index("FR_knee")
+  lock_tol = bounds(eval_lp)["lock"]  # the soft brake's deflection under the policy's loads (BOUNDS)
   for name in ("mjx", "closed"):
     tr = compare_runs[name]
     q = tr["joint_pos"][2, :COMPARE_STEPS + 1, knee]  # FR_knee:locked from t = 0
-    # the brake is a soft equality constraint: under the trained gait's loads the knee deflects
-    # by up to 6e-3 rad (0.34 deg, measured); the spec holds a locked joint within 1 degree
-    lock_tol = np.deg2rad(1.0)
     assert np.abs(q - q[0]).max() < lock_tol, (name, np.abs(q - q[0]).max())
     hip = robot.joint_index("RL_hip")  # RL_hip:locked@0.2
     q = tr["joint_pos"][3, :COMPARE_STEPS + 1, hip]
@@ -430,8 +456,8 @@ def test_mjx_matches_native_scripted_sinusoid(fixture_lp, jit_reset, jit_step, n
   noise = 0.05
   n = ev.rollout_native(fixture_lp, keys, f, COMPARE_STEPS, init_noise=noise, actions=A)
   np.testing.assert_allclose(qm[:, 0], n["qpos"][:, 0], atol=1e-6)  # same start pose
-  assert np.abs(qm - n["qpos"]).max() < QPOS_TOL
-  assert np.abs(vm - n["qvel"]).max() < QVEL_TOL
+  assert np.abs(qm - n["qpos"]).max() < BOUNDS["scripted"]["qpos"]
+  assert np.abs(vm - n["qvel"]).max() < BOUNDS["scripted"]["qvel"]
   # native observation of the MJX state == env obs
   nr = ev.NativeRobot(fixture_lp)
   fd = ev.fault_dicts(f)
