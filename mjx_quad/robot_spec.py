@@ -82,7 +82,11 @@ def resolve_path(path: str) -> str:
     return os.path.realpath(path)
   rel = path[len("models/"):] if path.startswith("models/") else path
   stem = os.path.splitext(os.path.basename(rel))[0]
-  for cand in (rel, rel + ".json", os.path.join(rel, stem + ".json")):
+  tail = os.path.join(os.path.basename(os.path.dirname(rel)), os.path.basename(rel))
+  # a path recorded on another machine (.../models/go2/go2.json) finds the packaged copy
+  if os.path.basename(os.path.dirname(rel)) == "models":
+    tail = os.path.basename(rel)
+  for cand in (rel, rel + ".json", os.path.join(rel, stem + ".json"), tail):
     p = os.path.join(robot.MODEL_DIR, cand)
     if os.path.isfile(p):
       return os.path.realpath(p)

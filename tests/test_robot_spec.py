@@ -55,6 +55,7 @@ def test_vendored_specs_load():
   s = robot_spec.load("go2")
   assert s.path == GO2_SPEC and s.mjcf == GO2_XML and s.torso == "base" and s.keyframe == "home"
   assert robot_spec.load("models/go2/go2.json") == s
+  assert robot_spec.load("/another/checkout/models/go2/go2.json") == s  # a path from another machine
   ours = robot_spec.load(OUR_SPEC)
   assert ours.joints == robot.JOINT_NAMES and ours.feet == robot.FOOT_GEOMS
   assert ours.torso == robot.TORSO_BODY and ours.keyframe == robot.HOME_KEY
