@@ -86,6 +86,8 @@ def test_fault_acts_from_the_first_substep_at_or_after_onset(k1, kind, env_none,
   x = v2[:, dof] if kind == "free" else q2[:, qa]
   tol = 1e-2 if kind == "free" else 1e-3
   assert abs(x[0] - x[2]) > tol and abs(x[0] - x[3]) > tol, x
+  if kind == "locked":  # braked from k1+2 / k1+1 (2-3 time constants of the brake): nearly at rest
+    assert np.all(np.abs(v2[:3, dof]) < 0.1 * abs(v2[3, dof])), v2[:, dof]
   # flags at the end of the step (t = (k1+5) h): on for all four (D's onset is this instant)
   off = 48 if kind == "free" else 60
   np.testing.assert_array_equal(_np(s2.obs)[:, off + FR_KNEE], 1.0)

@@ -1,0 +1,269 @@
+#!/usr/bin/env python
+"""Mutation check: every listed one-line bug must make the tests that cover it FAIL.
+
+For each mutation (file, exact old text, new text, covering pytest selection) this copies the
+repository to a temporary directory, applies the mutation there (an error if the old text does
+not occur exactly once), runs only the covering tests with pytest, and counts the mutation as
+caught when pytest reports failing tests (exit status 1). It exits non-zero if any mutation
+survives or errs (no tests collected, collection error, a string that no longer matches).
+
+    python tests/mutations.py              # all (~20-30 min on 2 CPU cores: each run compiles MJX)
+    python tests/mutations.py --list       # names and covering tests
+    python tests/mutations.py --check      # only check that every old text matches exactly once
+    python tests/mutations.py NAME ...     # the named mutations only
+    MJX_QUAD_MUTATIONS=1 python -m pytest -q tests/test_mutations.py   # the same, as a slow test
+
+No dependency beyond pytest. The working tree is copied as it is (uncommitted changes included),
+without .git, .venv and run outputs.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from typing import List, Tuple
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+IGNORE = shutil.ignore_patterns(".git", ".venv", "venv", "runs", "out", "__pycache__", ".pytest_cache",
+                                "*.egg-info", ".tmp-*")
+
+
+@dataclasses.dataclass(frozen=True)
+class Mutation:
+  name: str
+  file: str
+  old: str
+  new: str
+  tests: Tuple[str, ...]  # pytest arguments: node ids, files, "-k", "expr"
+
+
+EL = "tests/test_env_links.py"
+LK = "tests/test_links.py"
+ON = "tests/test_onnx.py"
+
+MUTATIONS: List[Mutation] = [
+    # ---------------------------------------------------------------- env.py: auto-reset
+    Mutation("autoreset_resets_with_old_fault", "mjx_quad/env.py",
+             'fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None)',
+             'fresh = self.reset(k_reset, state.info["fault"])',
+             (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
+    Mutation("autoreset_ignores_keep_fault", "mjx_quad/env.py",
+             'fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None)',
+             "fresh = self.reset(k_reset, None)",
+             (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
+    Mutation("autoreset_fault_left_out_of_reset_selection", "mjx_quad/env.py",
+             'keep = {k: info[k] for k in ("rng", "truncation")}',
+             'keep = {k: info[k] for k in ("rng", "truncation", "fault")}',
+             (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
+    # ---------------------------------------------------------------- env.py: episode end
+    Mutation("last_step_fall_flagged_truncated", "mjx_quad/env.py",
+             "truncated = (steps >= cfg.episode_steps) & ~terminated",
+             "truncated = (steps >= cfg.episode_steps)",
+             (f"{EL}::test_a_fall_on_the_last_step_terminates",)),
+    Mutation("min_height_threshold_off", "mjx_quad/env.py",
+             "fell = ((data.qpos[2] < cfg.min_height)",
+             "fell = ((data.qpos[2] < 0.96 * cfg.min_height)",
+             (EL, "-k", "fall_thresholds")),
+    Mutation("max_tilt_threshold_off", "mjx_quad/env.py",
+             "self._max_tilt = float(np.deg2rad(config.max_tilt_deg))",
+             "self._max_tilt = float(np.deg2rad(config.max_tilt_deg + 2.0))",
+             (EL, "-k", "fall_thresholds")),
+    Mutation("pitch_test_reads_yaw", "mjx_quad/env.py",
+             "| (jnp.abs(rpy[1]) > self._max_tilt))",
+             "| (jnp.abs(rpy[2]) > self._max_tilt))",
+             (EL, "-k", "fall_thresholds")),
+    Mutation("min_height_default", "mjx_quad/config.py",
+             "min_height: float = 0.15", "min_height: float = 0.155",
+             (EL, "-k", "fall_thresholds")),
+    Mutation("max_tilt_default", "mjx_quad/config.py",
+             "max_tilt_deg: float = 60.0", "max_tilt_deg: float = 62.0",
+             (EL, "-k", "fall_thresholds")),
+    Mutation("observe_fault_ignored_in_obs", "mjx_quad/env.py",
+             "    if self.config.observe_fault:\n      free_now, locked_now",
+             "    if True:\n      free_now, locked_now",
+             (f"{EL}::test_observation_without_fault_flags",)),
+    # ---------------------------------------------------------------- env.py: fault timing
+    Mutation("torque_mask_once_per_control_step", "mjx_quad/env.py",
+             "return faults.mask_torque(tau, fault, data.time + self._fault_t_tol)",
+             "return faults.mask_torque(tau, fault, jnp.floor(data.time / cfg.control_dt + 1e-3) * cfg.control_dt"
+             " + self._fault_t_tol)",
+             (EL, "-k", "first_substep and free")),
+    Mutation("lock_once_per_control_step", "mjx_quad/env.py",
+             "_, locked_now = faults.active(fault, data.time + self._fault_t_tol)",
+             "_, locked_now = faults.active(fault, jnp.floor(data.time / self.config.control_dt + 1e-3)"
+             " * self.config.control_dt + self._fault_t_tol)",
+             (EL, "-k", "first_substep and locked")),
+    Mutation("lock_angle_recaptured_every_substep", "mjx_quad/env.py",
+             "newly = locked_now & ~data.eq_active[self._eq]", "newly = locked_now",
+             (EL, "-k", "first_substep and locked")),
+    Mutation("fault_clock_tolerance_too_wide_for_9s_drift", "mjx_quad/env.py",
+             "self._fault_t_tol = 0.1 * self.robot.physics_dt",
+             "self._fault_t_tol = 0.49 * self.robot.physics_dt",
+             (EL, "-k", "first_substep and onset_9s")),
+    Mutation("fault_clock_without_tolerance", "mjx_quad/env.py",
+             "self._fault_t_tol = 0.1 * self.robot.physics_dt",
+             "self._fault_t_tol = 0.0 * self.robot.physics_dt",
+             (EL, "-k", "first_substep and free")),
+    # ---------------------------------------------------------------- env.py: rewards, NaN
+    Mutation("fall_penalty_dropped", "mjx_quad/env.py",
+             "reward = jnp.where(finite, reward + cfg.fall_penalty * fell, 0.0)",
+             "reward = jnp.where(finite, reward, 0.0)",
+             (f"{LK}::test_rewards_are_the_seed_reward_plus_fall_penalty",)),
+    Mutation("nonfinite_obs_not_zeroed", "mjx_quad/env.py",
+             "obs = jnp.where(finite, self._obs(data, action, fault), 0.0)",
+             "obs = self._obs(data, action, fault)",
+             (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
+    # ---------------------------------------------------------------- export.py: ONNX / numpy policy
+    Mutation("onnx_clip_node_deleted", "mjx_quad/export.py",
+             'helper.make_node("Clip", ["scaled", "clip_lo", "clip_hi"], ["normed"])',
+             'helper.make_node("Identity", ["scaled"], ["normed"])',
+             (f"{ON}::test_fresh_export_with_a_zero_variance_input",)),
+    Mutation("numpy_policy_clip_deleted", "mjx_quad/export.py",
+             "x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)",
+             "x = (x - self._mean) / self._std",
+             (ON,)),
+    Mutation("exported_std_without_epsilon", "mjx_quad/export.py",
+             "np.sqrt(var + 1e-8)", "np.sqrt(var)",
+             (f"{ON}::test_fresh_export_with_a_zero_variance_input",)),
+    # ---------------------------------------------------------------- training.py (being rewritten:
+    # update these strings to the new code where they stop matching)
+    Mutation("transition_terminated_always_zero", "mjx_quad/training.py",
+             "terminated=nxt.done * (1.0 - trunc)", "terminated=0.0 * nxt.done",
+             (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
+    Mutation("next_obs_is_reset_obs", "mjx_quad/training.py",
+             'next_obs=nxt.info["final_obs"]', "next_obs=nxt.obs",
+             (f"{LK}::test_next_obs_is_the_next_obs_unless_the_episode_ended",)),
+    Mutation("warmup_one_iteration_too_long", "mjx_quad/training.py",
+             "warm = env_steps_so_far < tc.warmup_steps", "warm = env_steps_so_far <= tc.warmup_steps",
+             (f"{LK}::test_warmup_then_the_deterministic_policy",)),
+    Mutation("nonfinite_not_counted", "mjx_quad/training.py",
+             'nonfinite=ts.nonfinite + jnp.sum(nxt.metrics["nonfinite"]).astype(jnp.int32)',
+             "nonfinite=ts.nonfinite",
+             (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
+    Mutation("resume_forgets_obs_stats", "mjx_quad/training.py",
+             'obs_stats=tree["obs_stats"], rng=tree["rng"],', 'rng=tree["rng"],',
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
+    Mutation("resume_forgets_rng", "mjx_quad/training.py",
+             'obs_stats=tree["obs_stats"], rng=tree["rng"],', 'obs_stats=tree["obs_stats"],',
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
+    Mutation("resume_forgets_target_networks", "mjx_quad/training.py",
+             'ts = ts.replace(agent=tree["agent"],',
+             'ts = ts.replace(agent=tree["agent"].replace(target_actor_params=ts.agent.target_actor_params, '
+             'target_critic_params=ts.agent.target_critic_params),',
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
+    Mutation("resume_forgets_optimiser_state", "mjx_quad/training.py",
+             'ts = ts.replace(agent=tree["agent"],',
+             'ts = ts.replace(agent=tree["agent"].replace(critic_opt_state=ts.agent.critic_opt_state),',
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
+    Mutation("resume_forgets_buffer", "mjx_quad/training.py",
+             '    ts = ts.replace(buffer=tree["buffer"])', "    pass",
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
+    # ---------------------------------------------------------------- runner.py (being rewritten)
+    Mutation("sigterm_not_handled", "mjx_quad/runner.py",
+             "for s in (signal.SIGINT, signal.SIGTERM)}", "for s in (signal.SIGINT,)}",
+             (LK, "-k", "signal"),),
+    Mutation("stop_rule_ignores_the_100_episode_window", "mjx_quad/runner.py",
+             "np.all(count >= training.RECENT) and ", "",
+             (f"{LK}::test_stop_rule_waits_for_100_finished_episodes",)),
+    Mutation("no_save_on_stop", "mjx_quad/runner.py",
+             "path = save(stop_reason)", "path = None",
+             (LK, "-k", "signal or budget")),
+]
+
+
+def apply(root: str, m: Mutation) -> None:
+  path = os.path.join(root, m.file)
+  with open(path) as f:
+    src = f.read()
+  n = src.count(m.old)
+  if n != 1:
+    raise RuntimeError(f"mutation {m.name!r}: the old text occurs {n} times in {m.file} (expected exactly 1):\n"
+                       f"  {m.old!r}")
+  with open(path, "w") as f:
+    f.write(src.replace(m.old, m.new))
+
+
+def check_all(root: str = REPO) -> List[str]:
+  """Problems with the list against the tree at `root` (old text not found exactly once)."""
+  problems = []
+  for m in MUTATIONS:
+    with open(os.path.join(root, m.file)) as f:
+      n = f.read().count(m.old)
+    if n != 1:
+      problems.append(f"{m.name}: old text occurs {n} times in {m.file}")
+  names = [m.name for m in MUTATIONS]
+  if len(set(names)) != len(names):
+    problems.append("duplicate mutation names")
+  return problems
+
+
+def run_one(m: Mutation, keep: bool = False) -> Tuple[str, float, str]:
+  """-> (verdict 'caught' | 'SURVIVED' | 'ERROR', seconds, pytest output tail)."""
+  tmp = tempfile.mkdtemp(prefix=f"mjxq-mut-{m.name}-")
+  t0 = time.time()
+  try:
+    root = os.path.join(tmp, "repo")
+    shutil.copytree(REPO, root, ignore=IGNORE, symlinks=True)
+    apply(root, m)
+    env = dict(os.environ, PYTHONPATH=root, PYTHONDONTWRITEBYTECODE="1")
+    env.pop("MJX_QUAD_MUTATIONS", None)  # never recurse
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *m.tests]
+    # guard: the copy's package is the one imported
+    probe = subprocess.run([sys.executable, "-c", "import mjx_quad, os; print(os.path.realpath(mjx_quad.__file__))"],
+                           cwd=root, env=env, capture_output=True, text=True)
+    if not probe.stdout.strip().startswith(os.path.realpath(root)):
+      return "ERROR", time.time() - t0, f"mjx_quad imported from {probe.stdout.strip()!r}, not the copy\n{probe.stderr}"
+    r = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
+    out = (r.stdout + r.stderr)[-3000:]
+    verdict = {0: "SURVIVED", 1: "caught"}.get(r.returncode, "ERROR")
+    return verdict, time.time() - t0, f"(pytest exit {r.returncode})\n{out}"
+  finally:
+    if not keep:
+      shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("names", nargs="*", help="run only these mutations")
+  p.add_argument("--list", action="store_true", help="list the mutations and their covering tests")
+  p.add_argument("--check", action="store_true", help="only check that every old text matches once")
+  p.add_argument("--keep", action="store_true", help="keep the temporary copies")
+  p.add_argument("-v", "--verbose", action="store_true", help="print pytest's output for every mutation")
+  args = p.parse_args(argv)
+  if args.list:
+    for m in MUTATIONS:
+      print(f"{m.name:48s} {m.file:22s} {' '.join(m.tests)}")
+    return 0
+  problems = check_all()
+  if problems:
+    print("mutation list does not match the tree:\n  " + "\n  ".join(problems), file=sys.stderr)
+    return 2
+  if args.check:
+    print(f"{len(MUTATIONS)} mutations, every old text found exactly once")
+    return 0
+  unknown = set(args.names) - {m.name for m in MUTATIONS}
+  if unknown:
+    print(f"unknown mutations: {sorted(unknown)}", file=sys.stderr)
+    return 2
+  todo = [m for m in MUTATIONS if not args.names or m.name in args.names]
+  bad = []
+  t_all = time.time()
+  for i, m in enumerate(todo, 1):
+    verdict, secs, out = run_one(m, keep=args.keep)
+    print(f"[{i}/{len(todo)}] {verdict:8s} {secs:6.1f}s  {m.name}", flush=True)
+    if verdict != "caught":
+      bad.append(m.name)
+    if verdict != "caught" or args.verbose:
+      print("    " + out.replace("\n", "\n    "), flush=True)
+  print(f"{len(todo) - len(bad)}/{len(todo)} mutations caught in {time.time() - t_all:.0f}s"
+        + (f"; not caught: {', '.join(bad)}" if bad else ""))
+  return 1 if bad else 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
