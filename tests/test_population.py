@@ -1,0 +1,75 @@
+"""Populations: P learners vmapped in one jit compute what P single runs compute.
+
+Member i of `Trainer(..., members=[Member(seed_i, overrides_i)])` must equal a
+single-learner Trainer built with seed_i and overrides_i written into its
+configs (same init, same robots, same updates), to float tolerance; and the
+per-learner hyperparameters must really act (a different tau gives different
+target networks).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_quad import hparams, population, training
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+
+TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,
+            warmup_steps=8, eval_episodes=1)
+ENV = EnvConfig(fault="FR_knee:free@0.1", episode_steps=6)
+TD3 = TD3Config(policy_delay=1)
+MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("tau", 0.3)))]
+ITERS = 4
+
+
+def _single(member):
+  env, td3 = hparams.apply_to_configs(ENV, TD3, dict(member.overrides))
+  trainer = training.Trainer(env, td3, TrainConfig(seed=member.seed, **TINY))
+  ts = trainer.initial_state()
+  for _ in range(ITERS):
+    ts, _ = trainer.iteration(ts)
+  return jax.device_get(ts)
+
+
+@pytest.mark.slow
+def test_population_members_equal_single_runs():
+  trainer = training.Trainer(ENV, TD3, TrainConfig(**TINY), members=MEMBERS)
+  ts = trainer.initial_state()
+  for _ in range(ITERS):
+    ts, m = trainer.iteration(ts)
+  assert np.shape(m["reward/total"]) == (2,)
+  ts = jax.device_get(ts)
+  singles = [_single(mb) for mb in MEMBERS]
+  for i, single in enumerate(singles):
+    member = trainer.member(ts, i)
+    for name, a, b in ((n, getattr(member, n), getattr(single, n)) for n in ("agent", "obs_stats", "buffer", "hp")):
+      for la, lb in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_allclose(np.asarray(la, np.float64), np.asarray(lb, np.float64), rtol=2e-4, atol=2e-5,
+                                   err_msg=f"learner {i}: {name}")
+    np.testing.assert_array_equal(member.episodes, single.episodes)
+  # the two learners really differ (their own seed, tau and fall penalty)
+  k0 = np.asarray(singles[0].agent.target_actor_params["params"]["Dense_0"]["kernel"])
+  k1 = np.asarray(singles[1].agent.target_actor_params["params"]["Dense_0"]["kernel"])
+  assert np.max(np.abs(k0 - k1)) > 1e-3
+  assert float(trainer.member(ts, 1).hp.tau) == pytest.approx(0.3)
+
+
+def test_parse_sweep_grid_seeds_and_errors(tmp_path):
+  ms = population.parse_sweep("tau=0.005,0.1;gamma=0.97,0.99", seeds=3, base_seed=10)
+  assert len(ms) == 12
+  assert {m.seed for m in ms} == {10, 11, 12}
+  assert {dict(m.overrides)["tau"] for m in ms} == {0.005, 0.1}
+  f = tmp_path / "s.json"
+  f.write_text(json.dumps({"members": [{"tau": 0.2, "seed": 5}, {"critic_lr": 1e-3}], "seeds": 2}))
+  ms = population.parse_sweep(str(f))
+  assert ms[0] == training.Member(5, (("tau", 0.2),)) and len(ms) == 3
+  for bad, msg in (("tauu=0.1", "unknown hyperparameter 'tauu'"), ("tau=2", "tau must be in"),
+                   ("tau", "expected name=v1"), ("tau=a", "must be numbers")):
+    with pytest.raises(ValueError, match=msg):
+      population.parse_sweep(bad)
+  with pytest.raises(ValueError, match="--seeds must be >= 1"):
+    population.parse_sweep("tau=0.1", seeds=0)
