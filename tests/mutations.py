@@ -7,7 +7,7 @@ not occur exactly once), runs only the covering tests with pytest, and counts th
 caught when pytest reports failing tests (exit status 1). It exits non-zero if any mutation
 survives or errs (no tests collected, collection error, a string that no longer matches).
 
-    python tests/mutations.py              # all (~20-30 min on 2 CPU cores: each run compiles MJX)
+    python tests/mutations.py              # all (~15 min on 2 CPU cores: each run compiles MJX)
     python tests/mutations.py --list       # names and covering tests
     python tests/mutations.py --check      # only check that every old text matches exactly once
     python tests/mutations.py NAME ...     # the named mutations only
@@ -87,6 +87,9 @@ MUTATIONS: List[Mutation] = [
              "    if self.config.observe_fault:\n      free_now, locked_now",
              "    if True:\n      free_now, locked_now",
              (f"{EL}::test_observation_without_fault_flags",)),
+    Mutation("final_obs_is_the_reset_obs", "mjx_quad/env.py",
+             "info.update(final_obs=nxt.obs,", "info.update(final_obs=jnp.where(done, fresh.obs, nxt.obs),",
+             (f"{LK}::test_next_obs_is_the_next_obs_unless_the_episode_ended",)),
     # ---------------------------------------------------------------- env.py: fault timing
     Mutation("torque_mask_once_per_control_step", "mjx_quad/env.py",
              "return faults.mask_torque(tau, fault, data.time + self._fault_t_tol)",
@@ -100,7 +103,7 @@ MUTATIONS: List[Mutation] = [
              (EL, "-k", "first_substep and locked")),
     Mutation("lock_angle_recaptured_every_substep", "mjx_quad/env.py",
              "newly = locked_now & ~data.eq_active[self._eq]", "newly = locked_now",
-             (EL, "-k", "first_substep and locked")),
+             ("tests/test_faults.py::test_locked_joint_holds_onset_angle_under_random_actions",)),
     Mutation("fault_clock_tolerance_too_wide_for_9s_drift", "mjx_quad/env.py",
              "self._fault_t_tol = 0.1 * self.robot.physics_dt",
              "self._fault_t_tol = 0.49 * self.robot.physics_dt",
@@ -135,6 +138,12 @@ MUTATIONS: List[Mutation] = [
     Mutation("transition_terminated_always_zero", "mjx_quad/training.py",
              "terminated=nxt.done * (1.0 - trunc)", "terminated=0.0 * nxt.done",
              (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
+    Mutation("transition_truncated_always_zero", "mjx_quad/training.py",
+             "truncated=trunc)", "truncated=0.0 * trunc)",
+             (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
+    Mutation("checkpoint_drops_saved_buffer", "mjx_quad/training.py",
+             "if self.train_config.save_buffer:", "if False:",
+             (f"{LK}::test_resume_restores_every_leaf_exactly",)),
     Mutation("next_obs_is_reset_obs", "mjx_quad/training.py",
              'next_obs=nxt.info["final_obs"]', "next_obs=nxt.obs",
              (f"{LK}::test_next_obs_is_the_next_obs_unless_the_episode_ended",)),

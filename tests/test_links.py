@@ -40,7 +40,8 @@ OBS_SIZE = 48
 ENV_CFG = EnvConfig(fault="FR_knee:free@0..12", episode_steps=E, fall_penalty=PENALTY, observe_fault=False)
 # sigma 0: after warm-up an action is exactly the deterministic actor's
 TD3_CFG = TD3Config(exploration="gaussian", expl_sigma=0.0, actor_hidden=(32, 32), critic_hidden=(32, 32))
-_stop = {"stop_on": "return"} if "stop_on" in {f.name for f in dataclasses.fields(TrainConfig)} else {}
+# the host loop stops on the return rule here, and never runs a gait eval (its own compile)
+_stop = {"stop_on": "return", "eval_every_s": 1e9} if "stop_on" in {f.name for f in dataclasses.fields(TrainConfig)} else {}
 TRAIN_CFG = TrainConfig(num_envs=N, env_steps_per_iter=1, updates_per_iter=2, batch_size=8, buffer_size=64,
                         warmup_steps=WARMUP, save_buffer=True, log_every_s=0.0, checkpoint_every_s=1e9,
                         **_stop)

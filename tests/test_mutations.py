@@ -27,7 +27,7 @@ def test_every_mutation_still_applies():
 
 @pytest.mark.slow
 @pytest.mark.skipif(os.environ.get("MJX_QUAD_MUTATIONS") != "1",
-                    reason="set MJX_QUAD_MUTATIONS=1 to run the mutation check (~20-30 min on 2 cores)")
+                    reason="set MJX_QUAD_MUTATIONS=1 to run the mutation check (~15 min on 2 cores)")
 def test_every_mutation_is_caught():
   r = subprocess.run([sys.executable, mutations.__file__], cwd=mutations.REPO)
   assert r.returncode == 0, "a mutation survived (see the output above)"
