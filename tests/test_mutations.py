@@ -1,6 +1,6 @@
 """The mutation check (tests/mutations.py): every listed one-line bug makes its covering tests fail.
 
-The full run copies the repository once per mutation and compiles MJX each time (~20-30 min on
+The full run copies the repository once per mutation and compiles MJX each time (~15 min on
 2 CPU cores), so it runs only with MJX_QUAD_MUTATIONS=1:
 
     MJX_QUAD_MUTATIONS=1 python -m pytest -q tests/test_mutations.py -s
