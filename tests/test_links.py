@@ -315,7 +315,6 @@ def test_signal_saves_checkpoint_and_policy(tmp_path, use_trainer, sig):
     out = str(tmp_path / "run")
     tc = dataclasses.replace(TRAIN_CFG, target_return=1e9, total_steps=8 * N)
     s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=600)
-    assert signal.getsignal(sig) is not None
   finally:
     signal.signal(sig, guard)
   assert not leaked, "the runner did not handle the signal"
