@@ -1,42 +1,39 @@
 # The learning-recipe sweep (one device call, ~9 min): four training processes share the GPU,
-# each a population (learners vmapped in one jit) of one network/batch shape, over scalar
-# hyperparameters and seeds; each stops when every learner reached the gait (gait eval success
-# >= 95 % on faulty and healthy robots, twice in a row) or at --max-time.
-#   A  critic 512x512, batch 16384, 32 updates / 8 env steps (32 samples per collected transition):
-#      tau {0.005, 0.05} x gamma {0.97, 0.99} x 2 seeds
-#   B  critic 1024x1024, actor 512x512, batch 32768, 32 updates (64 samples/transition):
-#      sigma_max {0.3, 0.8} x 2 seeds
-#   C  --preset seed (the paper's Table 1, OU noise, tau 0.001), 3 seeds
-#   D  critic 256x256, batch 8192, 16 updates (8 samples/transition, the old default), tau 0.05,
-#      gamma 0.97, 2 seeds
-# Concurrent processes slow each other down: compare env steps to gait; wall-clock here is an
-# upper bound of a solo run's. Results: $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/
-# and checkpoints), $OUT/log.txt.
+# each a population (learners vmapped in one jit) of one network/batch shape; each stops when
+# every learner reached the gait (gait eval success >= 95 % on faulty and healthy robots, twice
+# in a row) or at --max-time.
+#   A  the default recipe (--preset fast: critic 512x512, batch 16384, 32 updates / 8 env steps =
+#      32 samples per collected transition), tau {0.01, 0.05} x gamma {0.97, 0.99} x 3 seeds
+#   B  critic 1024x1024, actor 512x512, batch 32768, 32 updates (64 samples/transition), 3 seeds
+#   C  --preset seed (the paper's Table 1: OU noise, tau 0.001, no fall penalty), 3 seeds
+#   D  --fault random (one policy for every single-joint fault), default recipe, 2 seeds
+# Concurrent processes slow each other down: wall-clock here is an upper bound of a solo run's.
+# Results: $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/recipe_sweep.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh
   export XLA_PYTHON_CLIENT_PREALLOCATE=false
-  N=2048; T=420; S=""; R=/tmp/R
+  N=2048; T=${SWEEP_TIME:-430}; S=""; R=/tmp/R
 else
   export PYTHONUNBUFFERED=1
   N=4; T=100; R=/tmp/R_tiny
   S="--batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
 rm -rf $R; mkdir -p $R
-common="--num-envs $N --max-time $T --eval-every 15 --log-every 30 --checkpoint-every 1e9"
+common="--num-envs $N --max-time $T --eval-every 15 --log-every 30 --checkpoint-every 1e9 --export-all"
 big() { [ -z "${MJX_QUAD_TINY:-}" ] && echo "$@"; }
-python train.py $common $(big --critic-hidden 512,512 --batch-size 16384 --updates-per-iter 32) $S \
-  --sweep "tau=0.005,0.05;gamma=0.97,0.99" --seeds 2 --out $R/A > $R/A.log 2>&1 &
-python train.py $common $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768 --updates-per-iter 32) $S \
-  --sweep "sigma_max=0.3,0.8" --seeds 2 --out $R/B > $R/B.log 2>&1 &
+python train.py $common $S --sweep "tau=0.01,0.05;gamma=0.97,0.99" --seeds 3 --out $R/A > $R/A.log 2>&1 &
+python train.py $common $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) $S \
+  --population 3 --out $R/B > $R/B.log 2>&1 &
 python train.py $common --preset seed $(big --updates-per-iter 16) $S --population 3 --out $R/C > $R/C.log 2>&1 &
-python train.py $common $(big --critic-hidden 256,256 --batch-size 8192 --updates-per-iter 16) $S \
-  --tau 0.05 --gamma 0.97 --population 2 --out $R/D > $R/D.log 2>&1 &
+python train.py $common $S --fault random $(big --eval-episodes 8) --population 2 --out $R/D > $R/D.log 2>&1 &
 wait
 for x in A B C D; do
-  echo "=== $x"; grep -v "^\[" $R/$x.log | tail -25; cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null
+  echo "=== $x"; grep -v "^\[" $R/$x.log | tail -22; grep "gait eval" $R/$x.log | tail -3
+  cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null
 done > $OUT/log.txt
 cat $OUT/log.txt
+nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null
 tar czf $OUT/runs.tgz --exclude tb --exclude checkpoints -C $R .
 ls -la $OUT
