@@ -35,8 +35,9 @@ FAST = {
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
-             "warmup_steps": 5_000, "max_time_s": 3600.0},
+             "warmup_steps": 5_000, "max_time_s": 3600.0, "eval_every_s": 60.0, "eval_episodes": 8},
 }
+CPU_TD3 = {"fast": {"critic_hidden": (256, 256)}}
 
 PRESETS = {"seed": SEED, "fast": FAST}
 DEFAULT = "fast"
@@ -49,4 +50,5 @@ def overrides(name: str, has_gpu: bool) -> Dict[str, Dict]:
   out = {g: dict(v) for g, v in PRESETS[name].items()}
   if not has_gpu:
     out["train"].update(CPU[name])
+    out["td3"].update(CPU_TD3.get(name, {}))
   return out

@@ -134,7 +134,7 @@ def _train(*args, check=True):
   cmd = [sys.executable, os.path.join(ROOT, "train.py"), "--num-envs", "8", "--batch-size", "32",
          "--buffer-size", "512", "--warmup-steps", "16", "--env-steps-per-iter", "2",
          "--updates-per-iter", "2", "--episode-steps", "20", "--log-every", "0", "--checkpoint-every", "1e9",
-         *args]
+         "--final-eval", "0", *args]
   r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
   if check:
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
@@ -173,7 +173,7 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
 
   # resume: the step counter continues and the params are the checkpoint's (then train on)
   r = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--resume", out, "--total-steps", "96",
-                      "--log-every", "0"], cwd=ROOT, capture_output=True, text=True,
+                      "--log-every", "0", "--final-eval", "0"], cwd=ROOT, capture_output=True, text=True,
                      env=dict(os.environ, PYTHONPATH=ROOT))
   assert r.returncode == 0, r.stderr[-3000:]
   assert "resumed from" in r.stdout and "iteration 4" in r.stdout
