@@ -21,7 +21,8 @@ class FaultConfig:
   healthy_prob: share of robots with no fault at all.
   locked_prob:  share of faulty joints that lock (the rest swing free).
   onset_range_s: onset time drawn uniformly in [lo, hi] seconds.
-  max_joints:   number of failed joints drawn uniformly in 1..max_joints.
+  max_joints:   number of failed joints drawn uniformly in 1..max_joints, each on a
+                different leg (so 1..4), each with its own onset and kind.
   joints:       joint names eligible for failure (empty = all 12).
   """
   healthy_prob: float = 0.1
@@ -38,8 +39,9 @@ class FaultConfig:
     lo, hi = self.onset_range_s
     if lo < 0 or hi < lo:
       raise ValueError(f"FaultConfig.onset_range_s must satisfy 0 <= lo <= hi, got {self.onset_range_s!r}")
-    if not 1 <= self.max_joints <= 12:
-      raise ValueError(f"FaultConfig.max_joints must be in 1..12, got {self.max_joints!r}")
+    if not 1 <= self.max_joints <= 4:  # one failed joint per leg at most, 4 legs
+      raise ValueError(f"FaultConfig.max_joints must be in 1..4 (one failed joint per leg), "
+                       f"got {self.max_joints!r}")
 
 
 @dataclasses.dataclass(frozen=True)

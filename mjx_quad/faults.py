@@ -32,6 +32,7 @@ from mjx_quad.config import FaultConfig
 
 KINDS = ("free", "locked")
 _N = robot.NUM_JOINTS
+LEG_OF = np.array([robot.LEGS.index(n.split("_")[0]) for n in robot.JOINT_NAMES])  # joint -> leg
 _NUM = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _ENTRY = re.compile(
     rf"^(?P<joint>[A-Za-z_]+):(?P<kind>[A-Za-z]+)(?:=(?P<angle>{_NUM}))?"
@@ -147,20 +148,35 @@ def parse(spec: str) -> FaultState:
 
 
 def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array) -> FaultState:
-  """Draws one robot's FaultState from a spec (pure, jittable; vmap over keys)."""
+  """Draws one robot's FaultState from a spec (pure, jittable; vmap over keys).
+
+  'random' (cfg): healthy with probability healthy_prob; else n failed joints, n uniform in
+  1..max_joints (capped by the legs that have an eligible joint), each on a different leg: the
+  first joint uniform over the eligible ones, each next one uniform over the eligible joints of
+  the legs not yet hit. Each failed joint independently locks with probability locked_prob
+  (else swings free) and has its own onset, uniform in onset_range_s.
+  """
   if not spec.random:
     lo = jnp.asarray([e.onset_lo for e in spec.entries], jnp.float32)
     hi = jnp.asarray([e.onset_hi for e in spec.entries], jnp.float32)
     onsets = lo + (hi - lo) * jax.random.uniform(key, lo.shape)
     return _from_entries(spec.entries, onsets)
   eligible = np.array([robot.joint_index(n) for n in cfg.joints] if cfg.joints else np.arange(_N))
+  n_max = min(cfg.max_joints, len(set(LEG_OF[eligible].tolist())))  # at most one joint per leg
   k_h, k_n, k_perm, k_kind, k_on = jax.random.split(key, 5)
   is_healthy = jax.random.uniform(k_h) < cfg.healthy_prob
-  n = jax.random.randint(k_n, (), 1, min(cfg.max_joints, len(eligible)) + 1)
-  chosen_rank = jnp.zeros(_N, jnp.int32).at[jnp.asarray(eligible)].set(
-      jnp.argsort(jax.random.uniform(k_perm, (len(eligible),))))
-  eligible_mask = jnp.zeros(_N, bool).at[jnp.asarray(eligible)].set(True)
-  fails = eligible_mask & (chosen_rank < n) & ~is_healthy
+  n = jax.random.randint(k_n, (), 1, n_max + 1)
+  # a uniformly random order of the eligible joints (ineligible: last); the failed joints are
+  # the first n of that order whose leg has no failed joint yet
+  rank = jnp.full(_N, _N, jnp.int32).at[jnp.asarray(eligible)].set(
+      jnp.argsort(jax.random.uniform(k_perm, (len(eligible),))).astype(jnp.int32))
+  same_leg = jnp.asarray(LEG_OF[:, None] == LEG_OF[None, :])
+  fails = jnp.zeros(_N, bool)
+  for i in range(n_max):
+    leg_taken = jnp.any(same_leg & fails[None, :], axis=1)
+    j = jnp.argmin(jnp.where(leg_taken, _N, rank))
+    fails = fails | ((jnp.arange(_N) == j) & (i < n))
+  fails = fails & ~is_healthy
   lock = jax.random.uniform(k_kind, (_N,)) < cfg.locked_prob
   lo, hi = cfg.onset_range_s
   onset = lo + (hi - lo) * jax.random.uniform(k_on, (_N,))
