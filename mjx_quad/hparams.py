@@ -11,6 +11,7 @@ instead of in the static (hashable) config dataclasses:
   expl_sigma, ou_theta        exploration scale ('ou' / 'gaussian'), OU mean reversion
   sigma_min, sigma_max        'mixed' exploration: per-robot scale range
   fall_penalty                reward added on a fall (replaces EnvConfig.fall_penalty)
+  speed_weight                K1 of the seed / track reward's r_v (replaces reward_weights[0])
 
 Shapes (widths, batch, updates per iteration, robots) and discrete choices
 (exploration kind, reward variant) stay in the configs: runs that differ in them
@@ -39,6 +40,7 @@ SOURCES = {
     "sigma_min": ("td3", "sigma_min"),
     "sigma_max": ("td3", "sigma_max"),
     "fall_penalty": ("env", "fall_penalty"),
+    "speed_weight": ("env", "reward_weights[0]"),
 }
 NAMES = tuple(SOURCES)
 
@@ -56,12 +58,19 @@ class HParams:
   sigma_min: Any
   sigma_max: Any
   fall_penalty: Any
+  speed_weight: Any
+
+
+def _get(cfg, field: str) -> float:
+  if field == "reward_weights[0]":
+    return float(cfg.reward_weights[0])
+  return float(getattr(cfg, field))
 
 
 def defaults(env: EnvConfig, td3: TD3Config) -> Dict[str, float]:
   """The configs' values of every field, as Python floats."""
   groups = {"env": env, "td3": td3}
-  return {name: float(getattr(groups[g], f)) for name, (g, f) in SOURCES.items()}
+  return {name: _get(groups[g], f) for name, (g, f) in SOURCES.items()}
 
 
 def validate(name: str, value: float) -> None:
@@ -106,6 +115,9 @@ def as_dict(hp: HParams) -> Dict[str, Any]:
 
 def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]):
   """(EnvConfig, TD3Config) with `values` written into their fields (for export/records)."""
-  env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values}
+  env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values
+            and f != "reward_weights[0]"}
+  if "speed_weight" in values:
+    env_kw["reward_weights"] = (float(values["speed_weight"]),) + tuple(env.reward_weights[1:])
   td3_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "td3" and n in values}
   return dataclasses.replace(env, **env_kw), dataclasses.replace(td3, **td3_kw)

@@ -22,7 +22,7 @@ TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16,
             warmup_steps=8, eval_episodes=1)
 ENV = EnvConfig(fault="FR_knee:free@0.1", episode_steps=6)
 TD3 = TD3Config(policy_delay=1)
-MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("tau", 0.3)))]
+MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("speed_weight", 4.0), ("tau", 0.3)))]
 ITERS = 4
 
 

@@ -3,7 +3,7 @@
 # every learner reached the gait (gait eval success >= 95 % on faulty and healthy robots, twice
 # in a row) or at --max-time.
 #   A  the default recipe (--preset fast: critic 512x512, batch 16384, 32 updates / 8 env steps =
-#      32 samples per collected transition), tau {0.01, 0.05} x gamma {0.97, 0.99} x 3 seeds
+#      32 samples per collected transition), tau {0.01, 0.05} x speed weight K1 {1, 5} x 3 seeds
 #   B  critic 1024x1024, actor 512x512, batch 32768, 32 updates (64 samples/transition), 3 seeds
 #   C  --preset seed (the paper's Table 1: OU noise, tau 0.001, no fall penalty), 3 seeds
 #   D  --fault random (one policy for every single-joint fault), default recipe, 2 seeds
@@ -23,7 +23,7 @@ fi
 rm -rf $R; mkdir -p $R
 common="--num-envs $N --max-time $T --eval-every 15 --log-every 30 --checkpoint-every 1e9 --export-all"
 big() { [ -z "${MJX_QUAD_TINY:-}" ] && echo "$@"; }
-python train.py $common $S --sweep "tau=0.01,0.05;gamma=0.97,0.99" --seeds 3 --out $R/A > $R/A.log 2>&1 &
+python train.py $common $S --sweep "tau=0.01,0.05;speed_weight=1,5" --seeds 3 --out $R/A > $R/A.log 2>&1 &
 python train.py $common $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) $S \
   --population 3 --out $R/B > $R/B.log 2>&1 &
 python train.py $common --preset seed $(big --updates-per-iter 16) $S --population 3 --out $R/C > $R/C.log 2>&1 &
