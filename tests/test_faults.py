@@ -134,7 +134,7 @@ def test_env_rejects_bad_fault_spec():
 
 @pytest.mark.parametrize("kwargs", [
     dict(healthy_prob=1.5), dict(locked_prob=-0.1), dict(onset_range_s=(-1.0, 0.0)),
-    dict(onset_range_s=(2.0, 1.0)), dict(max_joints=0), dict(max_joints=13),
+    dict(onset_range_s=(2.0, 1.0)), dict(max_joints=0), dict(max_joints=5), dict(max_joints=13),
 ])
 def test_fault_config_validation(kwargs):
   with pytest.raises(ValueError):
@@ -179,7 +179,7 @@ def test_sample_random_respects_fault_config():
 
 
 def test_sample_random_eligible_joints_and_cap():
-  cfg = FaultConfig(healthy_prob=0.0, max_joints=5, joints=("FR_knee", "RL_hip"))
+  cfg = FaultConfig(healthy_prob=0.0, max_joints=4, joints=("FR_knee", "RL_hip"))
   st = _draw(faults.parse_spec("random"), cfg, 500, seed=1)
   failed = st["free"] | st["locked"]
   allowed = np.zeros(12, bool)
@@ -193,7 +193,7 @@ def test_sample_random_eligible_joints_and_cap():
 def test_sample_random_extremes():
   st = _draw(faults.parse_spec("random"), FaultConfig(healthy_prob=1.0), 200)
   assert not (st["free"] | st["locked"]).any()
-  st = _draw(faults.parse_spec("random"), FaultConfig(healthy_prob=0.0, locked_prob=1.0, max_joints=12), 200)
+  st = _draw(faults.parse_spec("random"), FaultConfig(healthy_prob=0.0, locked_prob=1.0, max_joints=4), 200)
   assert st["locked"].any(1).all() and not st["free"].any()
 
 
