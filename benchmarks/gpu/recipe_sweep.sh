@@ -8,20 +8,22 @@
 #   C  --preset seed (the paper's Table 1: OU noise, tau 0.001, no fall penalty), 3 seeds
 #   D  --fault random (one policy for every single-joint fault), default recipe, 2 seeds
 # Concurrent processes slow each other down: wall-clock here is an upper bound of a solo run's.
+# Then F: the README's main job alone on the GPU, `python train.py --num-envs 2048` (default recipe,
+# seed 0), capped at 160 s, with its final seed-sim / seed-onset eval.
 # Results: $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/recipe_sweep.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh
   export XLA_PYTHON_CLIENT_PREALLOCATE=false
-  N=2048; T=${SWEEP_TIME:-430}; S=""; R=/tmp/R
+  N=2048; T=${SWEEP_TIME:-280}; TF=160; S=""; R=/tmp/R
 else
   export PYTHONUNBUFFERED=1
-  N=4; T=100; R=/tmp/R_tiny
+  N=4; T=100; TF=60; R=/tmp/R_tiny
   S="--batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
 rm -rf $R; mkdir -p $R
-common="--num-envs $N --max-time $T --eval-every 15 --log-every 30 --checkpoint-every 1e9 --export-all"
+common="--num-envs $N --max-time $T --eval-every 15 --log-every 30 --checkpoint-every 1e9 --export-all --final-eval 0"
 big() { [ -z "${MJX_QUAD_TINY:-}" ] && echo "$@"; }
 python train.py $common $S --sweep "tau=0.01,0.05;speed_weight=1,5" --seeds 3 --out $R/A > $R/A.log 2>&1 &
 python train.py $common $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) $S \
@@ -29,7 +31,8 @@ python train.py $common $(big --critic-hidden 1024,1024 --actor-hidden 512,512 -
 python train.py $common --preset seed $(big --updates-per-iter 16) $S --population 3 --out $R/C > $R/C.log 2>&1 &
 python train.py $common $S --fault random $(big --eval-episodes 8) --population 2 --out $R/D > $R/D.log 2>&1 &
 wait
-for x in A B C D; do
+python train.py --num-envs $N --max-time $TF --eval-every 10 --log-every 20 $S --out $R/F > $R/F.log 2>&1
+for x in A B C D F; do
   echo "=== $x"; grep -v "^\[" $R/$x.log | tail -22; grep "gait eval" $R/$x.log | tail -3
   cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null
 done > $OUT/log.txt
