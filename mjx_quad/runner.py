@@ -153,9 +153,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
       f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every {tc.eval_every_s:g}s "
       f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
-  if mesh.size > 1:
-    say(f"  devices: {distributed.describe(mesh)}; {tc.num_envs // mesh.size} robots, "
-        f"{tc.buffer_size // mesh.size:,d} buffer rows and {tc.batch_size // mesh.size} samples per update on each")
+  say(f"  devices: {distributed.describe(mesh)}"
+      + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
+         f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
 
   t0 = time.time()
   if multi_process:  # a global (replicated) key, the same on every process
