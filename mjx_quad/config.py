@@ -125,6 +125,8 @@ class TD3Config:
   exploration: 'ou' (the seed's Ornstein-Uhlenbeck, per robot), 'gaussian',
     or 'mixed' (per-robot sigma drawn log-uniform in [sigma_min, sigma_max]).
   critic_layer_norm: LayerNorm after each hidden Dense of the critics.
+  compute_dtype: 'float32' or 'bfloat16': the networks' matmul dtype (parameters, optimiser
+    states and targets stay float32).
   The scalar fields (learning rates, gamma, tau, noise scales) are the defaults
   of `mjx_quad.hparams.HParams`, which a population varies per learner.
   """
@@ -139,6 +141,7 @@ class TD3Config:
   critic_hidden: Tuple[int, ...] = (256, 256)
   max_grad_norm: Optional[float] = None
   critic_layer_norm: bool = False
+  compute_dtype: str = "float32"
   exploration: str = "ou"
   expl_sigma: float = 0.2
   ou_theta: float = 0.15
@@ -148,6 +151,8 @@ class TD3Config:
   def __post_init__(self):
     if self.exploration not in ("ou", "gaussian", "mixed"):
       raise ValueError(f"TD3Config.exploration must be 'ou', 'gaussian' or 'mixed', got {self.exploration!r}")
+    if self.compute_dtype not in ("float32", "bfloat16"):
+      raise ValueError(f"TD3Config.compute_dtype must be 'float32' or 'bfloat16', got {self.compute_dtype!r}")
     if self.policy_delay < 1:
       raise ValueError(f"TD3Config.policy_delay must be >= 1, got {self.policy_delay!r}")
     if not 0.0 < self.tau <= 1.0:

@@ -14,7 +14,7 @@ Parameter layout (what an exporter reads):
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import flax.linen as nn
 import jax
@@ -22,38 +22,45 @@ import jax.numpy as jnp
 
 
 class Actor(nn.Module):
-  """obs [..., obs_dim] -> action [..., action_dim] in [-1, 1]."""
+  """obs [..., obs_dim] -> action [..., action_dim] in [-1, 1].
+
+  dtype: the matmuls' compute dtype (e.g. bfloat16); parameters stay float32 and the output is
+  float32.
+  """
   hidden: Sequence[int]
   action_dim: int
+  dtype: Any = jnp.float32
 
   @nn.compact
   def __call__(self, obs: jax.Array) -> jax.Array:
     x = obs
     for h in self.hidden:
-      x = nn.relu(nn.Dense(h)(x))
-    return jnp.tanh(nn.Dense(self.action_dim)(x))
+      x = nn.relu(nn.Dense(h, dtype=self.dtype)(x))
+    return jnp.tanh(nn.Dense(self.action_dim, dtype=self.dtype)(x).astype(jnp.float32))
 
 
 class Critic(nn.Module):
   """(obs [..., O], action [..., A]) -> Q [...]. layer_norm: LayerNorm before each relu."""
   hidden: Sequence[int]
   layer_norm: bool = False
+  dtype: Any = jnp.float32
 
   @nn.compact
   def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
     x = jnp.concatenate([obs, action], axis=-1)
     for h in self.hidden:
-      x = nn.Dense(h)(x)
+      x = nn.Dense(h, dtype=self.dtype)(x)
       if self.layer_norm:
-        x = nn.LayerNorm()(x)
+        x = nn.LayerNorm(dtype=self.dtype)(x)
       x = nn.relu(x)
-    return nn.Dense(1)(x)[..., 0]
+    return nn.Dense(1, dtype=self.dtype)(x)[..., 0].astype(jnp.float32)
 
 
 class TwinCritic(nn.Module):
   """Two independently initialised critics: (obs, action) -> Q [2, ...]."""
   hidden: Sequence[int]
   layer_norm: bool = False
+  dtype: Any = jnp.float32
 
   @nn.compact
   def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -65,7 +72,7 @@ class TwinCritic(nn.Module):
         out_axes=0,
         axis_size=2,
     )
-    return twin(self.hidden, self.layer_norm, name="critics")(obs, action)
+    return twin(self.hidden, self.layer_norm, self.dtype, name="critics")(obs, action)
 
 
 def critic_params_at(twin_params: dict, i: int) -> dict:

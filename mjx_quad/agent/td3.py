@@ -68,8 +68,9 @@ def _step(opt: optax.GradientTransformation, grads, opt_state, params, lr):
 def make_networks(action_dim: int, cfg: TD3Config) -> Networks:
   """Actor/twin critic of `cfg`'s widths; Adam, after global-norm clipping if `cfg.max_grad_norm`."""
   return Networks(
-      actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim),
-      critic=TwinCritic(hidden=tuple(cfg.critic_hidden), layer_norm=cfg.critic_layer_norm),
+      actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim, dtype=jnp.dtype(cfg.compute_dtype)),
+      critic=TwinCritic(hidden=tuple(cfg.critic_hidden), layer_norm=cfg.critic_layer_norm,
+                        dtype=jnp.dtype(cfg.compute_dtype)),
       actor_opt=_optimizer(cfg.max_grad_norm),
       critic_opt=_optimizer(cfg.max_grad_norm),
   )
@@ -125,7 +126,7 @@ def critic_loss(critic_params: Params, nets: Networks, y: jax.Array,
 def actor_loss(actor_params: Params, nets: Networks, critic_params: Params, obs: jax.Array) -> jax.Array:
   """-mean Q_1(s, pi(s)); only the first critic is evaluated."""
   action = nets.actor.apply(actor_params, obs)
-  q1 = Critic(hidden=nets.critic.hidden, layer_norm=nets.critic.layer_norm).apply(critic_params_at(critic_params, 0), obs, action)
+  q1 = Critic(hidden=nets.critic.hidden, layer_norm=nets.critic.layer_norm, dtype=nets.critic.dtype).apply(critic_params_at(critic_params, 0), obs, action)
   return -jnp.mean(q1)
 
 
