@@ -97,6 +97,8 @@ FLAGS = [
      "models/go2/go2.json); its gains and nominal height fill --kp/--kd/--torque-limit/--nominal-height "
      "left at their defaults (default: our robot, models/quadruped.xml)"),
     ("--observe-fault", "env", "observe_fault", int, "1: fault flags in the observation, 0: hidden"),
+    ("--history", "env", "history", _nonneg_int, "H: append the base observation of the previous H "
+     "control steps (fault inference from the robot's own sensing with --observe-fault 0)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
     ("--random-onset", "fault", "onset_range_s", _floats(2), "'random' faults: onset range lo,hi in s"),

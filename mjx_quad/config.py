@@ -67,6 +67,8 @@ class EnvConfig:
   fault: spec in the grammar of `mjx_quad.faults.parse` ('none', 'random',
     'FR_knee:free@0.2', ...); 'random' uses `fault_sampler`.
   observe_fault: append the active fault flags (free[12], locked[12]) to obs.
+  history: H, append the base observation (48 numbers) of the previous H control
+    steps (0 = none); with observe_fault off, the policy infers the fault itself.
   min_height: torso height (m) under which the robot has fallen.
   max_tilt_deg: roll or pitch past which the robot has fallen.
   init_noise: uniform noise (rad) added to the home joint angles at reset.
@@ -91,6 +93,7 @@ class EnvConfig:
   fault: str = "FR_knee:free"
   fault_sampler: FaultConfig = FaultConfig()
   observe_fault: bool = True
+  history: int = 0
   min_height: float = 0.15
   max_tilt_deg: float = 60.0
   init_noise: float = 0.05
@@ -106,6 +109,8 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
     if self.control_dt <= 0:
       raise ValueError(f"EnvConfig.control_dt must be > 0, got {self.control_dt!r}")
+    if not isinstance(self.history, int) or self.history < 0:
+      raise ValueError(f"EnvConfig.history must be a non-negative integer, got {self.history!r}")
     if self.torque_limit <= 0:
       raise ValueError(f"EnvConfig.torque_limit must be > 0, got {self.torque_limit!r}")
     if len(self.reward_weights) != 4:

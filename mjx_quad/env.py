@@ -16,6 +16,10 @@ Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term
   prev_action   the previous action             12, in [-1, 1]
   fault_free    fault flags active now          12, only with EnvConfig.observe_fault
   fault_locked  fault flags active now          12, only with EnvConfig.observe_fault
+  history       the base terms above (height .. prev_action, 48 numbers) of the previous H
+                control steps, newest first, zeros before the episode's first step
+                (H = EnvConfig.history; absent when 0): with observe_fault off, the policy
+                infers a fault from its own recent sensing and commands
 """
 from __future__ import annotations
 
@@ -36,6 +40,8 @@ from mjx_quad.config import EnvConfig
 
 State = brax_base.State
 JOINT_VEL_SCALE = 0.1
+BASE_OBS_SIZE = 48  # height .. prev_action: the part of the observation a history stacks
+HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
 
 
 def quat_to_rpy(q: jax.Array) -> jax.Array:
@@ -116,6 +122,8 @@ class QuadrupedEnv(brax_base.Env):
     if self.config.observe_fault:
       layout += [("fault_free", 12, 1.0, "free & (time >= onset)"),
                  ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
+    if self.config.history:
+      layout.append(("history", self.config.history * BASE_OBS_SIZE, 1.0, HISTORY_SOURCE))
     return layout
 
   # ----- reset / step -------------------------------------------------------
@@ -138,7 +146,9 @@ class QuadrupedEnv(brax_base.Env):
         "rng": k_next,
         "truncation": jnp.zeros(()),
     }
-    obs = self._obs(data, prev_action, fault)
+    if self.config.history:
+      info["history"] = jnp.zeros((self.config.history, BASE_OBS_SIZE), jnp.float32)
+    obs = self._obs(data, prev_action, fault, info.get("history"))
     _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
     metrics = {k: jnp.zeros(()) for k in terms}
     metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
@@ -165,12 +175,17 @@ class QuadrupedEnv(brax_base.Env):
     steps = jnp.round(data.time / cfg.control_dt)
     truncated = (steps >= cfg.episode_steps) & ~terminated
     reward = jnp.where(finite, reward + cfg.fall_penalty * fell, 0.0)
-    obs = jnp.where(finite, self._obs(data, action, fault), 0.0)
+    history = None
+    if cfg.history:  # this step's observation becomes the newest history entry
+      history = jnp.concatenate([state.obs[None, :BASE_OBS_SIZE], state.info["history"][:-1]])
+    obs = jnp.where(finite, self._obs(data, action, fault, history), 0.0)
     # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
     metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
     info = dict(state.info, prev_action=action, lock_q=lock_q,
                 truncation=truncated.astype(jnp.float32))
+    if cfg.history:
+      info["history"] = history
     return state.replace(pipeline_state=data, obs=obs, reward=reward,
                          done=(terminated | truncated).astype(jnp.float32),
                          metrics=metrics, info=info)
@@ -208,7 +223,8 @@ class QuadrupedEnv(brax_base.Env):
     (data, lock_q), _ = jax.lax.scan(substep, (data, lock_q), None, length=self.substeps)
     return data, lock_q
 
-  def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState) -> jax.Array:
+  def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState,
+           history: Optional[jax.Array] = None) -> jax.Array:
     parts = [
         data.qpos[2:3], data.qpos[1:2], data.qpos[3:7], data.qvel[0:3], data.qvel[3:6],
         data.qpos[self._qadr] - self._home, data.qvel[self._dadr] * JOINT_VEL_SCALE, prev_action,
@@ -216,6 +232,8 @@ class QuadrupedEnv(brax_base.Env):
     if self.config.observe_fault:
       free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]
+    if history is not None:
+      parts.append(history.reshape(-1))
     return jnp.concatenate(parts).astype(jnp.float32)
 
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:

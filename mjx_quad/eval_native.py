@@ -21,6 +21,9 @@ from mjx_quad.eval_metrics import finish_trajectory, quat_to_rpy_np
 from mjx_quad.eval_mjx import LoadedPolicy
 from mjx_quad.export import PolicyError
 
+BASE_OBS_SIZE = 48  # = env.BASE_OBS_SIZE (this module imports no jax): what a history stacks
+HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
+
 
 # The observation terms this backend knows, by name, with the `source` policy.json must state.
 NATIVE_SOURCES = {
@@ -34,6 +37,7 @@ NATIVE_SOURCES = {
     "prev_action": "previous action",
     "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)",
+    "history": HISTORY_SOURCE,
 }
 
 
@@ -111,7 +115,8 @@ class NativeRobot:
     on = t + self.fault_t_tol >= fault_b["onset_s"]
     return fault_b["free"] & on, fault_b["locked"] & on
 
-  def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray) -> np.ndarray:
+  def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
+          history: Optional[np.ndarray] = None) -> np.ndarray:
     parts = {
         "height": lambda: d.qpos[2:3],
         "lateral": lambda: d.qpos[1:2],
@@ -123,6 +128,7 @@ class NativeRobot:
         "prev_action": lambda: prev_action,
         "fault_free": lambda: free_now.astype(np.float64),
         "fault_locked": lambda: locked_now.astype(np.float64),
+        "history": lambda: history.reshape(-1),
     }
     out = np.zeros(self.lp.policy.obs_size, np.float64)
     for name, off, size, scale in self.terms:
@@ -176,6 +182,8 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
     datas.append(d)
   nj = len(nr.joints)
   prev = np.zeros((B, nj), np.float32)
+  H = next((size // BASE_OBS_SIZE for name, _, size, _ in nr.terms if name == "history"), 0)
+  hist = np.zeros((B, H, BASE_OBS_SIZE), np.float32)
 
   def rec(b):
     m, d = models[b], datas[b]
@@ -190,8 +198,11 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
     out["fell"].append([False]); out["action"].append([])
   for k in range(steps):
     if actions is None:
-      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time)) for b in range(B)])
+      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b])
+                      for b in range(B)])
       a = lp.policy(obs)
+      if H:  # this step's base observation becomes the newest history entry
+        hist = np.concatenate([obs[:, None, :BASE_OBS_SIZE], hist[:, :-1]], axis=1)
     else:
       a = np.asarray(actions[:, k], np.float32)
     a = np.clip(np.nan_to_num(a), -1.0, 1.0).astype(np.float32)

@@ -97,6 +97,10 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
           "formula": "x = act(x @ kernel + bias) per layer",
       },
       "observation": {"size": offset, "terms": layout, "normalizer": normalizer,
+                      "history": ({"steps": cfg.history, "base_size": 48, "order": "newest first",
+                                   "before_first_step": "zeros",
+                                   "entry": "obs[0:48] (height .. prev_action) of that step"}
+                                  if cfg.history else None),
                       "notes": "qpos/qvel of mujoco.MjData; free joint first (qpos[0:7], qvel[0:6]); "
                                "joints in 'action.joints' order; fault flags are 1.0 when the fault "
                                "is active at data.time"},
