@@ -4,7 +4,9 @@
 
 A resumed run appends to the same metrics.jsonl with its wall clock restarting at 0: segments are
 joined end to end, so the x axis is the cumulative wall-clock time of all training processes
-(start-up and compilation included).
+(start-up and compilation included). The gait evals (records with "eval": true) get a third
+panel: each eval's worst-case success rate (for a population: one line per learner) and, for one
+learner, the success rate of each eval case.
 """
 import argparse
 import json
@@ -34,9 +36,12 @@ def main(argv=None):
   p.add_argument("--json", default=None)
   p.add_argument("--title", default="")
   a = p.parse_args(argv)
-  rows = load(a.metrics)
+  everything = load(a.metrics)
+  rows = [r for r in everything if not r.get("eval")]
+  evals = [r for r in everything if r.get("eval")]
   t = [r["cum_wall_s"] / 60 for r in rows]
-  fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+  fig, axes = plt.subplots(3 if evals else 2, 1, figsize=(7, 8.5 if evals else 6), sharex=True)
+  ax1, ax2 = axes[0], axes[1]
   ax1.plot(t, [r["recent_return"] for r in rows], "o-", ms=3)
   ax1.axhline(25, color="k", ls=":", lw=1, label="largest possible seed return (25)")
   ax1.set_ylabel("mean return, last 100 episodes")
@@ -45,9 +50,25 @@ def main(argv=None):
   ax1.set_title(a.title)
   ax2.plot(t, [100 * r["fall_rate"] for r in rows], "o-", ms=3, label="falls per 100 robot-steps")
   ax2.plot(t, [r["speed"] for r in rows], "s-", ms=3, label="mean forward speed (m/s)")
-  ax2.set_xlabel("wall-clock (min), start-up and compile included")
   ax2.legend(fontsize=8)
   ax2.grid(alpha=0.3)
+  if evals:
+    ax3 = axes[2]
+    te = [r["cum_wall_s"] / 60 for r in evals]
+    n = len(evals[0]["learners"])
+    for i in range(n):
+      ax3.plot(te, [100 * r["learners"][i]["min_success"] for r in evals], "o-", ms=3,
+               label="worst case" if n == 1 else None, lw=1.5 if n == 1 else 0.8)
+    if n == 1:
+      for c in evals[0]["cases"]:
+        key = c + "/success"
+        if key in evals[0]["learners"][0]:
+          ax3.plot(te, [100 * r["learners"][0][key] for r in evals], ".:", ms=3, label=c)
+    ax3.axhline(95, color="k", ls=":", lw=1, label="gait stop: 95 % twice")
+    ax3.set_ylabel("gait eval success (%)")
+    ax3.legend(fontsize=8)
+    ax3.grid(alpha=0.3)
+  axes[-1].set_xlabel("wall-clock (min), start-up and compile included")
   fig.tight_layout()
   fig.savefig(a.out, dpi=110)
   if a.json:

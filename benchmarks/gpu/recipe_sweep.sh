@@ -16,7 +16,7 @@ set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh
   export XLA_PYTHON_CLIENT_PREALLOCATE=false
-  N=2048; T=${SWEEP_TIME:-260}; TF=160; S=""; R=/tmp/R
+  N=2048; T=${SWEEP_TIME:-260}; TF=${SOLO_TIME:-160}; S=""; R=/tmp/R
 else
   export PYTHONUNBUFFERED=1
   N=4; T=100; TF=60; R=/tmp/R_tiny
@@ -32,7 +32,7 @@ python train.py $common --preset seed $(big --updates-per-iter 16) $S --populati
 python train.py $common $S --fault random $(big --eval-episodes 8) --population 2 --out $R/D > $R/D.log 2>&1 &
 wait
 python train.py --num-envs $N --max-time $TF --eval-every 10 --log-every 20 $S --out $R/F > $R/F.log 2>&1
-if [ -z "${MJX_QUAD_TINY:-}" ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
+if [ -z "${MJX_QUAD_TINY:-}" ] && [ "${LEARNER:-1}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
 fi
 for x in A B C D F; do
