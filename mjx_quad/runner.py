@@ -91,13 +91,18 @@ def _restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
   return ts, meta
 
 
-def export_learner(path: str, trainer, ts, i: int, extra: Dict[str, Any]) -> None:
-  """Writes learner i's current actor (and obs statistics) as a policy directory."""
-  m = jax.device_get(trainer.member(ts, i))
-  values = {k: float(v) for k, v in hparams.as_dict(m.hp).items()}
+def snapshot(trainer, ts, i: int) -> Dict[str, Any]:
+  """Host copy of what learner i's policy export needs (actor, obs statistics, hyperparameters)."""
+  m = trainer.member(ts, i)
+  return jax.device_get({"actor_params": m.agent.actor_params, "obs_stats": m.obs_stats, "hp": m.hp})
+
+
+def export_learner(path: str, trainer, snap: Dict[str, Any], i: int, extra: Dict[str, Any]) -> None:
+  """Writes learner i's policy (a `snapshot`) as a policy directory."""
+  values = {k: float(v) for k, v in hparams.as_dict(snap["hp"]).items()}
   _, td3_cfg = hparams.apply_to_configs(trainer.env_config, trainer.td3_config, values)
-  export.save_policy(path, m.agent.actor_params, env=trainer.base_env,
-                     obs_stats=m.obs_stats if trainer.train_config.normalize_obs else None,
+  export.save_policy(path, snap["actor_params"], env=trainer.base_env,
+                     obs_stats=snap["obs_stats"] if trainer.train_config.normalize_obs else None,
                      train_config=trainer.train_config, td3_config=td3_cfg,
                      extra=dict(extra, hparams=values, learner=i, seed=trainer.members[i].seed))
 
@@ -170,6 +175,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   log = run_log.RunLog(out_dir, enabled=main_process)
   gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive)
   best_exports = tc.stop_on == "gait"
+  best_snaps: Dict[int, Any] = {}  # learner -> (snapshot, export extras) of its best eval
+  exported = [None]  # the learner whose best is in RUN/policy
 
   def iteration_now():
     return int(np.max(jax.device_get(ts.iteration)))
@@ -177,7 +184,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   def export_policy(reason: str):
     it = iteration_now()
     extra = {"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter, "reason": reason}}
-    export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, ts, 0, extra)
+    export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, snapshot(trainer, ts, 0), 0, extra)
 
   def save(reason: str):
     it = iteration_now()
@@ -199,13 +206,16 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)
     if main_process and best_exports:
-      best = gait.best_learner()
-      for i in improved:
-        extra = {"eval": summaries[i], "checkpoint": {"iteration": iteration_now(), "env_steps": env_steps}}
+      for i in improved:  # host copies of each learner's best policy so far
+        best_snaps[i] = (snapshot(trainer, ts, i),
+                         {"eval": summaries[i], "checkpoint": {"iteration": iteration_now(), "env_steps": env_steps}})
         if export_all and trainer.population:
-          export_learner(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, ts, i, extra)
-        if i == best:
-          export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, ts, i, extra)
+          export_learner(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, best_snaps[i][0],
+                         i, best_snaps[i][1])
+      best = gait.best_learner()
+      if best in improved or best != exported[0]:
+        export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
+        exported[0] = best
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
            "learners": [{k: v for k, v in s.items()} for s in summaries],
            "reached": [r is not None for r in gait.reached]}
