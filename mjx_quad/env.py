@@ -23,7 +23,7 @@ Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term
 """
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional, Tuple
+from typing import List, Optional, Tuple
 
 import jax
 import jax.numpy as jnp

@@ -21,7 +21,6 @@ computes what a single run with its seed and hyperparameters computes.
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 
 import flax.struct
@@ -31,7 +30,7 @@ import jax.numpy as jnp
 from mjx_quad import gait_eval, hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict  # noqa: F401 (re-export)
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.env import AutoReset, QuadrupedEnv
 from mjx_quad.rewards import DEFAULT_TARGET_RETURN
 

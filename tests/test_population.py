@@ -8,7 +8,6 @@ target networks).
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import jax
