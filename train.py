@@ -7,8 +7,9 @@
   python train.py --sweep "tau=0.005,0.05;gamma=0.97,0.99" --seeds 3   # 12 learners in one jit
   python train.py --resume runs/random                   # continue from the latest checkpoint
 
-Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is the recipe measured fastest to a
-working gait on the GPU; 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
+Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is a FastTD3-style recipe (large
+batches, many updates per step, fast target updates, per-robot noise scales; measured on the CPU,
+its GPU sweep is benchmarks/gpu/recipe_sweep.sh); 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
 tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
 20,000 episodes). Explicit flags override the preset; the [default: ...] values shown below
 are the dataclass defaults under the preset. Without a GPU the preset shrinks to a CPU-sized run.
@@ -166,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
                    help=f"{help_} [default: {shown}]")
   p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),
-                 help="training recipe: fast (measured fastest to a gait) | seed (the paper's Table 1) "
+                 help="training recipe: fast (FastTD3-style, the default) | seed (the paper's Table 1) "
                       f"[default: {presets.DEFAULT}]")
   p.add_argument("--population", type=_pos_int, default=None, metavar="P",
                  help="train P learners (seeds --seed .. --seed+P-1) in one jit on one device")

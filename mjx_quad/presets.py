@@ -9,8 +9,11 @@ seed  Table 1 of the paper exactly: actor lr 4e-4, critic lr 2e-3, tau 0.001,
       exploration, 20,000 episodes (counted as a step budget of 20,000 x 400 env
       steps), the seed reward with no fall penalty. What the paper leaves open
       (gamma 0.99, widths 256x256, batch, updates per step) is ours.
-fast  the recipe measured best on the GPU (see README, "Learning fast"): the
-      numbers below come from population sweeps there.
+fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-robot
+      exploration scales, a wider critic, 32 samples per collected transition, a fall
+      penalty, and faults with onsets spread over the episode. Measured so far on the CPU
+      only (README, "Results"); benchmarks/gpu/recipe_sweep.sh is the GPU sweep that is to
+      set these numbers (tau x speed weight x seeds, a bigger learner, the seed preset).
 """
 from __future__ import annotations
 
