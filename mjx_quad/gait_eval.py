@@ -109,14 +109,13 @@ def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
   """Scalars of one learner's eval ({metric: [C]} on the host): the score and the stop test use
   `min_success` (the worst case)."""
   s = np.asarray(m["success"], np.float64)
-  out = {"min_success": float(s.min()), "mean_success": float(s.mean())}
-  for c, spec in enumerate(cases):
-    tag = spec if len(cases) <= 4 else None
-    if tag is not None:
+  speed = np.asarray(m["speed"], np.float64)
+  out = {"min_success": float(s.min()), "mean_success": float(s.mean()),
+         "mean_speed": float(np.nanmean(speed)) if np.isfinite(speed).any() else float("nan")}
+  if len(cases) <= 4:  # per-case entries for a fault spec's few cases (not the 25-case matrix)
+    for c, spec in enumerate(cases):
       for k in METRICS:
-        out[f"{tag}/{k}"] = float(np.asarray(m[k])[c])
-  out["mean_speed"] = float(np.nanmean(np.asarray(m["speed"], np.float64))) if np.isfinite(
-      np.asarray(m["speed"], np.float64)).any() else float("nan")
+        out[f"{spec}/{k}"] = float(np.asarray(m[k])[c])
   return out
 
 

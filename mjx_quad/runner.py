@@ -206,9 +206,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)
     if main_process and best_exports:
+      it_now = iteration_now()
       for i in improved:  # host copies of each learner's best policy so far
         best_snaps[i] = (snapshot(trainer, ts, i),
-                         {"eval": summaries[i], "checkpoint": {"iteration": iteration_now(), "env_steps": env_steps}})
+                         {"eval": summaries[i], "checkpoint": {"iteration": it_now, "env_steps": env_steps}})
         if export_all and trainer.population:
           export_learner(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, best_snaps[i][0],
                          i, best_snaps[i][1])
@@ -217,7 +218,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
         exported[0] = best
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
-           "learners": [{k: v for k, v in s.items()} for s in summaries],
+           "learners": summaries,
            "reached": [r is not None for r in gait.reached]}
     log.write(rec)
     say(run_log.eval_line(wall_s, summaries, trainer.gait.cases))
