@@ -55,7 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--init-noise", type=float, default=None, metavar="RAD",
                  help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
                       "healthy and faulty robots from the same pose); the policy's for --matrix]")
-  p.add_argument("--onset", type=float, default=0.0, metavar="S", help="fault onset of the --matrix faults [0]")
+  p.add_argument("--onset", default="0", metavar="S|LO..HI",
+                 help="fault onset of the --matrix faults, s; LO..HI draws each start's onset uniformly "
+                      "(the same onset for every condition of that start) [0]")
   p.add_argument("--video", action="store_true",
                  help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
                       "(MUJOCO_GL=egl)")
@@ -88,8 +90,13 @@ def main(argv=None) -> int:
     return _err(f"--episodes must be >= 1, got {args.episodes}")
   if args.init_noise is not None and not args.init_noise >= 0:
     return _err(f"--init-noise must be >= 0, got {args.init_noise}")
-  if not args.onset >= 0:
-    return _err(f"--onset must be >= 0, got {args.onset}")
+  try:
+    parts = [float(x) for x in args.onset.split("..")]
+  except ValueError:
+    parts = []
+  if len(parts) not in (1, 2) or not all(0 <= x < float("inf") for x in parts) or parts[0] > parts[-1]:
+    return _err(f"--onset must be a time >= 0 or a range LO..HI with 0 <= LO <= HI, got {args.onset!r}")
+  onset = parts[0] if len(parts) == 1 else (parts[0], parts[1])
   try:
     if args.fault is not None:
       faults.parse_spec(args.fault)
@@ -153,7 +160,7 @@ def main(argv=None) -> int:
         print("video skipped: --video renders a scenario run; add --scenario or --fault", file=sys.stderr)
       t0 = time.time()
       res = ev.run_matrix(lp, episodes=E, seed=args.seed, backend=args.backend, duration_s=args.duration,
-                          init_noise=args.init_noise, onset_s=args.onset)
+                          init_noise=args.init_noise, onset_s=onset)
       m = res["metrics"]
       m["rollout_s"] = time.time() - t0
       plots.matrix_heatmap(os.path.join(out, "matrix.png"), m)

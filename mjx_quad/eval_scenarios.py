@@ -130,17 +130,37 @@ def run_scenario(lp: LoadedPolicy, spec: str, *, episodes: int = 1, seed: int = 
   return {"metrics": metrics, "traj": traj, "fault": fault, "failed": failed, "onset": onset}
 
 
-def matrix_specs(onset_s: float = 0.0) -> List[str]:
-  """'none' + every single-joint fault (12 joints x free/locked), onset at onset_s."""
+def onset_range(onset_s) -> Tuple[float, float]:
+  """A matrix onset: one time in s, or a (lo, hi) range the episodes' onsets are drawn from."""
+  lo, hi = (onset_s, onset_s) if np.isscalar(onset_s) else (float(onset_s[0]), float(onset_s[1]))
+  if not (0 <= lo <= hi < np.inf):
+    raise EvalError(f"matrix onset must be a time >= 0 or a range 0 <= lo <= hi, got {onset_s!r}")
+  return float(lo), float(hi)
+
+
+def matrix_specs(onset_s=0.0) -> List[str]:
+  """'none' + every single-joint fault (12 joints x free/locked), onset at onset_s (or 'lo..hi')."""
   from mjx_quad import faults
-  suffix = f"@{onset_s:g}" if onset_s > 0 else ""
+  lo, hi = onset_range(onset_s)
+  suffix = f"@{lo:g}..{hi:g}" if hi > lo else (f"@{lo:g}" if lo > 0 else "")
   return ["none"] + [f"{j}:{k}{suffix}" for j in robot.JOINT_NAMES for k in faults.KINDS]
+
+
+def matrix_onsets(onset_s, seed: int, episodes: int) -> np.ndarray:
+  """The onset of each episode index: fixed, or drawn uniformly in [lo, hi] from `seed`; episode e
+  has the same onset in every condition (paired comparison)."""
+  lo, hi = onset_range(onset_s)
+  u = np.random.default_rng([seed, 0x0e5e7]).random(episodes) if hi > lo else np.zeros(episodes)
+  return (lo + (hi - lo) * u).astype(np.float32)
 
 
 def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: str = "mjx",
                duration_s: Optional[float] = None, init_noise: Optional[float] = None,
-               onset_s: float = 0.0) -> Dict[str, Any]:
-  """Every single-joint fault and healthy, each over the same `episodes` random starts, in ONE batch."""
+               onset_s=0.0) -> Dict[str, Any]:
+  """Every single-joint fault and healthy, each over the same `episodes` random starts, in ONE batch.
+
+  onset_s: the faults' onset in s, or a (lo, hi) range: episode e's onset is drawn once and shared
+  by all conditions."""
   from mjx_quad import faults
   if episodes < 1:
     raise EvalError(f"--episodes must be >= 1, got {episodes!r}")
@@ -148,7 +168,10 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
   S, E = len(specs), episodes
   steps = steps_for(lp, duration_s)
   keys = start_keys(seed, E)
-  fault = stack_faults([faults.parse(s) for s in specs for _ in range(E)])
+  onsets = matrix_onsets(onset_s, seed, E)
+  fault = stack_faults([faults.parse(s.split("@")[0]) for s in specs for _ in range(E)])
+  on = np.asarray(fault.onset_s)
+  fault = fault.replace(onset_s=np.where(np.isfinite(on), np.tile(onsets, S)[:, None], on).astype(np.float32))
   traj = rollout(lp, np.tile(keys, (S, 1)), fault, steps, backend, init_noise)
   dt = lp.control_dt
   rows = {}
@@ -164,7 +187,8 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
   return {
       "metrics": {
           "policy": os.path.abspath(lp.path), "policy_fault": lp.meta.get("fault"), "backend": backend,
-          "episodes": E, "seed": seed, "init_noise": noise, "onset_s": onset_s, "steps": steps,
+          "episodes": E, "seed": seed, "init_noise": noise, "onset_s": list(onset_range(onset_s)) if np.ndim(onset_s) else onset_s,
+          "onsets_s": onsets.tolist(), "steps": steps,
           "control_dt": dt, "duration_s": steps * dt, "com_source": COM_SOURCE,
           "definitions": {
               "success_rate": "share of episodes without a fall over the whole duration",

@@ -199,6 +199,18 @@ def test_matrix_specs():
   for s in specs:
     faults.parse(s)
   assert all(s.endswith("@0.5") for s in ev.matrix_specs(0.5)[1:])
+  assert all(s.endswith("@0..5") for s in ev.matrix_specs((0.0, 5.0))[1:])
+
+
+def test_matrix_onsets_drawn_in_range_and_paired():
+  on = ev.matrix_onsets((1.0, 3.0), seed=4, episodes=400)
+  assert on.shape == (400,) and on.min() >= 1.0 and on.max() <= 3.0
+  assert abs(on.mean() - 2.0) < 0.1 and on.std() > 0.5  # uniform on [1, 3]: mean 2, std 0.577
+  assert np.array_equal(on, ev.matrix_onsets((1.0, 3.0), seed=4, episodes=400))
+  assert not np.array_equal(on, ev.matrix_onsets((1.0, 3.0), seed=5, episodes=400))
+  assert np.all(ev.matrix_onsets(0.7, seed=4, episodes=3) == np.float32(0.7))
+  with pytest.raises(ev.EvalError, match="5"):
+    ev.matrix_onsets((5.0, 1.0), seed=0, episodes=2)
 
 
 # ============================================================================ actor
@@ -253,6 +265,9 @@ def test_bad_policy_dirs_give_one_line_errors(tmp_path, eval_policy_dir, capsys)
     (["--backend", "bullet"], "bullet"),
     (["--episodes", "0"], "0"),
     (["--duration", "0"], "0"),
+    (["--matrix", "--onset", "-1"], "-1"),
+    (["--matrix", "--onset", "3..1"], "3..1"),
+    (["--matrix", "--onset", "soon"], "soon"),
     (["--scenario", "seed-sim", "--fault", "none"], "not both"),
 ])
 def test_bad_arguments_give_one_line_errors(tmp_path, eval_policy_dir, capsys, args, bad):
@@ -317,7 +332,7 @@ def test_eval_cli_scenario_writes_every_file(eval_policy_dir, tmp_path, capsys):
 def test_eval_cli_matrix(eval_policy_dir, tmp_path, capsys):
   out = str(tmp_path / "matrix")
   rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--matrix", "--episodes", "1",
-                          "--duration", "2", "--out", out)
+                          "--duration", "2", "--onset", "0.5..1.5", "--out", out)
   assert rc == 0, err
   _check_pngs(out, ["matrix.png"])
   with open(os.path.join(out, "matrix.json")) as f:
@@ -330,7 +345,8 @@ def test_eval_cli_matrix(eval_policy_dir, tmp_path, capsys):
       for k in ("mean_lateral_drift_mm", "mean_max_dy_mm", "speed_rel_healthy", "mean_speed_mps"):
         assert k in cell
   assert m["healthy"]["max_dy_mm"] == 0.0
-  assert len(m["scenarios"]) == 25
+  assert len(m["scenarios"]) == 25 and m["scenarios"][5] == "FR_knee:free@0.5..1.5"
+  assert m["onset_s"] == [0.5, 1.5] and len(m["onsets_s"]) == 1 and 0.5 <= m["onsets_s"][0] <= 1.5
   for j in robot.JOINT_NAMES:
     assert j in stdout
 
