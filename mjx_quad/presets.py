@@ -12,7 +12,7 @@ seed  Table 1 of the paper exactly: actor lr 4e-4, critic lr 2e-3, tau 0.001,
 fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-robot
       exploration scales, a wider critic, 32 samples per collected transition, a fall
       penalty, and faults with onsets spread over the episode. Measured so far on the CPU
-      only (README, "Results"); benchmarks/gpu/recipe_sweep.sh is the GPU sweep that is to
+      only (README, "Results"); benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to
       set these numbers (tau x speed weight x seeds, a bigger learner, the seed preset).
 """
 from __future__ import annotations

@@ -1,0 +1,45 @@
+"""The compact log of benchmarks/gpu/train_and_eval.sh: each job's console summary and its evals.
+
+  python benchmarks/gpu/summarize_runs.py RUNS_DIR
+"""
+import json
+import os
+import sys
+
+
+def matrix_line(name, m):
+  cells = {f"{j}:{k}": c for j, d in m["matrix"].items() for k, c in d.items()}
+  sr = [c["success_rate"] for c in cells.values()] + [m["healthy"]["success_rate"]]
+  sp = [c["mean_speed_mps"] for c in cells.values()] + [m["healthy"]["mean_speed_mps"]]
+  worst = min(cells, key=lambda c: cells[c]["success_rate"])
+  return (f"{name}: mean success {sum(sr) / len(sr):.3f}, min {min(sr):.3f} ({worst}), FR_knee:free "
+          f"{cells['FR_knee:free']['success_rate']:.3f}, healthy {m['healthy']['success_rate']:.3f}, "
+          f"speed min {min(sp):.3f} max {max(sp):.3f} m/s, episodes {m['episodes']}, onset {m['onset_s']}")
+
+
+def main(root):
+  for x in "ABCSUHGF":
+    log = os.path.join(root, f"{x}.log")
+    if not os.path.exists(log):
+      continue
+    print(f"=== {x}")
+    with open(log) as f:
+      lines = f.read().splitlines()
+    print("\n".join([ln for ln in lines if not ln.startswith("[")][-24:]))
+    print("\n".join([ln for ln in lines if "gait eval" in ln][-2:]))
+    for name in ("seed-sim", "seed-onset"):
+      p = os.path.join(root, x, "eval", name, "metrics.json")
+      if os.path.exists(p):
+        with open(p) as f:
+          m = json.load(f)
+        print(name, "faulty", {k: m["faulty"].get(k) for k in ("fell", "mean_speed_mps", "max_dx_mm", "max_dy_mm")},
+              "healthy", {k: m["healthy"].get(k) for k in ("fell", "mean_speed_mps")})
+    for name in ("matrix", "matrix_native"):
+      p = os.path.join(root, x, "eval", name, "matrix.json")
+      if os.path.exists(p):
+        with open(p) as f:
+          print(matrix_line(name, json.load(f)))
+
+
+if __name__ == "__main__":
+  main(sys.argv[1])
