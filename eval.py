@@ -5,6 +5,7 @@
   python eval.py --policy DIR --scenario seed-onset --out out/seed-onset --video
   python eval.py --policy DIR --fault RL_hip:locked@1.5 --episodes 32 --init-noise 0.05 --out out/rl
   python eval.py --policy DIR --matrix --episodes 32 --out out/matrix
+  python eval.py --policy DIR --detect --out out/detect                             # the fault detector
   python eval.py --policy DIR --scenario seed-sim --backend mujoco --out out/native   # sim-to-sim
 
 A scenario run rolls the faulty robot AND the healthy robot (same policy, fault 'none') out from
@@ -12,11 +13,18 @@ the same starts for the whole duration (default: the policy's episode, 10 s; no 
 stop at a fall) and writes EVALDIR/metrics.json, trajectory.npz and PNG plots (COM path vs healthy,
 COM deviation, roll/pitch/heading, the 12 joint velocities with the failed joint marked).
 Scenarios: seed-sim = FR_knee:free (from t = 0); seed-onset = FR_knee:free@0.2; healthy = none.
-Without --scenario/--fault/--matrix the policy's own training fault is used if it is a fixed one,
+Without --scenario/--fault/--matrix/--detect the policy's own training fault is used if it is a fixed one,
 else seed-sim.
 
 --matrix runs healthy + every single-joint fault (12 joints x free/locked) over --episodes random
 starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and matrix.png.
+
+--detect measures the fault detector (mjx_quad/detect.py, docs/detector.md) on rollouts: every
+single-joint fault x --episodes (default 4) with its onset drawn uniformly in --onset (default
+0.5..5 s), plus --healthy-episodes healthy robots (default 32), each --duration long, in one batch
+on --backend; writes EVALDIR/detect.json (accuracy overall, per kind and per condition, delay after
+the onset, false alarms per healthy robot-hour; mjx_quad/detect_eval.py defines them). --detect and
+--matrix combine with each other and with a scenario run; each writes its own files.
 
 COM = subtree_com of the torso body (the whole robot's centre of mass). Bad input (a missing or
 corrupt policy directory, an unknown scenario, a malformed fault spec) gives one line
@@ -44,20 +52,25 @@ def build_parser() -> argparse.ArgumentParser:
                  help="fault spec (grammar of mjx_quad/faults.py: FR_knee:free, FR_knee:free@0.2, "
                       "RL_hip:locked=0.6@1.5, 'random', ...); a distribution is sampled per episode")
   p.add_argument("--matrix", action="store_true", help="the fault-tolerance matrix (25 scenarios)")
+  p.add_argument("--detect", action="store_true",
+                 help="measure the fault detector on every single-joint fault + healthy robots (detect.json)")
   p.add_argument("--out", default=None, metavar="EVALDIR", help="output directory [default: out/eval-<name>]")
   p.add_argument("--episodes", type=int, default=None,
                  help="starts per scenario [default: 32 for --matrix or with --init-noise > 0; "
-                      "1 for a scenario from the exact home pose]")
+                      "4 per fault condition for --detect; 1 for a scenario from the exact home pose]")
+  p.add_argument("--healthy-episodes", type=int, default=None, metavar="N",
+                 help="healthy robots of --detect (false alarms) [default: 32]")
   p.add_argument("--seed", type=int, default=0, help="seed of the start poses [default: 0]")
   p.add_argument("--backend", default="mjx", help="mjx (batched, jitted) | mujoco (native, CPU) [default: mjx]")
   p.add_argument("--duration", type=float, default=None, metavar="S",
                  help="episode length in s [default: the policy's episode, 10 s]")
   p.add_argument("--init-noise", type=float, default=None, metavar="RAD",
                  help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
-                      "healthy and faulty robots from the same pose); the policy's for --matrix]")
-  p.add_argument("--onset", default="0", metavar="S|LO..HI",
-                 help="fault onset of the --matrix faults, s; LO..HI draws each start's onset uniformly "
-                      "(the same onset for every condition of that start) [0]")
+                      "healthy and faulty robots from the same pose); the policy's for --matrix and --detect]")
+  p.add_argument("--onset", default=None, metavar="S|LO..HI",
+                 help="fault onset of the --matrix and --detect faults, s; LO..HI draws each start's onset "
+                      "uniformly (--matrix: the same onset for every condition of that start; --detect: one "
+                      "per episode) [0 for --matrix, 0.5..5 for --detect]")
   p.add_argument("--video", action="store_true",
                  help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
                       "(MUJOCO_GL=egl)")
@@ -88,10 +101,12 @@ def main(argv=None) -> int:
     return _err(f"unknown backend {args.backend!r}; expected 'mjx' or 'mujoco'")
   if args.episodes is not None and args.episodes < 1:
     return _err(f"--episodes must be >= 1, got {args.episodes}")
+  if args.healthy_episodes is not None and args.healthy_episodes < 1:
+    return _err(f"--healthy-episodes must be >= 1, got {args.healthy_episodes}")
   if args.init_noise is not None and not args.init_noise >= 0:
     return _err(f"--init-noise must be >= 0, got {args.init_noise}")
   try:
-    parts = [float(x) for x in args.onset.split("..")]
+    parts = [float(x) for x in (args.onset or "0").split("..")]
   except ValueError:
     parts = []
   if len(parts) not in (1, 2) or not all(0 <= x < float("inf") for x in parts) or parts[0] > parts[-1]:
@@ -102,10 +117,17 @@ def main(argv=None) -> int:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
+    if args.detect:
+      from mjx_quad import detect, detect_eval
+      detect.Detector(lp.meta)  # a policy the detector cannot read (not PD control) fails here
+      det_onset = detect_eval.DEFAULT_ONSET_S if args.onset is None else (parts[0], parts[-1])
+      if det_onset[1] >= steps * lp.control_dt:
+        raise ev.EvalError(f"--detect onsets {det_onset[0]:g}..{det_onset[1]:g} s must end before the "
+                           f"episode's end ({steps * lp.control_dt:g} s); give --onset or --duration")
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))
 
-  run_scenario = args.scenario is not None or args.fault is not None or not args.matrix
+  run_scenario = args.scenario is not None or args.fault is not None or not (args.matrix or args.detect)
   if args.scenario is not None:
     name, spec = args.scenario, ev.SCENARIOS[args.scenario]
   elif args.fault is not None:
@@ -117,7 +139,8 @@ def main(argv=None) -> int:
     except ValueError:
       fixed = False
     name, spec = ("policy-fault", pf) if fixed else ("seed-sim", ev.SCENARIOS["seed-sim"])
-  tag = "matrix" if not run_scenario else name.replace(":", "-").replace(",", "+").replace("@", "_at_")
+  tag = (name.replace(":", "-").replace(",", "+").replace("@", "_at_") if run_scenario
+         else "matrix" if args.matrix else "detect")
   out = args.out or os.path.join("out", f"eval-{tag}")
   os.makedirs(out, exist_ok=True)
 
@@ -168,6 +191,28 @@ def main(argv=None) -> int:
       ev.write_json(os.path.join(out, "matrix.json"), m)
       say(ev.matrix_table(m))
       say(f"wrote {out}/matrix.json and matrix.png ({m['rollout_s']:.1f} s rollout incl. compile)")
+    if args.detect:
+      E, H = args.episodes or 4, args.healthy_episodes or 32
+      dur = steps * lp.control_dt
+      conds = detect_eval.conditions(args.seed, E, det_onset)
+      say(f"eval: fault detector, {len(conds)} fault episodes ({E} per condition, onsets uniform in "
+          f"{det_onset[0]:g}..{det_onset[1]:g} s) + {H} healthy x {dur:g} s, backend {args.backend}, seed {args.seed}")
+      if args.video and not (run_scenario or args.matrix):
+        print("video skipped: --video renders a scenario run; add --scenario or --fault", file=sys.stderr)
+      t0 = time.time()
+      data = detect_eval.generate(lp, conds, H, seed=args.seed, backend=args.backend, fault_s=dur,
+                                  healthy_s=dur, init_noise=args.init_noise)
+      rollout_s, t0 = time.time() - t0, time.time()
+      m = detect_eval.evaluate(data, lp.meta)
+      noise = lp.env_config.init_noise if args.init_noise is None else args.init_noise
+      m.update(policy=os.path.abspath(lp.path), policy_fault=lp.meta.get("fault"), backend=args.backend,
+               seed=args.seed, episodes_per_condition=E, onset_s=list(det_onset), duration_s=dur,
+               control_dt=lp.control_dt, init_noise=noise, rollout_s=rollout_s, detect_s=time.time() - t0,
+               definitions=detect_eval.DEFINITIONS, files=["detect.json"])
+      ev.write_json(os.path.join(out, "detect.json"), m)
+      say(detect_eval.table(m))
+      say(f"wrote {out}/detect.json ({rollout_s:.1f} s rollout{' incl. compile' if args.backend == 'mjx' else ''}, "
+          f"{m['detect_s']:.1f} s detector)")
   except ev.EvalError as e:
     return _err(str(e))
   return 0
