@@ -185,6 +185,8 @@ class TrainConfig:
   eval_every_s: seconds between gait evals (deterministic policy, own robots).
   eval_episodes: random starts per eval case.
   max_time_s: wall-clock cap of the run in seconds (None = none).
+  fault_balance: balanced sampling of a 'random' fault run, B in [0, 1] (fault_mix.py; 0 = off).
+  curriculum: a 'random' fault run's fault share and onset range grow with the eval success.
   A run also stops at the step budget (total_steps, else max_episodes x 400;
   both 0 = no step budget).
   """
@@ -209,8 +211,12 @@ class TrainConfig:
   gait_success: float = 0.95
   gait_consecutive: int = 2
   max_time_s: Optional[float] = None
+  fault_balance: float = 0.0
+  curriculum: bool = False
 
   def __post_init__(self):
+    if not 0.0 <= self.fault_balance <= 1.0:
+      raise ValueError(f"TrainConfig.fault_balance must be in [0, 1], got {self.fault_balance!r}")
     if self.stop_on not in ("gait", "return", "none"):
       raise ValueError(f"TrainConfig.stop_on must be 'gait', 'return' or 'none', got {self.stop_on!r}")
     for name in ("eval_episodes", "gait_consecutive"):

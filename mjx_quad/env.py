@@ -127,10 +127,13 @@ class QuadrupedEnv(brax_base.Env):
     return layout
 
   # ----- reset / step -------------------------------------------------------
-  def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None) -> State:
+  def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None,
+            weights: Optional[jax.Array] = None, onset_scale: Optional[jax.Array] = None) -> State:
+    """A fresh robot; its fault is `fault` or drawn from the env's spec (`faults.sample`, with
+    the condition weights and onset scale of balanced sampling / the curriculum, if given)."""
     k_fault, k_q, k_next = jax.random.split(rng, 3)
     if fault is None:
-      fault = faults.sample(self.fault_spec, self.config.fault_sampler, k_fault)
+      fault = faults.sample(self.fault_spec, self.config.fault_sampler, k_fault, weights, onset_scale)
     noise = self.config.init_noise * jax.random.uniform(
         k_q, (robot.NUM_JOINTS,), minval=-1.0, maxval=1.0)
     qpos = self._home_qpos.at[self._qadr].add(noise)
@@ -254,17 +257,31 @@ class AutoReset(brax_base.Wrapper):
   `reward`, `done`, `metrics`, `info['truncation']` are those of the real step.
   keep_fault=True keeps each robot's fault across resets (for fault overrides);
   otherwise a fresh fault is drawn from the env's spec at every reset.
+  mix=True (a 'random' spec): each robot carries info['fault_weights'] ([NUM_CONDITIONS], the
+  condition weights of `faults.sample`) and info['onset_scale'] across its resets, and draws
+  every fresh fault with them; the trainer sets them between iterations (`fault_mix.py`:
+  balanced sampling and the curriculum). They start at the sampler's own law.
   """
 
-  def __init__(self, env: QuadrupedEnv, keep_fault: bool = False):
+  def __init__(self, env: QuadrupedEnv, keep_fault: bool = False, mix: bool = False):
     super().__init__(env)
     self.keep_fault = keep_fault
+    self.mix = mix
+    self._prior = faults.prior_weights(env.config.fault_sampler) if mix else None
 
-  def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None) -> State:
-    state = self.env.reset(rng, fault)
+  def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None,
+            weights: Optional[jax.Array] = None, onset_scale: Optional[jax.Array] = None) -> State:
+    if self.mix:
+      weights = jnp.asarray(self._prior) if weights is None else weights
+      onset_scale = jnp.ones(()) if onset_scale is None else onset_scale
+      state = self.env.reset(rng, fault, weights, onset_scale)
+    else:
+      state = self.env.reset(rng, fault)
     zero = jnp.zeros(())
     state.info.update(final_obs=state.obs, episode_return=zero, episode_length=zero,
                       done_return=zero, done_length=zero)
+    if self.mix:
+      state.info.update(fault_weights=weights, onset_scale=onset_scale)
     return state
 
   def step(self, state: State, action: jax.Array) -> State:
@@ -272,7 +289,9 @@ class AutoReset(brax_base.Wrapper):
     ep_ret = state.info["episode_return"] + nxt.reward
     ep_len = state.info["episode_length"] + 1.0
     rng, k_reset = jax.random.split(state.info["rng"])
-    fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None)
+    mix = {k: state.info[k] for k in ("fault_weights", "onset_scale")} if self.mix else {}
+    fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None,
+                       mix.get("fault_weights"), mix.get("onset_scale"))
     done = nxt.done > 0
     sel = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
     info = dict(nxt.info, rng=rng)

@@ -147,7 +147,35 @@ def parse(spec: str) -> FaultState:
   return _from_entries(fs.entries, [e.onset_lo for e in fs.entries])
 
 
-def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array) -> FaultState:
+# The conditions of `weights` (sample, prior_weights): healthy, then every joint x kind, in the
+# order of eval.py's matrix ("none", "FR_abd:free", "FR_abd:locked", "FR_hip:free", ...).
+NUM_CONDITIONS = 1 + 2 * _N
+
+
+def condition_names() -> Tuple[str, ...]:
+  return ("none",) + tuple(f"{j}:{k}" for j in robot.JOINT_NAMES for k in KINDS)
+
+
+def _eligible(cfg: FaultConfig) -> np.ndarray:
+  return np.array([robot.joint_index(n) for n in cfg.joints] if cfg.joints else np.arange(_N))
+
+
+def prior_weights(cfg: FaultConfig) -> np.ndarray:
+  """The share of each condition (healthy, joint x kind) of the first failed joint that the
+  unweighted 'random' sampler draws: healthy_prob, the rest uniform over the eligible joints,
+  split locked_prob : 1 - locked_prob. `sample(..., weights=prior_weights(cfg))` has the same law
+  as `sample(...)`."""
+  w = np.zeros(NUM_CONDITIONS, np.float64)
+  w[0] = cfg.healthy_prob
+  el = _eligible(cfg)
+  for j in el:
+    w[1 + 2 * j] = (1.0 - cfg.healthy_prob) * (1.0 - cfg.locked_prob) / len(el)
+    w[2 + 2 * j] = (1.0 - cfg.healthy_prob) * cfg.locked_prob / len(el)
+  return w.astype(np.float32)
+
+
+def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array, weights: Optional[jax.Array] = None,
+           onset_scale: Optional[jax.Array] = None) -> FaultState:
   """Draws one robot's FaultState from a spec (pure, jittable; vmap over keys).
 
   'random' (cfg): healthy with probability healthy_prob; else n failed joints, n uniform in
@@ -155,21 +183,39 @@ def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array) -> FaultState:
   first joint uniform over the eligible ones, each next one uniform over the eligible joints of
   the legs not yet hit. Each failed joint independently locks with probability locked_prob
   (else swings free) and has its own onset, uniform in onset_range_s.
+
+  weights ([NUM_CONDITIONS], traced; 'random' only): the probabilities (up to a factor) of
+  healthy and of each joint x kind for the FIRST failed joint, replacing healthy_prob, the
+  uniform joint and locked_prob for it (balanced sampling and the curriculum set them; further
+  joints are drawn as above). onset_scale (traced, in [0, 1]): onsets uniform in
+  [lo, lo + onset_scale * (hi - lo)] (the curriculum's widening onset range).
   """
   if not spec.random:
     lo = jnp.asarray([e.onset_lo for e in spec.entries], jnp.float32)
     hi = jnp.asarray([e.onset_hi for e in spec.entries], jnp.float32)
     onsets = lo + (hi - lo) * jax.random.uniform(key, lo.shape)
     return _from_entries(spec.entries, onsets)
-  eligible = np.array([robot.joint_index(n) for n in cfg.joints] if cfg.joints else np.arange(_N))
+  eligible = _eligible(cfg)
   n_max = min(cfg.max_joints, len(set(LEG_OF[eligible].tolist())))  # at most one joint per leg
   k_h, k_n, k_perm, k_kind, k_on = jax.random.split(key, 5)
-  is_healthy = jax.random.uniform(k_h) < cfg.healthy_prob
+  lock = jax.random.uniform(k_kind, (_N,)) < cfg.locked_prob
+  first = None
+  if weights is None:
+    is_healthy = jax.random.uniform(k_h) < cfg.healthy_prob
+  else:
+    w = jnp.asarray(weights, jnp.float32) * jnp.asarray(prior_weights(cfg) > 0, jnp.float32)
+    c = jax.random.categorical(k_h, jnp.log(jnp.maximum(w, 0.0)))
+    is_healthy = c == 0
+    first = (c - 1) // 2
+    lock = jnp.where(jnp.arange(_N) == first, (c - 1) % 2 == 1, lock)
   n = jax.random.randint(k_n, (), 1, n_max + 1)
   # a uniformly random order of the eligible joints (ineligible: last); the failed joints are
-  # the first n of that order whose leg has no failed joint yet
+  # the first n of that order whose leg has no failed joint yet (a weighted draw puts its
+  # condition's joint first)
   rank = jnp.full(_N, _N, jnp.int32).at[jnp.asarray(eligible)].set(
       jnp.argsort(jax.random.uniform(k_perm, (len(eligible),))).astype(jnp.int32))
+  if first is not None:
+    rank = jnp.where(jnp.arange(_N) == first, -1, rank)
   same_leg = jnp.asarray(LEG_OF[:, None] == LEG_OF[None, :])
   fails = jnp.zeros(_N, bool)
   for i in range(n_max):
@@ -177,9 +223,9 @@ def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array) -> FaultState:
     j = jnp.argmin(jnp.where(leg_taken, _N, rank))
     fails = fails | ((jnp.arange(_N) == j) & (i < n))
   fails = fails & ~is_healthy
-  lock = jax.random.uniform(k_kind, (_N,)) < cfg.locked_prob
   lo, hi = cfg.onset_range_s
-  onset = lo + (hi - lo) * jax.random.uniform(k_on, (_N,))
+  span = (hi - lo) if onset_scale is None else (hi - lo) * jnp.clip(onset_scale, 0.0, 1.0)
+  onset = lo + span * jax.random.uniform(k_on, (_N,))
   return FaultState(
       free=fails & ~lock, locked=fails & lock,
       onset_s=jnp.where(fails, onset, jnp.inf).astype(jnp.float32),

@@ -23,7 +23,8 @@ from typing import Any, Dict, Optional, Sequence, Union
 import jax
 import numpy as np
 
-from mjx_quad import checkpoint, distributed, export, gait_eval, hparams, population, run_log, stopping, training
+from mjx_quad import (checkpoint, distributed, export, fault_mix, gait_eval, hparams, population, run_log,
+                      stopping, training)
 from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, configs_dict, env_config_from_dict,
                              td3_config_from_dict, to_jsonable, train_config_from_dict)
 
@@ -220,8 +221,22 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
            "learners": summaries,
            "reached": [r is not None for r in gait.reached]}
+    if trainer.mixing:
+      rec["fault_mix"] = remix(per)
     log.write(rec)
     say(run_log.eval_line(wall_s, summaries, trainer.gait.cases))
+
+  def remix(per):
+    """Balanced sampling / curriculum: each learner's next fault mix from its eval (fault_mix.py)."""
+    nonlocal ts
+    _, scale = trainer.fault_mix_of(ts)
+    new = [fault_mix.update(env_config.fault_sampler, tc.fault_balance, tc.curriculum, p["success"],
+                            scale[i] if tc.curriculum else 0.0) for i, p in enumerate(per)]
+    ts = trainer.set_fault_mix(ts, np.stack([w for w, _, _ in new]), np.array([s for _, s, _ in new]))
+    return [{"fault_share": float(1.0 - w[0]), "onset_scale": float(s), "level": float(lv),
+             "success": [float(x) for x in p["success"]],
+             "top": [trainer.gait.cases[c] for c in np.argsort(-w[1:])[:3] + 1]}
+            for (w, s, lv), p in zip(new, per)]
 
   stop_reason = None
   interrupted = []

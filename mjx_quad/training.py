@@ -26,8 +26,9 @@ from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from mjx_quad import gait_eval, hparams, normalizer, replay
+from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
@@ -106,7 +107,11 @@ class Trainer:
     self.td3_config = td3_config
     self.train_config = train_config
     self.base_env = QuadrupedEnv(env_config)
-    self.env = AutoReset(self.base_env)
+    self.mixing = train_config.fault_balance > 0 or train_config.curriculum
+    if self.mixing and env_config.fault.strip() != "random":
+      raise ValueError(f"--fault-balance / --curriculum steer a 'random' fault run; the fault is "
+                       f"{env_config.fault!r}")
+    self.env = AutoReset(self.base_env, mix=self.mixing)
     self.obs_size = self.base_env.observation_size
     self.action_size = self.base_env.action_size
     self.nets = td3.make_networks(self.action_size, td3_config)
@@ -119,6 +124,8 @@ class Trainer:
     self.member_hp = hparams.stack(hps)
     self.gait = gait_eval.GaitEval(self.base_env, gait_eval.cases_for(env_config),
                                    train_config.eval_episodes)
+    if self.mixing and tuple(self.gait.cases) != faults.condition_names():
+      raise AssertionError("the fault mix reads the gait eval's cases as faults.condition_names()")
     if self.population:
       self.init = jax.jit(jax.vmap(self._init))
       self.iteration = jax.jit(jax.vmap(self._iteration), donate_argnums=0)
@@ -132,9 +139,39 @@ class Trainer:
   def initial_state(self) -> "TrainState":
     """The run's first state: one learner from PRNGKey(seed), or every member from its own."""
     if not self.population:
-      return self.init(jax.random.PRNGKey(self.train_config.seed))
-    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in self.members])
-    return self.init(keys, self.member_hp)
+      ts = self.init(jax.random.PRNGKey(self.train_config.seed))
+    else:
+      ts = self.init(jnp.stack([jax.random.PRNGKey(m.seed) for m in self.members]), self.member_hp)
+    if self.mixing:  # the first faults follow the sampler's law; the mix applies from each reset on
+      tc = self.train_config
+      w, scale = fault_mix.initial(self.env_config.fault_sampler, tc.fault_balance, tc.curriculum)
+      P = max(self.population, 1)
+      ts = self.set_fault_mix(ts, np.tile(w, (P, 1)), np.full(P, scale, np.float32))
+    return ts
+
+  def fault_mix_of(self, ts: "TrainState") -> Tuple[np.ndarray, np.ndarray]:
+    """(weights [P, C], onset_scale [P]) of each learner (robot 0's; all its robots share them)."""
+    info = ts.env_state.info
+    w = np.asarray(jax.device_get(info["fault_weights"]))
+    s = np.asarray(jax.device_get(info["onset_scale"]))
+    if not self.population:
+      w, s = w[None], s[None]
+    return w[:, 0], s[:, 0]
+
+  def set_fault_mix(self, ts: "TrainState", weights: np.ndarray, onset_scale: np.ndarray) -> "TrainState":
+    """Every robot of learner p draws its next faults with weights[p] and onset_scale[p]."""
+    info = dict(ts.env_state.info)
+    w = np.asarray(weights, np.float32)
+    s = np.asarray(onset_scale, np.float32)
+    if not self.population:
+      w, s = w[0], s[0]
+    N = self.train_config.num_envs
+    new_w = np.broadcast_to(w[..., None, :], w.shape[:-1] + (N, w.shape[-1]))
+    new_s = np.broadcast_to(s[..., None], s.shape + (N,))
+    for k, v in (("fault_weights", new_w), ("onset_scale", new_s)):
+      old = info[k]
+      info[k] = jax.device_put(jnp.asarray(v, old.dtype), old.sharding)
+    return ts.replace(env_state=ts.env_state.replace(info=info))
 
   def member(self, ts: "TrainState", i: int) -> "TrainState":
     """Learner i's state (the state itself for a single learner)."""

@@ -181,8 +181,12 @@ class _EndsOnCommand(brax_base.Env):
   def __init__(self, env):
     self._env = env
 
-  def reset(self, rng, fault=None):
-    return self._env.reset(rng, fault)
+  def reset(self, rng, fault=None, weights=None, onset_scale=None):
+    return self._env.reset(rng, fault, weights, onset_scale)
+
+  @property
+  def config(self):
+    return self._env.config
 
   def step(self, state, action):
     info = dict(state.info, truncation=jnp.zeros(()), prev_action=action)
@@ -231,6 +235,35 @@ def test_auto_reset_redraws_the_fault_unless_kept(onset_env, keep_fault):
     failed = np.asarray(new.free | new.locked)[done]
     assert len({tuple(r) for r in failed.astype(int)}) > 4  # from the spec, not one fixed fault
   np.testing.assert_array_equal(_np(nxt.pipeline_state.time), np.where(done, 0.0, 1.0))
+
+
+def test_auto_reset_mix_draws_fresh_faults_with_the_robots_weights(onset_env):
+  """AutoReset(mix=True): weights and onset scale ride along every robot and steer its redraws."""
+  n = 64
+  env = AutoReset(_EndsOnCommand(onset_env), mix=True)
+  s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), n))
+  np.testing.assert_allclose(_np(s.info["fault_weights"]),  # the sampler's own law: no healthy robots
+                             np.tile([0.0] + [1.0 / 24] * 24, (n, 1)), rtol=1e-6)
+  np.testing.assert_array_equal(_np(s.info["onset_scale"]), np.ones(n))
+  rl_hip_locked = faults.condition_names().index("RL_hip:locked")
+  w = np.zeros((n, faults.NUM_CONDITIONS), np.float32)
+  w[:, rl_hip_locked] = 1.0
+  s = _with(s, time=jnp.full((n,), 1.0, jnp.float32))
+  s = s.replace(info=dict(s.info, fault_weights=jnp.asarray(w), onset_scale=jnp.full((n,), 0.2)))
+  a = np.zeros((n, 12), np.float32)
+  a[::2, 0] = 1.0  # even robots end their episode
+  nxt = jax.jit(jax.vmap(env.step))(s, jnp.asarray(a))
+  done = _np(nxt.done) > 0
+  new = nxt.info["fault"]
+  j = faults.robot.joint_index("RL_hip")
+  locked, free = np.asarray(new.locked), np.asarray(new.free)
+  assert locked[done, j].all() and not free[done].any() and locked[done].sum() == done.sum()
+  onset = np.asarray(new.onset_s)[done, j]
+  assert onset.min() >= 0.0 and onset.max() <= 1.0 + 1e-6 and onset.std() > 0.1  # [0, 0.2 x 5 s]
+  old_failed = np.asarray(s.info["fault"].locked | s.info["fault"].free)[~done]
+  np.testing.assert_array_equal(np.asarray(new.locked | new.free)[~done], old_failed)
+  np.testing.assert_array_equal(_np(nxt.info["fault_weights"]), w)  # carried by all robots
+  np.testing.assert_allclose(_np(nxt.info["onset_scale"]), 0.2)
 
 
 # ============================================================================ observe_fault=False
