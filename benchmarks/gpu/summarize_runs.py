@@ -18,7 +18,7 @@ def matrix_line(name, m):
 
 
 def main(root):
-  for x in "ABCSUHGF":
+  for x in "ABCSUVHGF":
     log = os.path.join(root, f"{x}.log")
     if not os.path.exists(log):
       continue

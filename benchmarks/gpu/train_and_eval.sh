@@ -3,12 +3,13 @@
 # stops at the gait stop (every learner's gait eval success >= 95 % on every case, twice in a row)
 # or at TRAIN_TIME s; every learner's best policy is exported (--export-all). Concurrent processes
 # slow each other down: a job's wall-clock here is an upper bound of a solo run's.
-#   A  recipe sweep of the default (--preset fast): tau {0.01, 0.05} x speed weight K1 {1, 5} x 3
+#   A  recipe sweep of the default (--preset fast), SWEEP (default: speed weight K1 {1, 5}) x 3
 #      seeds, FR-knee free-swing (each learner is a specialist; RUN/policy is the best one)
 #   B  FastTD3's shapes: critic 1024x1024, actor 512x512, batch 32768, 3 seeds
 #   C  --preset seed (the paper's Table 1), 3 seeds
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
+#   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
@@ -17,7 +18,7 @@
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="A U" bash benchmarks/gpu/train_and_eval.sh
 set -u
-JOBS=${JOBS:-A U G}
+JOBS=${JOBS:-A U V G}
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh
   export XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -33,11 +34,12 @@ big() { [ "$K" = 1 ] && echo "$@"; }
 uni="--fault random --random-onset 0,5"
 job() {
   case $1 in
-    A) echo --sweep "tau=0.01,0.05;speed_weight=1,5" --seeds 3 ;;
+    A) echo --sweep "${SWEEP:-speed_weight=1,5}" --seeds 3 ;;
     B) echo $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) --population 3 ;;
     C) echo --preset seed $(big --updates-per-iter 16) --population 3 ;;
     S) echo --population 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
+    V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
     G) echo --robot go2 --population 2 ;;
   esac
@@ -60,12 +62,13 @@ for x in A B C S F G; do
 done
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset 0..5 --backend mujoco --out $R/U/eval/matrix_native &
 [ -d $R/U/policy ] && ev U 70 --matrix --episodes $E --onset 0..5 --out $R/U/eval/matrix &
+[ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset 0..5 --out $R/V/eval/matrix &
 [ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset 0..5 --out $R/H/eval/matrix &
 wait
 if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
 fi
-for x in A B C S U H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
+for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
 python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
 tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
 cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
