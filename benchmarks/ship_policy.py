@@ -1,0 +1,143 @@
+"""Ship one learner of a training run as `policies/<name>/`: policy files, evals, logs, curve, README.
+
+    python benchmarks/ship_policy.py --run RUN_DIR --dest policies/fr_knee_free \
+        --title "right-front knee free-swinging" --command "python train.py --num-envs 2048 ..." \
+        --device "one NVIDIA H100 80GB HBM3"
+
+Takes RUN_DIR/policy (the run's best learner; `--member i`: RUN_DIR/members/m<i>/policy), the eval
+directories RUN_DIR/eval/<name>/ written by eval.py (metrics.json, matrix.json, PNGs), the run's
+metrics.jsonl / sweep.json / train log, draws the learning curve, and writes a README whose tables
+are read from those files (nothing is typed in by hand but the title, command and device).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from typing import Any, Dict, List
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+POLICY_FILES = ("policy.json", "actor.npz", "actor.onnx")
+
+
+def _load(path: str):
+  with open(path) as f:
+    return json.load(f)
+
+
+def scenario_rows(evals: Dict[str, Dict[str, Any]]) -> List[str]:
+  rows = ["| scenario | robot | fell | mean speed m/s | distance m | lateral drift mm | max \\|dx\\| mm | max \\|dy\\| mm |",
+          "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+  for name, m in evals.items():
+    for who in ("faulty", "healthy"):
+      r = m[who]
+      dx = "-" if who == "healthy" else f"{r['max_dx_mm']:.0f}"
+      dy = "-" if who == "healthy" else f"{r['max_dy_mm']:.0f}"
+      fell = "no" if not r["fell"] else f"at {r['time_to_fall_s']:.2f} s"
+      rows.append(f"| {name} ({m['fault']}) | {who} | {fell} | {r['mean_speed_mps']:.3f} | {r['distance_m']:.2f} | "
+                  f"{r['lateral_drift_mm']:.0f} | {dx} | {dy} |")
+  return rows
+
+
+def matrix_rows(m: Dict[str, Any]) -> List[str]:
+  cells = {f"{j}:{k}": c for j, d in m["matrix"].items() for k, c in d.items()}
+  sr = [c["success_rate"] for c in cells.values()] + [m["healthy"]["success_rate"]]
+  worst = min(cells, key=lambda c: cells[c]["success_rate"])
+  out = [f"{m['episodes']} starts per condition, onset {m['onset_s']} s, backend {m['backend']}: mean success "
+         f"{sum(sr) / len(sr):.1%}, worst {cells[worst]['success_rate']:.1%} ({worst}), healthy "
+         f"{m['healthy']['success_rate']:.1%} at {m['healthy']['mean_speed_mps']:.3f} m/s.", "",
+         "| joint | free: success | free: speed m/s | locked: success | locked: speed m/s |",
+         "| --- | ---: | ---: | ---: | ---: |"]
+  for j, d in m["matrix"].items():
+    out.append(f"| {j} | {d['free']['success_rate']:.0%} | {d['free']['mean_speed_mps']:.3f} | "
+               f"{d['locked']['success_rate']:.0%} | {d['locked']['mean_speed_mps']:.3f} |")
+  return out
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p.add_argument("--run", required=True)
+  p.add_argument("--member", type=int, default=None)
+  p.add_argument("--dest", required=True)
+  p.add_argument("--title", required=True)
+  p.add_argument("--command", required=True)
+  p.add_argument("--device", required=True)
+  p.add_argument("--notes", default="", help="a paragraph of context (markdown)")
+  a = p.parse_args(argv)
+  src = os.path.join(a.run, "policy") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "policy")
+  if not os.path.isfile(os.path.join(src, "policy.json")):
+    print(f"error: no exported policy in {src}", file=sys.stderr)
+    return 2
+  os.makedirs(a.dest, exist_ok=True)
+  for f in POLICY_FILES:
+    if os.path.exists(os.path.join(src, f)):
+      shutil.copy2(os.path.join(src, f), os.path.join(a.dest, f))
+  meta = _load(os.path.join(src, "policy.json"))
+  logs = os.path.join(a.dest, "logs")
+  os.makedirs(logs, exist_ok=True)
+  for f in ("metrics.jsonl", "sweep.json", "result.json", "config.json", "final_eval.json"):
+    if os.path.exists(os.path.join(a.run, f)):
+      shutil.copy2(os.path.join(a.run, f), os.path.join(logs, f))
+  log = os.path.join(os.path.dirname(os.path.abspath(a.run)), os.path.basename(os.path.normpath(a.run)) + ".log")
+  if os.path.exists(log):
+    shutil.copy2(log, os.path.join(logs, "train.log"))
+  evals: Dict[str, Dict[str, Any]] = {}
+  matrices: Dict[str, Dict[str, Any]] = {}
+  edir = os.path.join(a.run, "eval")
+  for name in sorted(os.listdir(edir)) if os.path.isdir(edir) else []:
+    d = os.path.join(edir, name)
+    os.makedirs(os.path.join(a.dest, "eval", name), exist_ok=True)
+    for f in os.listdir(d):
+      if f.endswith((".json", ".png")):
+        shutil.copy2(os.path.join(d, f), os.path.join(a.dest, "eval", name, f))
+    if os.path.exists(os.path.join(d, "metrics.json")):
+      evals[name] = _load(os.path.join(d, "metrics.json"))
+    if os.path.exists(os.path.join(d, "matrix.json")):
+      matrices[name] = _load(os.path.join(d, "matrix.json"))
+  curve = None
+  if os.path.exists(os.path.join(a.run, "metrics.jsonl")):
+    from benchmarks import learning_curve
+    curve = "learning_curve.png"
+    learning_curve.main([os.path.join(a.run, "metrics.jsonl"), "--out", os.path.join(a.dest, curve),
+                         "--json", os.path.join(a.dest, "learning_curve.json"), "--title", a.title])
+  sweep = _load(os.path.join(a.run, "sweep.json")) if os.path.exists(os.path.join(a.run, "sweep.json")) else None
+  lines = [f"# {os.path.basename(os.path.normpath(a.dest))}: {a.title}", "",
+           "Exported TD3 actor (`actor.npz`, `actor.onnx`, `policy.json`: format in `mjx_quad/export.py`); "
+           f"trained fault spec `{meta.get('fault')}`, observation {meta['observation'].get('size', '?')} numbers"
+           f"{' with fault flags' if meta['env_config'].get('observe_fault') else ' without fault flags'}"
+           f"{', history ' + str(meta['env_config'].get('history')) if meta['env_config'].get('history') else ''}.",
+           "", "## How it was trained", "", f"Device: {a.device}.", "", "```bash", a.command, "```", ""]
+  if a.notes:
+    lines += [a.notes, ""]
+  if sweep:
+    i = meta.get("learner", 0) if a.member is None else a.member
+    L = sweep["learners"][i] if i is not None and i < len(sweep["learners"]) else None
+    lines.append(f"Run: stopped after {sweep['wall_s']:.0f} s ({sweep['stop_reason']}), start-up and compile included.")
+    if L:
+      tg = L.get("time_to_gait_s")
+      lines.append(f"This policy is learner {L['learner']} (seed {L['seed']}, {L['config']}): "
+                   + (f"reached the gait stop at {tg:.0f} s / {L['env_steps_to_gait']:,d} env steps; "
+                      if tg is not None else "did not reach the gait stop; ")
+                   + f"its best eval at {L['best']['wall_s']:.0f} s: worst-case success "
+                     f"{L['best']['summary']['min_success']:.0%}, mean {L['best']['summary']['mean_success']:.0%}.")
+    lines.append("")
+  if curve:
+    lines += [f"![learning curve]({curve})", ""]
+  lines += ["## How it does", "", "`python eval.py --policy DIR ...`, deterministic policy, 10 s (JSON and plots in `eval/`).", ""]
+  if evals:
+    lines += scenario_rows(evals) + [""]
+  for name, m in matrices.items():
+    lines += [f"### `{name}`", ""] + matrix_rows(m) + [""]
+    if os.path.exists(os.path.join(a.dest, "eval", name, "matrix.png")):
+      lines += [f"![{name}](eval/{name}/matrix.png)", ""]
+  with open(os.path.join(a.dest, "README.md"), "w") as f:
+    f.write("\n".join(lines))
+  print(f"wrote {a.dest}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
