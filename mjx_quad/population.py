@@ -10,7 +10,8 @@ Every configuration runs with `seeds` seeds (base_seed, base_seed+1, ...), the s
 seeds for every configuration, so configurations are compared on common starts.
 `results` turns a finished run into the sweep.json dict: per learner its
 hyperparameters, seed, time to gait and best eval; per configuration the median
-and [min, max] over its seeds; `table` prints it ranked (time to gait first).
+and [min, max] over its seeds (from IQM_MIN_SEEDS seeds on also the interquartile mean with a
+95 % bootstrap interval, as rliable reports); `table` prints it ranked (time to gait first).
 """
 from __future__ import annotations
 
@@ -100,11 +101,34 @@ def _label(overrides) -> str:
   return ",".join(f"{k}={v:g}" for k, v in overrides) or "(defaults)"
 
 
+IQM_MIN_SEEDS = 4      # the interquartile mean needs a middle half to average
+BOOTSTRAP_REPS = 2000
+
+
+def iqm(a: Sequence[float]) -> float:
+  """Interquartile mean as rliable computes it (scipy.stats.trim_mean(a, 0.25)): the mean after
+  cutting int(n / 4) values from each end of the sorted values."""
+  x = np.sort(np.asarray(a, np.float64))
+  k = int(0.25 * len(x))
+  return float(np.mean(x[k:len(x) - k]))
+
+
+def iqm_ci(a: Sequence[float], reps: int = BOOTSTRAP_REPS, seed: int = 0) -> List[float]:
+  """95 % percentile-bootstrap interval of the IQM (seeds resampled with replacement)."""
+  x = np.asarray(a, np.float64)
+  rng = np.random.default_rng(seed)
+  boots = [iqm(x[rng.integers(0, len(x), len(x))]) for _ in range(reps)]
+  return [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
+
+
 def _spread(values: Sequence[float]) -> Dict[str, Any]:
   a = np.asarray([v for v in values if v is not None and math.isfinite(v)], np.float64)
   if not len(a):
     return {"median": None, "min": None, "max": None, "n": 0}
-  return {"median": float(np.median(a)), "min": float(a.min()), "max": float(a.max()), "n": int(len(a))}
+  out = {"median": float(np.median(a)), "min": float(a.min()), "max": float(a.max()), "n": int(len(a))}
+  if len(a) >= IQM_MIN_SEEDS:
+    out.update(iqm=iqm(a), iqm_ci95=iqm_ci(a))
+  return out
 
 
 def results(trainer, gait, configs: Dict[str, Any], wall_s: float, stop_reason: str) -> Dict[str, Any]:
@@ -141,9 +165,12 @@ def table(result: Dict[str, Any]) -> str:
   """The ranking as a fixed-width text table."""
   def fmt(s, spec):
     return "-" if s["median"] is None else f"{s['median']:{spec}} [{s['min']:{spec}}, {s['max']:{spec}}]"
+  def fmt_iqm(s):
+    return f"{s['iqm']:.2f} [{s['iqm_ci95'][0]:.2f}, {s['iqm_ci95'][1]:.2f}]" if "iqm" in s else "-"
   rows = [f"{'rank':>4} {'configuration':<44} {'reached':>7} {'time to gait s (median [min, max])':>36} "
-          f"{'best worst-case success':>26}"]
+          f"{'best worst-case success':>26} {'its IQM [95% CI]':>20}"]
   for k, g in enumerate(result["ranking"]):
     rows.append(f"{k + 1:>4} {g['config'][:44]:<44} {g['reached']:>3}/{len(g['seeds']):<3} "
-                f"{fmt(g['time_to_gait_s'], '.0f'):>36} {fmt(g['best_min_success'], '.2f'):>26}")
+                f"{fmt(g['time_to_gait_s'], '.0f'):>36} {fmt(g['best_min_success'], '.2f'):>26} "
+                f"{fmt_iqm(g['best_min_success']):>20}")
   return "\n".join(rows)

@@ -72,3 +72,15 @@ def test_parse_sweep_grid_seeds_and_errors(tmp_path):
       population.parse_sweep(bad)
   with pytest.raises(ValueError, match="--seeds must be >= 1"):
     population.parse_sweep("tau=0.1", seeds=0)
+
+
+def test_iqm_and_its_bootstrap_interval_by_hand():
+  assert population.iqm([7, 0, 5, 1, 6, 2, 4, 3]) == 3.5  # cut 2 from each end: mean(2, 3, 4, 5)
+  assert population.iqm([10, 0, 1, 2, 3]) == 2.0          # n = 5: cut 1 each end: mean(1, 2, 3)
+  lo, hi = population.iqm_ci([0.9, 1.0, 0.95, 0.2, 1.0, 0.97], reps=500)
+  assert 0.2 <= lo <= population.iqm([0.9, 1.0, 0.95, 0.2, 1.0, 0.97]) <= hi <= 1.0
+  assert population.iqm_ci([0.5] * 4) == [0.5, 0.5]
+  s = population._spread([0.1, 0.2, 0.3])
+  assert "iqm" not in s and s["median"] == 0.2  # too few seeds for an IQM
+  s = population._spread([0.1, 0.2, 0.3, 0.4, None])
+  assert s["n"] == 4 and s["iqm"] == pytest.approx(0.25) and len(s["iqm_ci95"]) == 2
