@@ -44,11 +44,24 @@ job() {
     G) echo --robot go2 --population 2 ;;
   esac
 }
+report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
+  for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
+  python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
+  tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
+  cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
+  tar czf $OUT/runs.tgz --exclude tb --exclude checkpoints -C $R .
+}
+pids=""
 for x in $JOBS; do
   # word splitting of $(job) is wanted, except inside the quoted sweep spec
   eval python train.py $common $S $(job $x | sed 's/--sweep \(.*\) --seeds/--sweep "\1" --seeds/') --out $R/$x > $R/$x.log 2>&1 &
+  pids="$pids $!"
 done
-wait
+(while sleep 60; do report; done) > /dev/null 2>&1 &
+reporter=$!
+wait $pids
+kill $reporter 2>/dev/null
+report
 if [ "${SOLO:-0}" = 1 ]; then
   python train.py --num-envs $N --max-time $TF --eval-every 10 --log-every 20 $S --out $R/F > $R/F.log 2>&1
 fi
@@ -68,11 +81,7 @@ wait
 if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
 fi
-for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
-python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
-tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
-cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
+report
 cat $OUT/log.txt
 nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null
-tar czf $OUT/runs.tgz --exclude tb --exclude checkpoints -C $R .
 ls -la $OUT
