@@ -94,6 +94,10 @@ FLAGS = [
     ("--control-mode", "env", "control_mode", str, "pd (action -> joint target, PD) | torque (action * limit)"),
     ("--kp", "env", "kp", float, "PD stiffness, N*m/rad"),
     ("--kd", "env", "kd", float, "PD damping, N*m*s/rad"),
+    ("--impl", "env", "impl", str, "MJX implementation: jax | warp (MuJoCo Warp through MJX; needs warp-lang: "
+     "pip install -e '.[warp]')"),
+    ("--warp-worlds", "env", "warp_worlds", _pos_int, "--impl warp: the most robots in one batch (MuJoCo "
+     "Warp's contact buffers are shared by a batch)"),
     ("--robot", "env", "robot", str, "robot spec JSON (mjx_quad/robot_spec.py; 'go2' = the vendored Unitree Go2, "
      "models/go2/go2.json); its gains and nominal height fill --kp/--kd/--torque-limit/--nominal-height "
      "left at their defaults (default: our robot, models/quadruped.xml)"),

@@ -49,6 +49,7 @@ class Options:
   min_repeat_s: float = 0.5
   fault: str = "random"
   robot: Optional[str] = None  # robot spec (EnvConfig.robot); None = our robot
+  impl: str = "jax"            # MJX implementation (EnvConfig.impl): jax | warp
   env_steps_per_iter: int = TrainConfig.env_steps_per_iter   # K
   updates_per_iter: int = TrainConfig.updates_per_iter       # G (default UTD)
   batch_size: int = TrainConfig.batch_size                   # B
@@ -63,7 +64,7 @@ class Options:
     return TrainConfig(**base)
 
   def env_config(self) -> EnvConfig:
-    return EnvConfig(fault=self.fault, robot=self.robot)
+    return EnvConfig(fault=self.fault, robot=self.robot, impl=self.impl)
 
 
 def _rate_fields(m: timing.Measurement, steps_per_call: int) -> Dict[str, Any]:

@@ -74,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--fail-fast", action="store_true", help="stop at the first failing row")
   p.add_argument("--robot", default=None, metavar="SPEC",
                  help="robot spec for the throughput/scaling/cpu rows (train.py --robot) [our robot]")
+  p.add_argument("--impl", default="jax", choices=("jax", "warp"),
+                 help="MJX implementation of the throughput/scaling/cpu rows (train.py --impl) [jax]")
   return p
 
 
@@ -276,9 +278,9 @@ def main(argv=None) -> int:
   from benchmarks import rows, timing
   if args.smoke:
     opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, batch_size=16,
-                        buffer_size=4096, robot=args.robot)
+                        buffer_size=4096, robot=args.robot, impl=args.impl)
   else:
-    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot)
+    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot, impl=args.impl)
   meta = timing.environment_facts(ROOT)
   meta.update(command=" ".join([os.path.basename(sys.executable)] + sys.argv), started=started,
               smoke=args.smoke, suites=args.suites, profile=args.profile,

@@ -99,8 +99,14 @@ class EnvConfig:
   init_noise: float = 0.05
   model_path: Optional[str] = None  # None = the packaged models/quadruped.xml
   robot: Optional[str] = None  # robot spec path; None = our robot (see above)
+  impl: str = "jax"  # MJX implementation: 'jax' | 'warp' (MuJoCo Warp, in MJX; needs warp-lang)
+  warp_worlds: int = 16384  # impl 'warp': the most robots one vmapped batch may hold (contact buffers)
 
   def __post_init__(self):
+    if self.impl not in ("jax", "warp"):
+      raise ValueError(f"EnvConfig.impl must be 'jax' or 'warp', got {self.impl!r}")
+    if not isinstance(self.warp_worlds, int) or self.warp_worlds < 1:
+      raise ValueError(f"EnvConfig.warp_worlds must be a positive integer, got {self.warp_worlds!r}")
     if self.control_mode not in ("pd", "torque"):
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
     if self.reward not in ("seed", "matlab", "track"):

@@ -23,6 +23,8 @@ Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term
 """
 from __future__ import annotations
 
+import dataclasses
+
 from typing import List, Optional, Tuple
 
 import jax
@@ -69,11 +71,24 @@ class QuadrupedEnv(brax_base.Env):
       raise ValueError(
           f"control_dt {config.control_dt!r} must be a whole multiple of the model timestep "
           f"{self.robot.physics_dt!r}")
-    self.mjx_model = mjx.put_model(self.mj_model)
+    impl = check_impl(config.impl)
+    self.mjx_model = mjx.put_model(self.mj_model, impl=impl)
+    if impl == "warp":  # the solver's iteration cap is our choice (world.py), not an overflow to report
+      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+      o = self.mjx_model.opt
+      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
+      self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
     d = mujoco.MjData(self.mj_model)
     mujoco.mj_resetDataKeyframe(self.mj_model, d, self.robot.home_key_id)
     mujoco.mj_forward(self.mj_model, d)
-    self._data0 = mjx.put_data(self.mj_model, d)
+    sizes = {}
+    if impl == "warp":  # contact buffers are shared by all robots of a vmapped batch (naconmax
+      # counts every world's): room for each robot's whole fixed contact set of MJX-JAX, for up to
+      # config.warp_worlds robots; constraint rows (njmax) are per robot
+      dj = mjx.make_data(self.mj_model)
+      sizes = dict(naconmax=int(dj._impl.contact.dist.shape[0]) * config.warp_worlds,
+                   njmax=int(dj._impl.efc_J.shape[0]))
+    self._data0 = mjx.put_data(self.mj_model, d, impl=impl, **sizes)
     r = self.robot
     self._qadr = r.qpos_adr
     self._dadr = r.dof_adr
@@ -245,6 +260,17 @@ class QuadrupedEnv(brax_base.Env):
         pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time)
 
 
+def check_impl(impl: str) -> str:
+  """The MJX implementation, or a one-line error when 'warp' cannot be imported here."""
+  if impl == "warp":  # MJX 3.17 carries MuJoCo Warp itself (mujoco.mjx.third_party); it needs warp
+    try:
+      import warp
+    except ImportError as e:
+      raise ValueError(f"impl 'warp' needs the package warp-lang (pip install -e '.[warp]'): {e}") from None
+    warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)  # no banner, no kernel-load lines
+  return impl
+
+
 class AutoReset(brax_base.Wrapper):
   """Resets finished robots inside `step`, keeping what a learner needs.
 
@@ -303,5 +329,18 @@ class AutoReset(brax_base.Wrapper):
                 episode_length=jnp.where(done, 0.0, ep_len),
                 done_return=jnp.where(done, ep_ret, 0.0),
                 done_length=jnp.where(done, ep_len, 0.0))
-    return nxt.replace(pipeline_state=sel(fresh.pipeline_state, nxt.pipeline_state),
+    return nxt.replace(pipeline_state=select_data(done, fresh.pipeline_state, nxt.pipeline_state,
+                                                  self.env.config.impl),
                        obs=jnp.where(done, fresh.obs, nxt.obs), info=info)
+
+
+def select_data(done: jax.Array, fresh: mjx.Data, data: mjx.Data, impl: str = "jax") -> mjx.Data:
+  """`fresh` where done, else `data`. On MuJoCo Warp the implementation's own buffers
+  (`Data._impl`: contacts, constraint rows; device buffers that warp's kernels address) stay as
+  they are: the next step recomputes them from the selected fields (selecting them leaks a
+  tracer out of the warp call)."""
+  where = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
+  if impl != "warp":
+    return where(fresh, data)
+  names = [f.name for f in dataclasses.fields(data) if f.name != "_impl"]
+  return data.replace(**{n: where(getattr(fresh, n), getattr(data, n)) for n in names})

@@ -122,8 +122,9 @@ def activations(pol: export.Policy) -> Tuple[str, ...]:
 
 def eval_env_config(lp: LoadedPolicy, init_noise: Optional[float] = None) -> EnvConfig:
   """The policy's EnvConfig with the fault handled per robot ('none' here; FaultStates are passed
-  explicitly to reset, so one compiled rollout serves every fault)."""
-  kw = {"fault": "none"}
+  explicitly to reset, so one compiled rollout serves every fault), on MJX's JAX implementation
+  (whatever `impl` the policy trained with: evals compare like with like, and need no warp)."""
+  kw = {"fault": "none", "impl": "jax"}
   if init_noise is not None:
     kw["init_noise"] = float(init_noise)
   return dataclasses.replace(lp.env_config, **kw)

@@ -106,6 +106,11 @@ class Trainer:
     self.env_config = env_config
     self.td3_config = td3_config
     self.train_config = train_config
+    if env_config.impl == "warp":
+      biggest = max(train_config.num_envs, len(gait_eval.cases_for(env_config)) * train_config.eval_episodes)
+      if biggest > env_config.warp_worlds:
+        raise ValueError(f"impl 'warp': a batch of {biggest} robots exceeds EnvConfig.warp_worlds "
+                         f"{env_config.warp_worlds} (--warp-worlds)")
     self.base_env = QuadrupedEnv(env_config)
     self.mixing = train_config.fault_balance > 0 or train_config.curriculum
     if self.mixing and env_config.fault.strip() != "random":

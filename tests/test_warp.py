@@ -1,0 +1,82 @@
+"""EnvConfig.impl = 'warp': the same env on MuJoCo Warp through MJX (runs where warp-lang installs).
+
+The second opinion is MJX's JAX implementation: both must give the same physics for the same
+starts, actions and faults (a contact-rich stance and a joint lock included).
+"""
+from __future__ import annotations
+
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad import robot
+from mjx_quad.config import EnvConfig
+from mjx_quad.env import QuadrupedEnv, check_impl
+
+
+def test_impl_is_checked():
+  with pytest.raises(ValueError, match="'cuda'"):
+    EnvConfig(impl="cuda")
+
+
+def test_warp_missing_gives_one_line_error(monkeypatch):
+  monkeypatch.setitem(sys.modules, "warp", None)  # import warp -> ImportError
+  with pytest.raises(ValueError, match="warp-lang") as e:
+    check_impl("warp")
+  assert "\n" not in str(e.value)
+  assert check_impl("jax") == "jax"
+
+
+@pytest.mark.slow  # compiles the env twice, and warp's kernels (~30 s on 2 CPU cores, cold cache)
+def test_warp_env_matches_jax_env(capfd):
+  pytest.importorskip("warp")
+  acts = 0.5 * np.random.default_rng(0).uniform(-1, 1, (8, 4, 12)).astype(np.float32)
+  out = {}
+  for impl in ("jax", "warp"):
+    env = QuadrupedEnv(EnvConfig(fault="FR_knee:locked@0.1", impl=impl, warp_worlds=4))
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
+    step = jax.jit(jax.vmap(env.step))
+    q, obs = [], []
+    for a in acts:
+      s = step(s, jnp.asarray(a))
+      q.append(np.asarray(s.pipeline_state.qpos))
+      obs.append(np.asarray(s.obs))
+    out[impl] = (np.stack(q), np.stack(obs), np.asarray(s.reward))
+  (qj, oj, rj), (qw, ow, rw) = out["jax"], out["warp"]
+  assert np.isfinite(qw).all() and np.abs(qw - qj).max() < 1e-5  # measured 2.4e-7 after 40 physics steps
+  np.testing.assert_allclose(ow, oj, atol=1e-4)
+  np.testing.assert_allclose(rw, rj, atol=1e-5)
+  k = int(QuadrupedEnv(EnvConfig()).robot.qpos_adr[robot.joint_index("FR_knee")])
+  assert np.ptp(qw[4:, :, k], axis=0).max() < 5e-3  # locked from 0.1 s: the knee holds (soft lock: 2e-3)
+  out = capfd.readouterr().out
+  assert "iteration" not in out and "Module" not in out  # no solver-cap or kernel-load chatter
+
+
+@pytest.mark.slow
+def test_warp_auto_reset_and_training_iteration():
+  """AutoReset on warp (its buffers are not selected, the rest is) and one jitted TD3 iteration."""
+  pytest.importorskip("warp")
+  from mjx_quad import training
+  from mjx_quad.config import TD3Config, TrainConfig
+  from mjx_quad.env import AutoReset
+  env = AutoReset(QuadrupedEnv(EnvConfig(fault="FR_knee:free", impl="warp", episode_steps=3, warp_worlds=4)))
+  s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
+  step = jax.jit(jax.vmap(env.step))
+  times = []
+  for _ in range(4):
+    s = step(s, jnp.zeros((4, 12)))
+    times.append(np.asarray(s.pipeline_state.time))
+  np.testing.assert_allclose(np.stack(times)[:, 0], [0.025, 0.05, 0.0, 0.025], atol=1e-6)  # reset at step 3
+  assert np.isfinite(np.asarray(s.obs)).all()
+  with pytest.raises(ValueError, match="warp_worlds 4"):  # 2 gait cases x 4 starts = 8 robots > 4
+    training.Trainer(EnvConfig(fault="FR_knee:free", impl="warp", warp_worlds=4), TD3Config(),
+                     TrainConfig(num_envs=4, eval_episodes=4))
+  tr = training.Trainer(EnvConfig(fault="FR_knee:free", impl="warp", episode_steps=6, warp_worlds=4),
+                        TD3Config(actor_hidden=(16,), critic_hidden=(16,)),
+                        TrainConfig(num_envs=4, env_steps_per_iter=2, updates_per_iter=1, batch_size=8,
+                                    buffer_size=64, warmup_steps=0, eval_episodes=2))
+  ts, m = tr.iteration(tr.initial_state())
+  assert int(ts.iteration) == 1 and np.isfinite(float(m["td3/critic_loss"]))
