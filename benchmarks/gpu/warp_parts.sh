@@ -1,0 +1,34 @@
+# Bring warp-lang (149 MB wheel; one device call carries at most 64 MiB with the working tree) to the
+# GPU in parts, over consecutive calls that keep the machine warm (it is given back 30 s after a
+# call ends): ignored paths already on the machine stay between calls unless a carried path blocks
+# them, so each part rides in its own folder.
+#   here, once:        bash benchmarks/gpu/warp_parts.sh split     # .warp1/ .. .warp4/ (~45 MB each)
+#   call 1..3:         run(command="bash benchmarks/gpu/warp_parts.sh have", carry=[".warpK"])
+#   call 4:            run(command="bash benchmarks/gpu/warp_parts.sh join && <benchmark>",
+#                          carry=[".whl", ".warp4"])
+# `join` checks the parts' sha256 against .warp1/SHA256 and installs the wheel into /tmp/site
+# (as common.sh does for .whl); then e.g.
+#   source benchmarks/gpu/common.sh && python benchmarks/run.py --suite throughput --impl warp ...
+set -eu
+case "${1:-}" in
+  split)
+    W=$(ls /tmp/warpwheels/warp_lang-1.19.0-*.whl 2>/dev/null || true)
+    [ -n "$W" ] || python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
+      --implementation cp --platform manylinux_2_28_x86_64 -d /tmp/warpwheels warp-lang==1.19.0
+    W=$(ls /tmp/warpwheels/warp_lang-1.19.0-*.whl)
+    rm -rf .warp1 .warp2 .warp3 .warp4 /tmp/warpsplit && mkdir -p /tmp/warpsplit
+    split -b 45M -d -a 1 "$W" /tmp/warpsplit/part
+    for k in 0 1 2 3; do mkdir -p .warp$((k + 1)); mv /tmp/warpsplit/part$k .warp$((k + 1))/; done
+    (basename "$W"; sha256sum "$W" | cut -d' ' -f1) > .warp1/SHA256
+    for k in 1 2 3 4; do grep -qx "/.warp$k/" .git/info/exclude || echo "/.warp$k/" >> .git/info/exclude; done
+    du -sh .warp*;;
+  have)
+    ls -la .warp* 2>/dev/null || echo "no parts here yet";;
+  join)
+    name=$(sed -n 1p .warp1/SHA256); sum=$(sed -n 2p .warp1/SHA256)
+    cat .warp1/part0 .warp2/part1 .warp3/part2 .warp4/part3 > /tmp/$name
+    [ "$(sha256sum /tmp/$name | cut -d' ' -f1)" = "$sum" ] || { echo "warp wheel parts: checksum mismatch"; exit 1; }
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site /tmp/$name
+    echo "warp-lang installed into /tmp/site";;
+  *) echo "usage: bash benchmarks/gpu/warp_parts.sh split|have|join"; exit 2;;
+esac
