@@ -1,0 +1,50 @@
+"""benchmarks/ship_policy.py: the shipped README's tables are read from the run's files."""
+from __future__ import annotations
+
+import json
+import os
+
+from benchmarks import ship_policy
+
+
+def _write(path, obj):
+  os.makedirs(os.path.dirname(path), exist_ok=True)
+  with open(path, "w") as f:
+    json.dump(obj, f)
+
+
+def _cell(success, speed):
+  return {"success_rate": success, "mean_speed_mps": speed}
+
+
+def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
+  run = tmp_path / "R" / "U"
+  for i in (0, 1):
+    _write(str(run / "members" / f"m{i}" / "policy" / "policy.json"),
+           {"fault": "random", "observation": {"size": 72}, "env_config": {"observe_fault": True, "history": 0},
+            "learner": i})
+    (run / "members" / f"m{i}" / "policy" / "actor.npz").write_bytes(b"npz%d" % i)
+  joints = ("FR_abd", "FR_knee")
+  matrix = {"episodes": 4, "onset_s": [0.0, 5.0], "backend": "mjx", "healthy": _cell(1.0, 0.21),
+            "matrix": {j: {"free": _cell(0.75 if j == "FR_knee" else 1.0, 0.18), "locked": _cell(1.0, 0.2)}
+                       for j in joints}}
+  _write(str(run / "eval" / "matrix" / "matrix.json"), matrix)
+  _write(str(run / "sweep.json"), {"wall_s": 312.4, "stop_reason": "max time 300s reached", "learners": [
+      {"learner": 0, "seed": 0, "config": "(defaults)", "time_to_gait_s": None, "env_steps_to_gait": None,
+       "best": {"wall_s": 250.0, "summary": {"min_success": 0.5, "mean_success": 0.9}}},
+      {"learner": 1, "seed": 1, "config": "(defaults)", "time_to_gait_s": 240.0, "env_steps_to_gait": 4_000_000,
+       "best": {"wall_s": 260.0, "summary": {"min_success": 1.0, "mean_success": 1.0}}}]})
+  dest = tmp_path / "policies" / "u"
+  rc = ship_policy.main(["--run", str(run), "--member", "1", "--dest", str(dest), "--title", "all faults",
+                         "--command", "python train.py --fault random", "--device", "one test GPU"])
+  assert rc == 0
+  assert (dest / "actor.npz").read_bytes() == b"npz1"  # member 1's files, not member 0's
+  assert (dest / "eval" / "matrix" / "matrix.json").exists() and (dest / "logs" / "sweep.json").exists()
+  text = (dest / "README.md").read_text()
+  assert "one test GPU" in text and "python train.py --fault random" in text
+  assert "learner 1 (seed 1" in text and "reached the gait stop at 240 s / 4,000,000 env steps" in text
+  # mean success over the 4 cells + healthy: (1 + 1 + 0.75 + 1 + 1) / 5 = 95 %; worst FR_knee:free 75 %
+  assert "mean success 95.0%, worst 75.0% (FR_knee:free), healthy 100.0% at 0.210 m/s" in text
+  assert "| FR_knee | 75% | 0.180 | 100% | 0.200 |" in text
+  assert ship_policy.main(["--run", str(tmp_path / "nope"), "--dest", str(dest), "--title", "t",
+                           "--command", "c", "--device", "d"]) == 2
