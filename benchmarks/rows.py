@@ -50,6 +50,7 @@ class Options:
   fault: str = "random"
   robot: Optional[str] = None  # robot spec (EnvConfig.robot); None = our robot
   impl: str = "jax"            # MJX implementation (EnvConfig.impl): jax | warp
+  warp_worlds: int = 16384     # impl warp: contact buffers for this many robots (the largest batch)
   env_steps_per_iter: int = TrainConfig.env_steps_per_iter   # K
   updates_per_iter: int = TrainConfig.updates_per_iter       # G (default UTD)
   batch_size: int = TrainConfig.batch_size                   # B
@@ -64,7 +65,7 @@ class Options:
     return TrainConfig(**base)
 
   def env_config(self) -> EnvConfig:
-    return EnvConfig(fault=self.fault, robot=self.robot, impl=self.impl)
+    return EnvConfig(fault=self.fault, robot=self.robot, impl=self.impl, warp_worlds=self.warp_worlds)
 
 
 def _rate_fields(m: timing.Measurement, steps_per_call: int) -> Dict[str, Any]:

@@ -18,6 +18,7 @@ Suites (see benchmarks/README.md for what each row means):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -281,6 +282,8 @@ def main(argv=None) -> int:
                         buffer_size=4096, robot=args.robot, impl=args.impl)
   else:
     opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot, impl=args.impl)
+  sizes = [n for v in vars(args).values() if isinstance(v, list) for n in v if isinstance(n, int)]
+  opts = dataclasses.replace(opts, warp_worlds=max([opts.warp_worlds] + sizes))  # the largest batch fits
   meta = timing.environment_facts(ROOT)
   meta.update(command=" ".join([os.path.basename(sys.executable)] + sys.argv), started=started,
               smoke=args.smoke, suites=args.suites, profile=args.profile,

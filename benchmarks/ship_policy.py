@@ -5,7 +5,7 @@
         --device "one NVIDIA H100 80GB HBM3"
 
 Takes RUN_DIR/policy (the run's best learner; `--member i`: RUN_DIR/members/m<i>/policy), the eval
-directories RUN_DIR/eval/<name>/ written by eval.py (metrics.json, matrix.json, PNGs), the run's
+directories RUN_DIR/eval/<name>/ (for a member: RUN_DIR/members/m<i>/eval/<name>/) written by eval.py (metrics.json, matrix.json, PNGs), the run's
 metrics.jsonl / sweep.json / train log, draws the learning curve, and writes a README whose tables
 are read from those files (nothing is typed in by hand but the title, command and device).
 """
@@ -86,7 +86,9 @@ def main(argv=None) -> int:
     shutil.copy2(log, os.path.join(logs, "train.log"))
   evals: Dict[str, Dict[str, Any]] = {}
   matrices: Dict[str, Dict[str, Any]] = {}
-  edir = os.path.join(a.run, "eval")
+  # evals of THIS policy: RUN/eval holds those of RUN/policy (the best learner), a member's own
+  # evals live in RUN/members/m<i>/eval
+  edir = os.path.join(a.run, "eval") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "eval")
   for name in sorted(os.listdir(edir)) if os.path.isdir(edir) else []:
     d = os.path.join(edir, name)
     os.makedirs(os.path.join(a.dest, "eval", name), exist_ok=True)
@@ -116,7 +118,7 @@ def main(argv=None) -> int:
     i = meta.get("learner", 0) if a.member is None else a.member
     L = sweep["learners"][i] if i is not None and i < len(sweep["learners"]) else None
     lines.append(f"Run: stopped after {sweep['wall_s']:.0f} s ({sweep['stop_reason']}), start-up and compile included.")
-    if L:
+    if L and L.get("best"):
       tg = L.get("time_to_gait_s")
       lines.append(f"This policy is learner {L['learner']} (seed {L['seed']}, {L['config']}): "
                    + (f"reached the gait stop at {tg:.0f} s / {L['env_steps_to_gait']:,d} env steps; "

@@ -11,7 +11,7 @@ its path instead of being skipped.
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -46,10 +46,12 @@ def save(directory: str, step: int, state: Any, meta: Dict[str, Any], keep: int 
 
 
 def restore(directory: str, target: Any, step: Optional[int] = None,
-            expect: Optional[Dict[str, Any]] = None) -> Tuple[Any, Dict[str, Any], int]:
+            expect: Optional[Dict[str, Any]] = None,
+            normalize: Optional[Callable[[str, Any], Any]] = None) -> Tuple[Any, Dict[str, Any], int]:
   """Restores checkpoint `step` (default: latest) into the structure of `target`.
 
-  expect: meta entries (e.g. configs) that must equal the saved ones.
+  expect: meta entries (e.g. configs) that must equal the saved ones; normalize(key, saved) maps
+  a saved entry before the comparison (e.g. fills config fields added since with their defaults).
   """
   if not os.path.isdir(directory):
     raise CheckpointError(f"no checkpoint directory at {directory!r}")
@@ -63,7 +65,10 @@ def restore(directory: str, target: Any, step: Optional[int] = None,
     except Exception as e:
       raise CheckpointError(f"corrupt checkpoint {path!r}: cannot read its metadata ({type(e).__name__}: {e})") from None
     for key, want in (expect or {}).items():
-      if meta.get(key) != want:
+      got = meta.get(key)
+      if normalize is not None and got is not None:
+        got = normalize(key, got)
+      if got != want:
         raise CheckpointError(
             f"checkpoint {path!r} is incompatible with this run: its {key!r} differs "
             f"(saved {meta.get(key)!r}, now {want!r})")

@@ -167,6 +167,8 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
   specs = matrix_specs(onset_s)
   S, E = len(specs), episodes
   steps = steps_for(lp, duration_s)
+  if onset_range(onset_s)[1] >= steps * lp.control_dt:
+    raise EvalError(f"matrix onset {onset_s!r} s must come before the end of the {steps * lp.control_dt:g} s episode")
   keys = start_keys(seed, E)
   onsets = matrix_onsets(onset_s, seed, E)
   fault = stack_faults([faults.parse(s.split("@")[0]) for s in specs for _ in range(E)])

@@ -9,10 +9,10 @@ per-case success into its next mix; the trainer writes it into the learner's rob
   fault share   the share of robots that lose a joint: 1 - healthy_prob; with the curriculum it
                 starts at CURRICULUM_START_SHARE and rises linearly with the level to 1 - healthy_prob
   onset scale   onsets are drawn in [lo, lo + scale (hi - lo)]: 1; with the curriculum = the level
-                (from faults at the start of the episode to onsets anywhere in the range)
+                (from every onset at lo, the start of the range, to onsets anywhere in it)
   level         the curriculum's progress in [0, 1]: the mean success over the fault cases of the
-                latest eval, never decreasing (stored as the robots' onset scale; a resumed run
-                draws fresh robots and takes up its level again at its first eval)
+                latest eval, never decreasing (stored as the robots' onset scale, and in every
+                checkpoint's meta: a resumed run goes on with the saved weights and level)
   balance B     the faulty robots' conditions: (1 - B) x the sampler's own shares +
                 B x the shares weighted by each condition's failure rate (1 - success + FLOOR),
                 so the conditions the policy fails more often get a larger share; B = 0: off

@@ -203,7 +203,9 @@ def sample(spec: FaultSpec, cfg: FaultConfig, key: jax.Array, weights: Optional[
   if weights is None:
     is_healthy = jax.random.uniform(k_h) < cfg.healthy_prob
   else:
-    w = jnp.asarray(weights, jnp.float32) * jnp.asarray(prior_weights(cfg) > 0, jnp.float32)
+    allowed = prior_weights(cfg) > 0
+    allowed[0] = True  # healthy is always a condition (a curriculum may ask for it at healthy_prob 0)
+    w = jnp.asarray(weights, jnp.float32) * jnp.asarray(allowed, jnp.float32)
     c = jax.random.categorical(k_h, jnp.log(jnp.maximum(w, 0.0)))
     is_healthy = c == 0
     first = (c - 1) // 2

@@ -66,7 +66,8 @@ def _restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
   if tc.save_buffer:  # the buffer's leading axis is its shard (device) count
     expect["buffer_shards"] = trainer.num_shards
   try:
-    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
+    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
+                                          normalize=_with_defaults)
   except checkpoint.CheckpointError as e:
     if "'buffer_shards'" not in str(e):
       raise
@@ -75,7 +76,8 @@ def _restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
           f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
           f"resume with --devices set to the saved count") from None
     del expect["buffer_shards"]  # saved before the count was recorded: single-device runs, one ring
-    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect)
+    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
+                                          normalize=_with_defaults)
   ts = trainer.from_checkpoint_tree(ts, tree)
   if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
     ts = distributed.put(ts, trainer.state_shardings)
@@ -87,9 +89,23 @@ def _restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
   else:
     fresh = trainer.init(jax.random.fold_in(ts.rng, it))
   ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise)
+  if trainer.mixing and meta.get("fault_mix"):  # the fault mix where the saved run left it
+    ts = trainer.set_fault_mix(ts, np.asarray(meta["fault_mix"]["weights"], np.float32),
+                               np.asarray(meta["fault_mix"]["onset_scale"], np.float32))
   say(f"  resumed from {ckpt_dir}/{step} (iteration {it}, "
       f"{it * trainer.train_config.num_envs * tc.env_steps_per_iter:,d} env steps)")
   return ts, meta
+
+
+def _with_defaults(key: str, saved):
+  """A saved 'configs' entry with the config fields added since it was written at their defaults."""
+  if key != "configs" or not isinstance(saved, dict):
+    return saved
+  try:
+    return {"env": to_jsonable(env_config_from_dict(saved["env"])),
+            "td3": to_jsonable(td3_config_from_dict(saved["td3"]))}
+  except (KeyError, TypeError, ValueError):
+    return saved
 
 
 def snapshot(trainer, ts, i: int) -> Dict[str, Any]:
@@ -164,6 +180,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
          f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
 
   t0 = time.time()
+  if multi_process and trainer.mixing:
+    raise ValueError("--fault-balance / --curriculum run in one process (the fault mix is set from the host)")
   if multi_process:  # a global (replicated) key, the same on every process
     ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))
   else:
@@ -192,6 +210,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
             "wall_s": time.time() - t_start, "buffer_shards": trainer.num_shards}
+    if trainer.mixing:
+      w, sc = trainer.fault_mix_of(ts)
+      meta["fault_mix"] = {"weights": w.tolist(), "onset_scale": sc.tolist()}
     tree = trainer.checkpoint_tree(ts)
     # one process: host copies (restorable on any device count); several: global arrays, which
     # orbax writes cooperatively (every process calls save)

@@ -106,8 +106,9 @@ class Trainer:
     self.env_config = env_config
     self.td3_config = td3_config
     self.train_config = train_config
-    if env_config.impl == "warp":
-      biggest = max(train_config.num_envs, len(gait_eval.cases_for(env_config)) * train_config.eval_episodes)
+    if env_config.impl == "warp":  # warp counts every world of nested vmaps (learners x robots)
+      biggest = max(len(members or ()), 1) * max(
+          train_config.num_envs, len(gait_eval.cases_for(env_config)) * train_config.eval_episodes)
       if biggest > env_config.warp_worlds:
         raise ValueError(f"impl 'warp': a batch of {biggest} robots exceeds EnvConfig.warp_worlds "
                          f"{env_config.warp_worlds} (--warp-worlds)")
@@ -116,6 +117,8 @@ class Trainer:
     if self.mixing and env_config.fault.strip() != "random":
       raise ValueError(f"--fault-balance / --curriculum steer a 'random' fault run; the fault is "
                        f"{env_config.fault!r}")
+    if self.mixing and env_config.fault_sampler.healthy_prob >= 1.0:
+      raise ValueError("--fault-balance / --curriculum need faulty robots: --random-healthy-prob is 1")
     self.env = AutoReset(self.base_env, mix=self.mixing)
     self.obs_size = self.base_env.observation_size
     self.action_size = self.base_env.action_size
@@ -174,8 +177,9 @@ class Trainer:
     new_w = np.broadcast_to(w[..., None, :], w.shape[:-1] + (N, w.shape[-1]))
     new_s = np.broadcast_to(s[..., None], s.shape + (N,))
     for k, v in (("fault_weights", new_w), ("onset_scale", new_s)):
-      old = info[k]
-      info[k] = jax.device_put(jnp.asarray(v, old.dtype), old.sharding)
+      old = info[k]  # uncommitted stays uncommitted: a committed leaf would compile the iteration again
+      new = jnp.asarray(v, old.dtype)
+      info[k] = jax.device_put(new, old.sharding) if getattr(old, "committed", False) else new
     return ts.replace(env_state=ts.env_state.replace(info=info))
 
   def member(self, ts: "TrainState", i: int) -> "TrainState":

@@ -268,6 +268,7 @@ def test_bad_policy_dirs_give_one_line_errors(tmp_path, eval_policy_dir, capsys)
     (["--matrix", "--onset", "-1"], "-1"),
     (["--matrix", "--onset", "3..1"], "3..1"),
     (["--matrix", "--onset", "soon"], "soon"),
+    (["--matrix", "--onset", "1000"], "1000"),
     (["--scenario", "seed-sim", "--fault", "none"], "not both"),
 ])
 def test_bad_arguments_give_one_line_errors(tmp_path, eval_policy_dir, capsys, args, bad):

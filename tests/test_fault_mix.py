@@ -70,7 +70,8 @@ def test_prior_weights_reproduce_the_unweighted_law():
 
 def test_weights_skip_ineligible_joints_and_keep_the_second_joint_rule():
   cfg = FaultConfig(healthy_prob=0.0, max_joints=2, joints=("FR_knee", "RL_hip", "RR_knee"))
-  w = np.ones(25, np.float32)  # weight on every condition, but only 3 joints may fail
+  w = np.ones(25, np.float32)  # weight on every fault condition, but only 3 joints may fail
+  w[0] = 0.0
   f = _draw(cfg, w, n=4000)
   failed = f["free"] | f["locked"]
   allowed = np.zeros(12, bool)
@@ -79,6 +80,14 @@ def test_weights_skip_ineligible_joints_and_keep_the_second_joint_rule():
   assert 0.35 < np.mean(failed.sum(1) == 2) < 0.65  # n uniform in 1..2
   legs = faults.LEG_OF
   assert all(len(set(legs[np.flatnonzero(r)])) == r.sum() for r in failed[:500])  # one joint per leg
+
+
+def test_healthy_weight_counts_even_at_healthy_prob_0():
+  cfg = FaultConfig(healthy_prob=0.0)
+  w = fault_mix.weights(cfg, None, 0.0, share=0.5)  # the curriculum's start: half the robots healthy
+  f = _draw(cfg, w, n=4000)
+  healthy = ~(f["free"] | f["locked"]).any(1)
+  assert abs(healthy.mean() - 0.5) < 0.04
 
 
 def test_onset_scale_narrows_the_onset_range():
@@ -146,3 +155,15 @@ def test_runner_steers_the_robots_fault_mix_from_each_eval(tmp_path):
   assert scale[0] == pytest.approx(level) and last["onset_scale"] == pytest.approx(level)
   info = ts.env_state.info  # every robot carries its learner's mix
   assert np.ptp(np.asarray(info["fault_weights"]), axis=0).max() == 0.0
+
+  # resume: the mix goes on from the checkpoint (not from the sampler's law, onset scale 1)
+  import dataclasses
+  s2 = runner.run(env, td3, dataclasses.replace(tc, total_steps=4 * 2 * 5), str(tmp_path / "run"),
+                  resume=True, quiet=True, max_time_s=600)
+  w2, scale2 = s2["trainer"].fault_mix_of(s2["state"])
+  with open(tmp_path / "run" / "metrics.jsonl") as f:
+    evals2 = [r for r in map(__import__("json").loads, f) if r.get("eval")][len(evals):]
+  assert evals2, "the resumed run evaluated"
+  first = evals2[0]["fault_mix"][0]
+  expect = max(level, float(np.mean(first["success"][1:])))
+  assert first["level"] == pytest.approx(expect) and expect < 1.0  # took up the saved level

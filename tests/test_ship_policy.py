@@ -28,7 +28,8 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
   matrix = {"episodes": 4, "onset_s": [0.0, 5.0], "backend": "mjx", "healthy": _cell(1.0, 0.21),
             "matrix": {j: {"free": _cell(0.75 if j == "FR_knee" else 1.0, 0.18), "locked": _cell(1.0, 0.2)}
                        for j in joints}}
-  _write(str(run / "eval" / "matrix" / "matrix.json"), matrix)
+  _write(str(run / "members" / "m1" / "eval" / "matrix" / "matrix.json"), matrix)
+  _write(str(run / "eval" / "matrix" / "matrix.json"), dict(matrix, episodes=99))  # the best learner's
   _write(str(run / "sweep.json"), {"wall_s": 312.4, "stop_reason": "max time 300s reached", "learners": [
       {"learner": 0, "seed": 0, "config": "(defaults)", "time_to_gait_s": None, "env_steps_to_gait": None,
        "best": {"wall_s": 250.0, "summary": {"min_success": 0.5, "mean_success": 0.9}}},
@@ -45,6 +46,6 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
   assert "learner 1 (seed 1" in text and "reached the gait stop at 240 s / 4,000,000 env steps" in text
   # mean success over the 4 cells + healthy: (1 + 1 + 0.75 + 1 + 1) / 5 = 95 %; worst FR_knee:free 75 %
   assert "mean success 95.0%, worst 75.0% (FR_knee:free), healthy 100.0% at 0.210 m/s" in text
-  assert "| FR_knee | 75% | 0.180 | 100% | 0.200 |" in text
+  assert "| FR_knee | 75% | 0.180 | 100% | 0.200 |" in text and "99 starts" not in text
   assert ship_policy.main(["--run", str(tmp_path / "nope"), "--dest", str(dest), "--title", "t",
                            "--command", "c", "--device", "d"]) == 2

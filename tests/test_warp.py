@@ -80,3 +80,14 @@ def test_warp_auto_reset_and_training_iteration():
                                     buffer_size=64, warmup_steps=0, eval_episodes=2))
   ts, m = tr.iteration(tr.initial_state())
   assert int(ts.iteration) == 1 and np.isfinite(float(m["td3/critic_loss"]))
+
+
+def test_checkpoints_from_before_impl_still_match_the_configs():
+  """A saved config without the fields added since (impl, warp_worlds) compares equal at defaults."""
+  from mjx_quad import runner
+  from mjx_quad.config import TD3Config, to_jsonable
+  now = {"env": to_jsonable(EnvConfig()), "td3": to_jsonable(TD3Config())}
+  old = {"env": {k: v for k, v in now["env"].items() if k not in ("impl", "warp_worlds")}, "td3": now["td3"]}
+  assert old != now and runner._with_defaults("configs", old) == now
+  changed = {"env": dict(old["env"], kp=99.0), "td3": now["td3"]}
+  assert runner._with_defaults("configs", changed) != now  # a real difference still shows

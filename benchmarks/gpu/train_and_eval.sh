@@ -1,5 +1,5 @@
 # Training jobs on one GPU in one device call (<= 10 min), then the eval of each job's best policy.
-# JOBS (default "A U G") run concurrently, each a population (learners vmapped in one jit) that
+# JOBS (default "A U V G") run concurrently, each a population (learners vmapped in one jit) that
 # stops at the gait stop (every learner's gait eval success >= 95 % on every case, twice in a row)
 # or at TRAIN_TIME s; every learner's best policy is exported (--export-all). Concurrent processes
 # slow each other down: a job's wall-clock here is an upper bound of a solo run's.
@@ -14,7 +14,7 @@
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
 # update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
-# U and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo).
+# U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="A U" bash benchmarks/gpu/train_and_eval.sh
 set -u
@@ -42,8 +42,11 @@ job() {
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
     G) echo --robot go2 --population 2 ;;
+    *) echo "unknown job $1" >&2; return 1 ;;
   esac
 }
+for x in $JOBS; do job $x > /dev/null || exit 2; done
+[ -n "$(echo $JOBS)" ] || { echo "JOBS is empty"; exit 2; }
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
   for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
@@ -57,10 +60,11 @@ for x in $JOBS; do
   eval python train.py $common $S $(job $x | sed 's/--sweep \(.*\) --seeds/--sweep "\1" --seeds/') --out $R/$x > $R/$x.log 2>&1 &
   pids="$pids $!"
 done
-(while sleep 60; do report; done) > /dev/null 2>&1 &
+rm -f $R/.trained
+(n=0; while [ ! -e $R/.trained ]; do sleep 5; n=$((n + 1)); [ $((n % 12)) = 0 ] && report; done) > /dev/null 2>&1 &
 reporter=$!
 wait $pids
-kill $reporter 2>/dev/null
+touch $R/.trained; wait $reporter  # the reporter ends after its current report: no two at once
 report
 if [ "${SOLO:-0}" = 1 ]; then
   python train.py --num-envs $N --max-time $TF --eval-every 10 --log-every 20 $S --out $R/F > $R/F.log 2>&1
