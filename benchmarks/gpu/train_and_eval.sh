@@ -28,7 +28,6 @@ else
   N=4; T=90; TF=60; R=/tmp/R_tiny; E=2; NE=1; K=0
   S="--batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
-rm -rf $R; mkdir -p $R
 common="--num-envs $N --max-time $T --eval-every 20 --log-every 30 --checkpoint-every 1e9 --export-all --final-eval 0 ${EXTRA:-}"
 big() { [ "$K" = 1 ] && echo "$@"; }
 uni="--fault random --random-onset 0,5"
@@ -47,6 +46,7 @@ job() {
 }
 for x in $JOBS; do job $x > /dev/null || exit 2; done
 [ -n "$(echo $JOBS)" ] || { echo "JOBS is empty"; exit 2; }
+rm -rf $R; mkdir -p $R
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
   for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
