@@ -12,6 +12,7 @@ import argparse
 import json
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -42,14 +43,22 @@ def main(argv=None):
   t = [r["cum_wall_s"] / 60 for r in rows]
   fig, axes = plt.subplots(3 if evals else 2, 1, figsize=(7, 8.5 if evals else 6), sharex=True)
   ax1, ax2 = axes[0], axes[1]
-  ax1.plot(t, [r["recent_return"] for r in rows], "o-", ms=3)
+  def series(key):  # [T] for one learner, [T, P] for a population (one line per learner)
+    return np.asarray([np.asarray(r[key], np.float64) for r in rows])
+
+  P = series("recent_return").reshape(len(rows), -1).shape[1] if rows else 1
+  names = [None] if P == 1 else [f"learner {i}" for i in range(P)]
+  for i, y in enumerate(series("recent_return").reshape(len(rows), P).T):
+    ax1.plot(t, y, "o-", ms=3, label=names[i])
   ax1.axhline(25, color="k", ls=":", lw=1, label="largest possible seed return (25)")
   ax1.set_ylabel("mean return, last 100 episodes")
   ax1.legend(fontsize=8)
   ax1.grid(alpha=0.3)
   ax1.set_title(a.title)
-  ax2.plot(t, [100 * r["fall_rate"] for r in rows], "o-", ms=3, label="falls per 100 robot-steps")
-  ax2.plot(t, [r["speed"] for r in rows], "s-", ms=3, label="mean forward speed (m/s)")
+  for i, (f, v) in enumerate(zip(series("fall_rate").reshape(len(rows), P).T, series("speed").reshape(len(rows), P).T)):
+    who = "" if P == 1 else f" (learner {i})"
+    ax2.plot(t, 100 * f, "o-", ms=3, label="falls per 100 robot-steps" + who)
+    ax2.plot(t, v, "s-", ms=3, label="mean forward speed (m/s)" + who)
   ax2.legend(fontsize=8)
   ax2.grid(alpha=0.3)
   if evals:
@@ -58,7 +67,7 @@ def main(argv=None):
     n = len(evals[0]["learners"])
     for i in range(n):
       ax3.plot(te, [100 * r["learners"][i]["min_success"] for r in evals], "o-", ms=3,
-               label="worst case" if n == 1 else None, lw=1.5 if n == 1 else 0.8)
+               label="worst case" if n == 1 else f"learner {i}: worst case", lw=1.5 if n == 1 else 0.8)
     if n == 1:
       for c in evals[0]["cases"]:
         key = c + "/success"
