@@ -49,3 +49,23 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
   assert "| FR_knee | 75% | 0.180 | 100% | 0.200 |" in text and "99 starts" not in text
   assert ship_policy.main(["--run", str(tmp_path / "nope"), "--dest", str(dest), "--title", "t",
                            "--command", "c", "--device", "d"]) == 2
+
+
+def test_learning_curve_of_a_population_has_one_line_per_learner(tmp_path, monkeypatch):
+  from benchmarks import learning_curve
+  rows = [{"wall_s": 10.0 * k, "env_steps": 1000 * k, "recent_return": [-5.0 + k, -6.0 + k],
+           "fall_rate": [0.01, 0.02], "speed": [0.1, 0.2]} for k in range(1, 4)]
+  rows.append({"eval": True, "wall_s": 30.0, "env_steps": 3000, "cases": ["FR_knee:free", "none"],
+               "learners": [{"min_success": 0.5}, {"min_success": 1.0}]})
+  path = tmp_path / "metrics.jsonl"
+  path.write_text("\n".join(json.dumps(r) for r in rows))
+  lines = []
+  import matplotlib.axes
+  orig = matplotlib.axes.Axes.plot
+  monkeypatch.setattr(matplotlib.axes.Axes, "plot", lambda self, x, y, *a, **k: lines.append(
+      (list(x), list(y), k.get("label"))) or orig(self, x, y, *a, **k))
+  learning_curve.main([str(path), "--out", str(tmp_path / "c.png")])
+  falls = [y for _, y, lab in lines if lab and lab.startswith("falls")]
+  assert falls == [[1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]  # per learner, in percent (not a list repeated)
+  assert [lab for *_, lab in lines if lab and "worst case" in lab] == ["learner 0: worst case", "learner 1: worst case"]
+  assert (tmp_path / "c.png").stat().st_size > 1000
