@@ -7,6 +7,7 @@ thrashing at the joint limits: a stand-in for a trained gait, not a gait.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import jax
@@ -46,3 +47,11 @@ def policy_dir(tmp_dir: str) -> str:
   if os.path.isfile(os.path.join(SHIPPED, "policy.json")):
     return SHIPPED
   return make_fixture_policy(os.path.join(tmp_dir, "fixture_policy"))
+
+
+def load_eval_cli(name: str = "eval_cli"):
+  """eval.py as a module (it is a script, not part of the package)."""
+  spec = importlib.util.spec_from_file_location(name, os.path.join(REPO, "eval.py"))
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod

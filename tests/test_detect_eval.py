@@ -9,7 +9,6 @@
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import sys
@@ -20,20 +19,13 @@ import pytest
 from mjx_quad import detect, detect_eval, robot
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from eval_fixtures import REPO, policy_dir  # noqa: E402
+from eval_fixtures import load_eval_cli, policy_dir  # noqa: E402
 from test_detect import META, synthetic  # noqa: E402
 
 DT = 0.025
 
 
-def _load_cli():
-  spec = importlib.util.spec_from_file_location("eval_cli_detect", os.path.join(REPO, "eval.py"))
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
-
-
-eval_cli = _load_cli()
+eval_cli = load_eval_cli("eval_cli_detect")
 
 
 @pytest.fixture(scope="session")

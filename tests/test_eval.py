@@ -15,7 +15,6 @@ bound its contact-rich dynamics call for.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -31,7 +30,7 @@ from mjx_quad import faults, robot
 from mjx_quad.env import quat_to_rpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from eval_fixtures import FIXTURE_NOTE, REPO, make_fixture_policy, policy_dir  # noqa: E402
+from eval_fixtures import FIXTURE_NOTE, REPO, load_eval_cli, make_fixture_policy, policy_dir  # noqa: E402
 
 # Bounds per fixture: max |qpos| (rad, m), max |qvel| (rad/s, m/s) over the window, and how far a
 # locked joint may move from its onset angle (rad).
@@ -70,14 +69,7 @@ DT = 0.025
 COMPARE_SPECS = ["none", "FR_knee:free", "FR_knee:locked", "RL_hip:locked@0.2,FL_knee:free@0.1"]
 
 
-def _load_cli():
-  spec = importlib.util.spec_from_file_location("eval_cli", os.path.join(REPO, "eval.py"))
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
-
-
-eval_cli = _load_cli()
+eval_cli = load_eval_cli("eval_cli")
 
 
 # ============================================================================ fixtures
