@@ -42,10 +42,16 @@ def scenario_rows(evals: Dict[str, Dict[str, Any]]) -> List[str]:
   return rows
 
 
-def matrix_rows(m: Dict[str, Any]) -> List[str]:
+def matrix_summary(m: Dict[str, Any]):
+  """(cells {'joint:kind': cell}, success rates of the 24 cells + healthy, the worst cell's name)
+  of an eval.py matrix.json."""
   cells = {f"{j}:{k}": c for j, d in m["matrix"].items() for k, c in d.items()}
   sr = [c["success_rate"] for c in cells.values()] + [m["healthy"]["success_rate"]]
-  worst = min(cells, key=lambda c: cells[c]["success_rate"])
+  return cells, sr, min(cells, key=lambda c: cells[c]["success_rate"])
+
+
+def matrix_rows(m: Dict[str, Any]) -> List[str]:
+  cells, sr, worst = matrix_summary(m)
   out = [f"{m['episodes']} starts per condition, onset {m['onset_s']} s, backend {m['backend']}: mean success "
          f"{sum(sr) / len(sr):.1%}, worst {cells[worst]['success_rate']:.1%} ({worst}), healthy "
          f"{m['healthy']['success_rate']:.1%} at {m['healthy']['mean_speed_mps']:.3f} m/s.", "",

@@ -6,12 +6,14 @@ import json
 import os
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from benchmarks.ship_policy import matrix_summary  # noqa: E402
+
 
 def matrix_line(name, m):
-  cells = {f"{j}:{k}": c for j, d in m["matrix"].items() for k, c in d.items()}
-  sr = [c["success_rate"] for c in cells.values()] + [m["healthy"]["success_rate"]]
+  cells, sr, worst = matrix_summary(m)
   sp = [c["mean_speed_mps"] for c in cells.values()] + [m["healthy"]["mean_speed_mps"]]
-  worst = min(cells, key=lambda c: cells[c]["success_rate"])
   return (f"{name}: mean success {sum(sr) / len(sr):.3f}, min {min(sr):.3f} ({worst}), FR_knee:free "
           f"{cells['FR_knee:free']['success_rate']:.3f}, healthy {m['healthy']['success_rate']:.3f}, "
           f"speed min {min(sp):.3f} max {max(sp):.3f} m/s, episodes {m['episodes']}, onset {m['onset_s']}")
