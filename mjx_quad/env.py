@@ -73,17 +73,18 @@ class QuadrupedEnv(brax_base.Env):
           f"{self.robot.physics_dt!r}")
     impl = check_impl(config.impl)
     self.mjx_model = mjx.put_model(self.mj_model, impl=impl)
-    if impl == "warp":  # the solver's iteration cap is our choice (world.py), not an overflow to report
-      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
-      o = self.mjx_model.opt
-      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
-      self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
     d = mujoco.MjData(self.mj_model)
     mujoco.mj_resetDataKeyframe(self.mj_model, d, self.robot.home_key_id)
     mujoco.mj_forward(self.mj_model, d)
     sizes = {}
-    if impl == "warp":  # contact buffers are shared by all robots of a vmapped batch (naconmax
-      # counts every world's): room for each robot's whole fixed contact set of MJX-JAX, for up to
+    if impl == "warp":
+      # the solver's iteration cap is our choice (world.py), not an overflow to report
+      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+      o = self.mjx_model.opt
+      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
+      self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
+      # contact buffers are shared by all robots of a vmapped batch (naconmax counts every
+      # world's): room for each robot's whole fixed contact set of MJX-JAX, for up to
       # config.warp_worlds robots; constraint rows (njmax) are per robot
       dj = mjx.make_data(self.mj_model)
       sizes = dict(naconmax=int(dj._impl.contact.dist.shape[0]) * config.warp_worlds,

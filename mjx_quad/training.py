@@ -159,12 +159,10 @@ class Trainer:
 
   def fault_mix_of(self, ts: "TrainState") -> Tuple[np.ndarray, np.ndarray]:
     """(weights [P, C], onset_scale [P]) of each learner (robot 0's; all its robots share them)."""
-    info = ts.env_state.info
-    w = np.asarray(jax.device_get(info["fault_weights"]))
-    s = np.asarray(jax.device_get(info["onset_scale"]))
-    if not self.population:
-      w, s = w[None], s[None]
-    return w[:, 0], s[:, 0]
+    info = ts.env_state.info  # robot 0 of each learner, indexed on the device
+    w = np.asarray(jax.device_get(info["fault_weights"][..., 0, :]))
+    s = np.asarray(jax.device_get(info["onset_scale"][..., 0]))
+    return (w[None], s[None]) if not self.population else (w, s)
 
   def set_fault_mix(self, ts: "TrainState", weights: np.ndarray, onset_scale: np.ndarray) -> "TrainState":
     """Every robot of learner p draws its next faults with weights[p] and onset_scale[p]."""
