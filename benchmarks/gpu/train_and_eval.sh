@@ -12,6 +12,8 @@
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
+# BENCH=1 first runs the throughput rows solo (issue 11: ceiling/env/rollout/training + profile at
+# BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
 # update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
 # U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo).
@@ -47,6 +49,11 @@ job() {
 for x in $JOBS; do job $x > /dev/null || exit 2; done
 [ -n "$(echo $JOBS)" ] || { echo "JOBS is empty"; exit 2; }
 rm -rf $R; mkdir -p $R
+if [ "${BENCH:-0}" = 1 ]; then  # solo on the GPU, before the training jobs take it
+  if [ "$K" = 1 ]; then be="--num-envs ${BENCH_ENVS:-2048 8192} --repeats 3 --profile"; else be="--num-envs 4 --repeats 1"; fi
+  PYTHONUNBUFFERED=1 timeout ${BENCH_TIME:-150} python benchmarks/run.py --suite throughput $be --json $OUT/bench.json > $OUT/bench.txt 2>&1
+  echo "bench rc $?" >> $OUT/bench.txt
+fi
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
   for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
