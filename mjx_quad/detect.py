@@ -6,35 +6,31 @@ just chosen (in [-1, 1], mapped to the PD target as policy.json's `action` block
 joint angles / velocities measured at time t. `detect_trajectory` runs it over a recorded
 trajectory (evaluation.py's dict: joint_pos, joint_vel [T+1, 12], action [T, 12]).
 
-Model (per joint j, the healthy hypothesis): over the last control step the motor applied
-    tau = clip(kp (target - q) - kd dq, -limit, limit)      at every physics substep
-to a joint of effective inertia I_j (armature + links, fixed base) with viscous damping b. The
-detector integrates this one-joint model over the substeps from the previous sample, under the
-previous step's target, and compares the predicted end velocity with the measured one:
+Evidence (`detect_features`): per joint and step, the measured end angle/velocity against two
+one-joint models integrated over the 5 physics substeps from the previous sample under the
+previous step's target: healthy (motor torque tau = clip(kp (target - q) - kd dq, +-limit) on a
+joint of effective inertia I_j with viscous damping b) and free (no motor torque), plus how still
+the joint is and what it was commanded. A free joint's residual follows the missing PD torque, a
+locked joint is still although the PD torque should move it; body loads and foot impacts misfit
+the healthy model too but without that structure.
 
-    r_j = (dq_j - dq_pred_j) / s_j          s_j: residual scale of joint j in healthy walking
-
-The residual is small for a healthy joint (the PD loop is stiff: it dominates what the joint
-does within 25 ms, the rest is load from the body and the ground) and large for a failed joint:
-its motor torque is missing (free), or the joint does not move at all (locked).
-
-  * free: a CUSUM of the residual, g = max(0, g + |r| - drift), alarms at g >= free_threshold
-    while the joint still moves (|dq| > still_vel): a free joint keeps moving, off its command.
-  * locked: the joint has been still (|dq| < still_vel and |dq_k - dq_{k-1}| small) for
-    lock_steps control steps in a row, while the model said it should move (sum of |r| over the
-    still run >= lock_threshold), or for lock_steps_long steps whatever the command.
-
-Both need several control steps of evidence (persistence), so healthy walking (loads, impacts,
-a joint that turns around) gives no alarm; the thresholds were set on rollouts of
-policies/random_faults (benchmarks/detector.py; numbers in docs/detector.md). A detection is
-reported once per joint (latched); other joints stay monitored (several faults).
+Decision (`detect_net`): a small MLP maps the last 200 ms of these features of a joint and its two
+leg-mates to logits (healthy, free, locked), trained on native-MuJoCo rollouts of
+policies/random_faults (benchmarks/train_detector.py; seeds 1 and 4, never the test seed 2). A joint
+alarms when its log-odds logit[kind] - logit[healthy] exceeds the kind's threshold on `persist`
+consecutive steps (thresholds: `calibrate` on >= 1 healthy robot-hour of seed 3: zero alarms there,
+plus a margin). Several joints above threshold in one step: the one of largest excess is blamed. A
+detection is reported once per joint (latched); other joints stay monitored (several faults).
+Numbers: docs/detector.md (benchmarks/detector.py).
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from mjx_quad import detect_features as F, detect_net
 
 JOINT_NAMES = ("FR_abd", "FR_hip", "FR_knee", "FL_abd", "FL_hip", "FL_knee",
                "RR_abd", "RR_hip", "RR_knee", "RL_abd", "RL_hip", "RL_knee")
@@ -44,15 +40,12 @@ KINDS = ("free", "locked")
 # torso fixed (mj_fullM, armature 0.01 included) and the joint damping
 _INERTIA = (0.0308, 0.0263, 0.0130) * 4
 _DAMPING = 0.3
-# `calibrate(margin=1.2)` on healthy walking of policies/random_faults (native MuJoCo, seed 1 of
-# benchmarks/detector.py: 16 healthy 10 s episodes + the 96 fault episodes before their onsets,
-# 0.12 robot-hours): residual scales = 99th percentile of |dq - dq_pred| (rad/s) and |q - q_pred|
-# (rad) per joint, free thresholds = 1.2 x the largest healthy CUSUM per joint
+# scales of the classifier's residual features (frozen with its weights, detector_weights.npz):
+# 99th percentile of healthy |dq - dq_pred| (rad/s) and |q - q_pred| (rad) per joint on 0.12
+# robot-hours of seed 1 (benchmarks/detector.py); only normalisers, the classifier is trained on them
 _SCALE = (5.167, 7.815, 13.35, 5.876, 8.825, 17.72, 4.904, 8.512, 2.782, 4.358, 8.052, 11.44)
 _SCALE_POS = (0.09568, 0.1585, 0.2785, 0.09378, 0.1594, 0.3797, 0.1086, 0.1628, 0.05948, 0.1019,
               0.1655, 0.2633)
-_FREE_THRESHOLD = (2.583, 1.689, 1.842, 2.052, 1.638, 0.9439, 3.262, 1.175, 1.896, 2.626, 2.736,
-                   1.876)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,15 +54,11 @@ class DetectorConfig:
   damping: Sequence[float] = (_DAMPING,) * 12
   scale: Sequence[float] = _SCALE         # velocity residual scale per joint, rad/s
   scale_pos: Sequence[float] = _SCALE_POS  # angle residual scale per joint, rad
-  pos_weight: float = 1.0                 # weight of the angle residual against the velocity one
-  drift: float = 0.5                      # CUSUM drift, in units of the normalised residual
-  free_threshold: Sequence[float] = _FREE_THRESHOLD  # CUSUM alarm level per joint
-  still_vel: float = 0.3                  # rad/s: a joint slower than this is "still"
-  still_dvel: float = 0.3                 # rad/s: |dq_k - dq_{k-1}| of a still joint
-  lock_steps: int = 2                     # still this many steps in a row ...
-  lock_threshold: float = 2.0             # ... while the model predicted motion (sum of r)
-  lock_steps_long: int = 7                # ... or this many steps whatever the command
-  warmup_steps: int = 4                   # steps after the first sample with no statistics (the
+  weights: str = ""                       # classifier weights file ("" = detect_net.WEIGHTS)
+  threshold: Optional[Tuple[float, float]] = None  # log-odds alarm levels (free, locked); None =
+                                          # the weights file's (calibrated, see `calibrate`)
+  persist: int = 2                        # the log-odds must exceed it on this many steps in a row
+  warmup_steps: int = 4                   # steps after the first sample with no alarms (the
                                           # robot settles from its start pose)
 
 
@@ -79,7 +68,7 @@ class Detection:
   kind: str             # "free" | "locked"
   t_detect: float       # time (s) of the sample at which the alarm fired
   joint_name: str = ""
-  score: float = 0.0    # the statistic at the alarm, divided by its threshold
+  score: float = 0.0    # the statistic at the alarm (log-odds) minus its threshold
 
   def as_dict(self) -> Dict[str, Any]:
     return dataclasses.asdict(self)
@@ -107,28 +96,20 @@ class ActionMap:
 
 
 def predict(amap: ActionMap, cfg: DetectorConfig, q: np.ndarray, dq: np.ndarray,
-            target: np.ndarray):
+            target: np.ndarray, gain: float = 1.0):
   """End-of-step (angle, velocity) of the healthy one-joint model (substeps of semi-implicit Euler,
-  as the simulator integrates), from (q, dq) under a fixed PD target. Works on [..., 12] arrays."""
+  as the simulator integrates), from (q, dq) under a fixed PD target. Works on [..., 12] arrays.
+  gain scales the motor torque (0: the free-joint hypothesis)."""
   inertia = np.asarray(cfg.inertia, np.float64)
   damping = np.asarray(cfg.damping, np.float64)
   h = amap.physics_dt
   q = np.array(q, np.float64)
   v = np.array(dq, np.float64)
   for _ in range(amap.substeps):
-    tau = np.clip(amap.kp * (target - q) - amap.kd * v, -amap.limit, amap.limit)
+    tau = gain * np.clip(amap.kp * (target - q) - amap.kd * v, -amap.limit, amap.limit)
     v = v + h * (tau - damping * v) / inertia
     q = q + h * v
   return q, v
-
-
-def residual(amap: ActionMap, cfg: DetectorConfig, q0, dq0, target, q, dq) -> np.ndarray:
-  """Normalised healthy-model residual of one step (or [..., 12] of many):
-  (|dq - dq_pred| / scale_vel + pos_weight |q - q_pred| / scale_pos) / (1 + pos_weight)."""
-  qp, vp = predict(amap, cfg, q0, dq0, target)
-  w = cfg.pos_weight
-  r = (np.abs(dq - vp) / np.asarray(cfg.scale) + w * np.abs(q - qp) / np.asarray(cfg.scale_pos)) / (1 + w)
-  return np.where(np.isfinite(r), r, 0.0)
 
 
 class Detector:
@@ -138,57 +119,54 @@ class Detector:
     self.amap = ActionMap(meta)
     self.config = config
     n = len(self.amap.joints)
-    if n != 12 or any(len(x) != n for x in (config.inertia, config.damping, config.scale,
-                                            config.scale_pos, config.free_threshold)):
+    if n != 12 or any(len(x) != n for x in (config.inertia, config.damping, config.scale, config.scale_pos)):
       raise ValueError("the detector config needs 12 values per joint parameter")
-    self._free_thr = np.asarray(config.free_threshold, np.float64)
+    self.params = detect_net.load(config.weights or detect_net.WEIGHTS)
+    self.threshold = np.asarray(self.params["threshold"] if config.threshold is None else config.threshold,
+                                np.float64)
     self.reset()
 
   def reset(self) -> None:
     n = len(self.amap.joints)
     self._prev = None  # (q, dq, target) of the previous sample
     self.steps = 0     # samples seen
-    self.g_free = np.zeros(n)
-    self.still_run = np.zeros(n, np.int64)
-    self.still_resid = np.zeros(n)
+    self.hist = np.zeros((F.WINDOW, n, len(F.BASE)), np.float32)  # step features, oldest first
+    self.odds = np.full((max(1, self.config.persist), n, 2), -np.inf)  # log-odds, last steps
     self.detected = np.zeros(n, bool)
     self.detections: List[Detection] = []
-    self.last_residual = np.zeros(n)
 
   def update(self, action: Optional[np.ndarray], q: np.ndarray, dq: np.ndarray, t: float
              ) -> Optional[Detection]:
     """Feeds the sample at time t: joint angles q [12], velocities dq [12] (rad, rad/s) and the
     action chosen at t (applied until the next sample; None at the end of a record). Returns the
     new Detection when a joint's alarm fires at this sample (the strongest, if several), else None."""
-    cfg = self.config
     q = np.asarray(q, np.float64)
     dq = np.asarray(dq, np.float64)
     new = None
     self.steps += 1
-    if self._prev is not None and self.steps > cfg.warmup_steps + 1:
+    if self._prev is not None:
       q0, dq0, u = self._prev
-      r = residual(self.amap, cfg, q0, dq0, u, q, dq)
-      self.last_residual = r
-      still = (np.abs(dq) < cfg.still_vel) & (np.abs(dq - dq0) < cfg.still_dvel)
-      self.still_run = np.where(still, self.still_run + 1, 0)
-      self.still_resid = np.where(still, self.still_resid + r, 0.0)
-      self.g_free = np.maximum(0.0, self.g_free + r - cfg.drift)
-      lock_score = np.where(self.still_run >= cfg.lock_steps, self.still_resid / cfg.lock_threshold, 0.0)
-      lock_score = np.where(self.still_run >= cfg.lock_steps_long, np.maximum(lock_score, 1.0), lock_score)
-      free_score = np.where(self.still_run == 0, self.g_free / self._free_thr, 0.0)
-      cand = []
-      for j in np.flatnonzero(~self.detected & ((lock_score >= 1.0) | (free_score >= 1.0))):
-        kind, score = ("locked", lock_score[j]) if lock_score[j] >= 1.0 else ("free", free_score[j])
-        cand.append((score, int(j), kind))
-      if cand:
-        score, j, kind = max(cand)
-        new = Detection(joint=j, kind=kind, t_detect=float(t), joint_name=self.amap.joints[j],
-                        score=float(score))
-        self.detected[j] = True
-        self.detections.append(new)
+      self.hist = np.roll(self.hist, -1, axis=0)
+      self.hist[-1] = F.step_features(self.amap, self.config, q0, dq0, u, q, dq)
+      if self.steps > self.config.warmup_steps + 1:
+        self.odds = np.roll(self.odds, -1, axis=0)
+        self.odds[-1] = detect_net.log_odds(self.params, F.window_features(self.hist))
+        new = self._alarm(self.odds.min(axis=0), t)
     self._prev = None if action is None else (q, dq, self.amap.target(action))
     return new
 
+  def _alarm(self, stat: np.ndarray, t: float) -> Optional[Detection]:
+    """stat [12, 2]: log-odds of the last `persist` steps, their minimum. Fires for the joint and
+    kind of largest excess over the threshold among the undetected joints above it."""
+    excess = np.where(self.detected[:, None], -np.inf, stat - self.threshold)
+    j, k = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    if not excess[j, k] >= 0.0:
+      return None
+    new = Detection(joint=int(j), kind=KINDS[k], t_detect=float(t), joint_name=self.amap.joints[j],
+                    score=float(stat[j, k] - self.threshold[k]))
+    self.detected[j] = True
+    self.detections.append(new)
+    return new
 
 def detect_trajectory(traj: Dict[str, np.ndarray], meta: Dict[str, Any],
                       config: DetectorConfig = DetectorConfig(), t0: float = 0.0) -> List[Detection]:
@@ -217,38 +195,27 @@ def detect_batch(traj: Dict[str, np.ndarray], meta: Dict[str, Any],
       {"t": traj["t"]} if "t" in traj else {}), meta, config) for b in range(B)]
 
 
-def _cusum(x: np.ndarray) -> np.ndarray:
-  """Running CUSUM max(0, g + x) along axis 0 of x [T, 12]; returns g [T, 12]."""
-  g = np.zeros(x.shape[1:])
-  out = np.empty_like(x)
-  for k in range(x.shape[0]):
-    g = np.maximum(0.0, g + x[k])
-    out[k] = g
-  return out
+def log_odds_trajectory(traj: Dict[str, np.ndarray], meta: Dict[str, Any],
+                        config: DetectorConfig = DetectorConfig()) -> np.ndarray:
+  """Log-odds [T, 12, 2] (free, locked) of every step of ONE trajectory, vectorised (what the
+  streaming Detector computes at samples 1..T; the warmup steps are not masked)."""
+  amap = ActionMap(meta)
+  q, dq, a = (np.asarray(traj[k], np.float64) for k in ("joint_pos", "joint_vel", "action"))
+  st = F.step_features(amap, config, q[:-1], dq[:-1], amap.target(a), q[1:], dq[1:])
+  return detect_net.log_odds(detect_net.load(config.weights or detect_net.WEIGHTS),
+                             F.trajectory_windows(st.astype(np.float32)))
 
 
 def calibrate(trajs: Sequence[Dict[str, np.ndarray]], meta: Dict[str, Any],
-              config: DetectorConfig = DetectorConfig(), quantile: float = 99.0,
-              margin: float = 1.2, skip: int = 4) -> DetectorConfig:
-  """Per-joint residual scales and free-alarm thresholds from HEALTHY trajectories (system
-  identification of the healthy residual, not a learned classifier): scale = the given quantile of
-  |dq - dq_pred| and |q - q_pred| per joint; free_threshold = margin x the largest CUSUM seen.
-  The first `skip` steps (the robot settling from its start pose) are left out."""
-  amap = ActionMap(meta)
-  rv, rq = [], []
+              config: DetectorConfig = DetectorConfig(), margin: float = 0.5) -> DetectorConfig:
+  """Alarm thresholds from HEALTHY trajectories: per kind, the largest statistic the detector
+  thresholds (the minimum log-odds over `persist` consecutive steps, after the warmup) + margin,
+  so these trajectories give no alarm."""
+  p = max(1, config.persist)
+  top = np.full(2, -np.inf)
   for tr in trajs:
-    q, dq, a = (np.asarray(tr[k], np.float64) for k in ("joint_pos", "joint_vel", "action"))
-    if q.shape[0] <= skip + 1:
-      continue
-    qp, vp = predict(amap, config, q[:-1], dq[:-1], amap.target(a))
-    rv.append(np.abs(dq[1:] - vp)[skip:])
-    rq.append(np.abs(q[1:] - qp)[skip:])
-  pos = lambda x: tuple(float(v) for v in np.maximum(x, 1e-6))
-  cfg = dataclasses.replace(config, scale=pos(np.percentile(np.concatenate(rv), quantile, axis=0)),
-                            scale_pos=pos(np.percentile(np.concatenate(rq), quantile, axis=0)))
-  w = cfg.pos_weight
-  gmax = np.zeros(12)
-  for v, p in zip(rv, rq):
-    x = (v / np.asarray(cfg.scale) + w * p / np.asarray(cfg.scale_pos)) / (1 + w) - cfg.drift
-    gmax = np.maximum(gmax, _cusum(x).max(axis=0))
-  return dataclasses.replace(cfg, free_threshold=pos(margin * np.maximum(gmax, cfg.drift)))
+    s = log_odds_trajectory(tr, meta, config)[config.warmup_steps:]  # row t: sample t + 1
+    if s.shape[0] >= p:
+      stat = np.min(np.stack([s[i:s.shape[0] - p + 1 + i] for i in range(p)]), axis=0)
+      top = np.maximum(top, stat.max(axis=(0, 1)))
+  return dataclasses.replace(config, threshold=tuple(float(x + margin) for x in top))

@@ -125,7 +125,7 @@ def test_evaluate_runs_the_detector_on_synthetic_signals():
   r = detect_eval.evaluate(data, META)
   assert r["accuracy"] == 1.0 and 0 < r["mean_delay_s"] <= 0.2
   assert r["false_alarms"] == 0 and r["healthy_robot_hours"] == pytest.approx(4.0 / 3600)
-  assert tuple(r["config"]["free_threshold"]) == detect.DetectorConfig().free_threshold
+  assert r["config"]["persist"] == detect.DetectorConfig().persist
 
 
 # ============================================================================ eval.py --detect
@@ -153,7 +153,7 @@ def _check_detect_json(out, backend, duration, lo, hi, policy):
   # healthy time: 24 fault episodes before onsets in [lo, hi] + one healthy episode, at most
   assert 0 < m["healthy_robot_hours"] <= (24 * hi + duration) / 3600 + 1e-12
   assert m["false_alarms_per_robot_hour"] == pytest.approx(m["false_alarms"] / m["healthy_robot_hours"])
-  assert m["config"]["lock_steps"] == 2 and len(m["config"]["scale"]) == 12
+  assert m["config"]["persist"] == 2 and len(m["config"]["scale"]) == 12
   return m
 
 
