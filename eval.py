@@ -5,6 +5,7 @@
   python eval.py --policy DIR --scenario seed-onset --out out/seed-onset --video
   python eval.py --policy DIR --fault RL_hip:locked@1.5 --episodes 32 --init-noise 0.05 --out out/rl
   python eval.py --policy DIR --matrix --episodes 32 --out out/matrix
+  python eval.py --policy DIR --double --onset 0..5 --out out/double              # two legs' joints fail
   python eval.py --policy DIR --detect --out out/detect                             # the fault detector
   python eval.py --policy DIR --scenario seed-sim --backend mujoco --out out/native   # sim-to-sim
 
@@ -13,18 +14,21 @@ the same starts for the whole duration (default: the policy's episode, 10 s; no 
 stop at a fall) and writes EVALDIR/metrics.json, trajectory.npz and PNG plots (COM path vs healthy,
 COM deviation, roll/pitch/heading, the 12 joint velocities with the failed joint marked).
 Scenarios: seed-sim = FR_knee:free (from t = 0); seed-onset = FR_knee:free@0.2; healthy = none.
-Without --scenario/--fault/--matrix/--detect the policy's own training fault is used if it is a fixed one,
+Without --scenario/--fault/--matrix/--double/--detect the policy's own training fault is used if it is a fixed one,
 else seed-sim.
 
 --matrix runs healthy + every single-joint fault (12 joints x free/locked) over --episodes random
 starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and matrix.png.
+--double runs healthy + every pair of joints on two different legs x free/locked each (216 double
+faults, mjx_quad/eval_pairs.py) over --episodes starts (default 4), and writes EVALDIR/double.json:
+success per pair and per pair class (front / rear / side / diagonal legs x the two kinds).
 
 --detect measures the fault detector (mjx_quad/detect.py, docs/detector.md) on rollouts: every
 single-joint fault x --episodes (default 4) with its onset drawn uniformly in --onset (default
 0.5..5 s), plus --healthy-episodes healthy robots (default 32), each --duration long, in one batch
 on --backend; writes EVALDIR/detect.json (accuracy overall, per kind and per condition, delay after
-the onset, false alarms per healthy robot-hour; mjx_quad/detect_eval.py defines them). --detect and
---matrix combine with each other and with a scenario run; each writes its own files.
+the onset, false alarms per healthy robot-hour; mjx_quad/detect_eval.py defines them). --matrix,
+--double and --detect combine with each other and with a scenario run; each writes its own files.
 
 COM = subtree_com of the torso body (the whole robot's centre of mass). Bad input (a missing or
 corrupt policy directory, an unknown scenario, a malformed fault spec) gives one line
@@ -52,12 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
                  help="fault spec (grammar of mjx_quad/faults.py: FR_knee:free, FR_knee:free@0.2, "
                       "RL_hip:locked=0.6@1.5, 'random', ...); a distribution is sampled per episode")
   p.add_argument("--matrix", action="store_true", help="the fault-tolerance matrix (25 scenarios)")
+  p.add_argument("--double", action="store_true",
+                 help="the double-fault matrix: 216 pairs of joints on different legs, success per pair class")
   p.add_argument("--detect", action="store_true",
                  help="measure the fault detector on every single-joint fault + healthy robots (detect.json)")
   p.add_argument("--out", default=None, metavar="EVALDIR", help="output directory [default: out/eval-<name>]")
   p.add_argument("--episodes", type=int, default=None,
                  help="starts per scenario [default: 32 for --matrix or with --init-noise > 0; "
-                      "4 per fault condition for --detect; 1 for a scenario from the exact home pose]")
+                      "4 per fault condition for --detect and --double; 1 for a scenario from the exact home pose]")
   p.add_argument("--healthy-episodes", type=int, default=None, metavar="N",
                  help="healthy robots of --detect (false alarms) [default: 32]")
   p.add_argument("--seed", type=int, default=0, help="seed of the start poses [default: 0]")
@@ -68,9 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
                       "healthy and faulty robots from the same pose); the policy's for --matrix and --detect]")
   p.add_argument("--onset", default=None, metavar="S|LO..HI",
-                 help="fault onset of the --matrix and --detect faults, s; LO..HI draws each start's onset "
-                      "uniformly (--matrix: the same onset for every condition of that start; --detect: one "
-                      "per episode) [0 for --matrix, 0.5..5 for --detect]")
+                 help="fault onset of the --matrix, --double and --detect faults, s; LO..HI draws each start's "
+                      "onset uniformly (--matrix: the same onset for every condition of that start; --double: "
+                      "two per start, one per joint; --detect: one per episode) [0; 0.5..5 for --detect]")
   p.add_argument("--video", action="store_true",
                  help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
                       "(MUJOCO_GL=egl)")
@@ -127,7 +133,7 @@ def main(argv=None) -> int:
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))
 
-  run_scenario = args.scenario is not None or args.fault is not None or not (args.matrix or args.detect)
+  run_scenario = args.scenario is not None or args.fault is not None or not (args.matrix or args.double or args.detect)
   if args.scenario is not None:
     name, spec = args.scenario, ev.SCENARIOS[args.scenario]
   elif args.fault is not None:
@@ -140,7 +146,7 @@ def main(argv=None) -> int:
       fixed = False
     name, spec = ("policy-fault", pf) if fixed else ("seed-sim", ev.SCENARIOS["seed-sim"])
   tag = (name.replace(":", "-").replace(",", "+").replace("@", "_at_") if run_scenario
-         else "matrix" if args.matrix else "detect")
+         else "matrix" if args.matrix else "double" if args.double else "detect")
   out = args.out or os.path.join("out", f"eval-{tag}")
   os.makedirs(out, exist_ok=True)
 
@@ -191,13 +197,30 @@ def main(argv=None) -> int:
       ev.write_json(os.path.join(out, "matrix.json"), m)
       say(ev.matrix_table(m))
       say(f"wrote {out}/matrix.json and matrix.png ({m['rollout_s']:.1f} s rollout incl. compile)")
+    if args.double:
+      from mjx_quad import eval_pairs
+      E = args.episodes or 4
+      n = (1 + len(eval_pairs.pair_conditions())) * E
+      say(f"eval: double-fault matrix, healthy + 216 pairs x {E} starts x {steps * lp.control_dt:g} s = "
+          f"{n} robots in one batch, backend {args.backend}")
+      if args.video and not (run_scenario or args.matrix):
+        print("video skipped: --video renders a scenario run; add --scenario or --fault", file=sys.stderr)
+      t0 = time.time()
+      res = eval_pairs.run_double_matrix(lp, episodes=E, seed=args.seed, backend=args.backend,
+                                         duration_s=args.duration, init_noise=args.init_noise, onset_s=onset)
+      m = res["metrics"]
+      m["rollout_s"] = time.time() - t0
+      m["files"] = ["double.json"]
+      ev.write_json(os.path.join(out, "double.json"), m)
+      say(eval_pairs.double_table(m))
+      say(f"wrote {out}/double.json ({m['rollout_s']:.1f} s rollout incl. compile)")
     if args.detect:
       E, H = args.episodes or 4, args.healthy_episodes or 32
       dur = steps * lp.control_dt
       conds = detect_eval.conditions(args.seed, E, det_onset)
       say(f"eval: fault detector, {len(conds)} fault episodes ({E} per condition, onsets uniform in "
           f"{det_onset[0]:g}..{det_onset[1]:g} s) + {H} healthy x {dur:g} s, backend {args.backend}, seed {args.seed}")
-      if args.video and not (run_scenario or args.matrix):
+      if args.video and not (run_scenario or args.matrix or args.double):
         print("video skipped: --video renders a scenario run; add --scenario or --fault", file=sys.stderr)
       t0 = time.time()
       data = detect_eval.generate(lp, conds, H, seed=args.seed, backend=args.backend, fault_s=dur,

@@ -16,7 +16,8 @@
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
 # update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
-# U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo).
+# U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
+# double-fault matrix, eval.py --double).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="A U" bash benchmarks/gpu/train_and_eval.sh
 set -u
@@ -77,7 +78,7 @@ if [ "${SOLO:-0}" = 1 ]; then
   python train.py --num-envs $N --max-time $TF --eval-every 10 --log-every 20 $S --out $R/F > $R/F.log 2>&1
 fi
 # the evals of one job run one after another, the jobs' evals side by side
-ev() { timeout ${2:-90} python eval.py --quiet --policy $R/$1/policy "${@:3}" >> $R/eval_$1.log 2>&1 || echo "eval $1 ${*:3}: rc $?" >> $R/eval_$1.log; }
+ev() { timeout ${2:-90} python eval.py --quiet --policy $R/${1%_*}/policy "${@:3}" >> $R/eval_$1.log 2>&1 || echo "eval $1 ${*:3}: rc $?" >> $R/eval_$1.log; }
 for x in A B C S F G; do
   [ -d $R/$x/policy ] || continue
   (ev $x 60 --scenario seed-sim --out $R/$x/eval/seed-sim
@@ -86,6 +87,7 @@ for x in A B C S F G; do
 done
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset 0..5 --backend mujoco --out $R/U/eval/matrix_native &
 [ -d $R/U/policy ] && ev U 70 --matrix --episodes $E --onset 0..5 --out $R/U/eval/matrix &
+[ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset 0..5 --out $R/U/eval/double &
 [ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset 0..5 --out $R/V/eval/matrix &
 [ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset 0..5 --out $R/H/eval/matrix &
 wait
