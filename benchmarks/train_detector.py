@@ -7,9 +7,17 @@ policies/random_faults). Never the test seed (2). Labels per joint and control s
     onset (they are disturbed but healthy): healthy;  samples after a fall are left out.
 Two rounds: the MLP is trained on all positives and a random share of the healthy samples, then
 again with the healthy samples it scored highest added (the false-alarm tail). Thresholds: per
-kind, `--margin` + the largest log-odds on the healthy samples of the calibration files.
+kind, `--margin` + the largest statistic the detector thresholds on the healthy walking of the
+--calib files (`detect.calibrate`).
 
-    python benchmarks/train_detector.py --train /tmp/det/s1.npz /tmp/det/s4.npz --calib /tmp/det/s3.npz
+    # the shipped weights (data: benchmarks/detector.py --seed S --episodes E --healthy H --cache F)
+    T="--train s1_e20_h400.npz s4_e80_h400.npz --calib s3_e20_h400.npz --hidden 128 64"
+    python benchmarks/train_detector.py $T --steps 4000 --out w2.npz
+    python benchmarks/train_detector.py $T --steps 8000 --out w3.npz
+    python benchmarks/train_detector.py --train s1_e20_h400.npz s4_e80_h400.npz s6_e80_h200.npz \
+        --calib s3_e20_h400.npz --hidden 128 64 --steps 6000 --seed 10 --out w4.npz
+    python benchmarks/train_detector.py --train x --calib s3_e20_h400.npz s5_e20_h400.npz \
+        --ensemble w2.npz w3.npz w4.npz                # -> mjx_quad/detector_weights.npz
 
 Writes mjx_quad/detector_weights.npz (--out). Jax (CPU) for training only; inference is numpy.
 """
@@ -154,11 +162,15 @@ def main(argv=None) -> int:
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--out", default=detect_net.WEIGHTS)
   p.add_argument("--recalibrate", action="store_true", help="no training: only the thresholds of --out")
+  p.add_argument("--ensemble", nargs="+", default=None,
+                 help="no training: --out = these weights files' MLPs (logits averaged), calibrated")
   a = p.parse_args(argv)
   with open(os.path.join(a.policy, "policy.json")) as f:
     meta = json.load(f)
   cfg = detect.DetectorConfig()
-  if a.recalibrate:
+  if a.ensemble:
+    params = detect_net.ensemble([m for w in a.ensemble for m in detect_net.members(detect_net.load(w))], [0, 0])
+  elif a.recalibrate:
     params = detect_net.load(a.out)
   else:
     params = fit(a, meta, cfg)

@@ -14,12 +14,12 @@ the joint is and what it was commanded. A free joint's residual follows the miss
 locked joint is still although the PD torque should move it; body loads and foot impacts misfit
 the healthy model too but without that structure.
 
-Decision (`detect_net`): a small MLP maps the last 200 ms of these features of a joint and its two
-leg-mates to logits (healthy, free, locked), trained on native-MuJoCo rollouts of
-policies/random_faults (benchmarks/train_detector.py; seeds 1 and 4, never the test seed 2). A joint
-alarms when its log-odds logit[kind] - logit[healthy] exceeds the kind's threshold on `persist`
-consecutive steps (thresholds: `calibrate` on >= 1 healthy robot-hour of seed 3: zero alarms there,
-plus a margin). Several joints above threshold in one step: the one of largest excess is blamed. A
+Decision (`detect_net`): an ensemble of small MLPs maps the last 200 ms of these features of a
+joint and its two leg-mates to logits (healthy, free, locked), trained on native-MuJoCo rollouts of
+policies/random_faults (benchmarks/train_detector.py; seeds 1, 4, 6, never the test seed 2). A
+joint alarms when its log-odds logit[kind] - logit[healthy] exceeds the kind's threshold on
+`persist` consecutive steps (thresholds: `calibrate` on 2.95 healthy robot-hours of seeds 3 and 5:
+zero alarms there, plus a margin). Several joints above threshold in one step: the one of largest excess is blamed. A
 detection is reported once per joint (latched); other joints stay monitored (several faults).
 Numbers: docs/detector.md (benchmarks/detector.py).
 """
