@@ -156,7 +156,7 @@ FLAGS = [
     ("--fault-balance", "train", "fault_balance", float, "'random' faults: balanced sampling B in [0, 1]: "
      "a share B of the faulty robots drawn in proportion to each condition's failure rate in the "
      "latest gait eval (mjx_quad/fault_mix.py; 0 = off)"),
-    ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from 50 %) and the "
+    ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
 BOOL_FIELDS = ("observe_fault", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum")
