@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                  help="episode length in s [default: the policy's episode, 10 s]")
   p.add_argument("--init-noise", type=float, default=None, metavar="RAD",
                  help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
-                      "healthy and faulty robots from the same pose); the policy's for --matrix and --detect]")
+                      "healthy and faulty robots from the same pose); the policy's for --matrix, --double and --detect]")
   p.add_argument("--onset", default=None, metavar="S|LO..HI",
                  help="fault onset of the --matrix, --double and --detect faults, s; LO..HI draws each start's "
                       "onset uniformly (--matrix: the same onset for every condition of that start; --double: "
@@ -109,6 +109,8 @@ def main(argv=None) -> int:
     return _err(f"--episodes must be >= 1, got {args.episodes}")
   if args.healthy_episodes is not None and args.healthy_episodes < 1:
     return _err(f"--healthy-episodes must be >= 1, got {args.healthy_episodes}")
+  if args.seed < 0:
+    return _err(f"--seed must be >= 0, got {args.seed}")
   if args.init_noise is not None and not args.init_noise >= 0:
     return _err(f"--init-noise must be >= 0, got {args.init_noise}")
   try:
@@ -123,6 +125,9 @@ def main(argv=None) -> int:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
+    if (args.matrix or args.double) and parts[-1] >= steps * lp.control_dt:
+      raise ev.EvalError(f"--onset {args.onset} s of --matrix/--double must come before the end of the "
+                         f"{steps * lp.control_dt:g} s episode; give an earlier --onset or a longer --duration")
     if args.detect:
       from mjx_quad import detect, detect_eval
       detect.Detector(lp.meta)  # a policy the detector cannot read (not PD control) fails here

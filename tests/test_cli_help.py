@@ -11,7 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _is_cli(path: str) -> bool:
-  text = open(path).read()
+  with open(path) as f:
+    text = f.read()
   return "__main__" in text and "argparse" in text
 
 
@@ -25,11 +26,15 @@ def test_every_script_prints_its_help():
   procs = {s: subprocess.Popen([sys.executable, os.path.join(ROOT, s), "--help"], cwd=ROOT, env=env, text=True,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE) for s in SCRIPTS}
   assert {"train.py", "eval.py", "benchmarks/run.py", "benchmarks/ship_policy.py"} <= set(procs)
-  for s, p in procs.items():
-    out, err = p.communicate(timeout=120)
-    assert p.returncode == 0 and "usage:" in out, (s, err[-1500:])
-    assert "Traceback" not in err, (s, err[-1500:])
-  help_train = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--help"], cwd=ROOT, env=env,
-                              text=True, capture_output=True).stdout
+  outs = {}
+  try:
+    for s, p in procs.items():
+      outs[s], err = p.communicate(timeout=120)
+      assert p.returncode == 0 and "usage:" in outs[s], (s, err[-1500:])
+      assert "Traceback" not in err, (s, err[-1500:])
+  finally:
+    for p in procs.values():
+      p.kill()
+  help_train = outs["train.py"]
   for flag in ("--curriculum", "--fault-balance", "--population", "--sweep", "--preset", "--stop-on", "--impl"):
     assert flag in help_train, flag

@@ -261,6 +261,8 @@ def test_bad_policy_dirs_give_one_line_errors(tmp_path, eval_policy_dir, capsys)
     (["--matrix", "--onset", "3..1"], "3..1"),
     (["--matrix", "--onset", "soon"], "soon"),
     (["--matrix", "--onset", "1000"], "1000"),
+    (["--matrix", "--seed", "-3"], "--seed must be >= 0, got -3"),
+    (["--double", "--onset", "0..10"], "--onset 0..10"),
     (["--scenario", "seed-sim", "--fault", "none"], "not both"),
 ])
 def test_bad_arguments_give_one_line_errors(tmp_path, eval_policy_dir, capsys, args, bad):

@@ -63,10 +63,13 @@ def test_pair_faults_layout_and_onsets():
       assert np.isinf(np.delete(f.onset_s[r], [a, b])).all()
 
 
-def test_double_cli_refuses_an_onset_past_the_episode(eval_policy_dir, capsys):
-  rc = load_eval_cli().main(["--policy", eval_policy_dir, "--double", "--onset", "20", "--out", "/nonexistent/x"])
+@pytest.mark.parametrize("args", [["--double"], ["--scenario", "seed-sim", "--double"], ["--matrix", "--double"]])
+def test_double_cli_refuses_an_onset_past_the_episode_before_any_run(eval_policy_dir, tmp_path, capsys, args):
+  out = tmp_path / "never"
+  rc = load_eval_cli().main(["--policy", eval_policy_dir, *args, "--onset", "20", "--out", str(out)])
   err = capsys.readouterr().err.strip().splitlines()
-  assert rc == 2 and err[-1].startswith("error: ") and "20" in err[-1], err
+  assert rc == 2 and err[-1].startswith("error: ") and "--onset 20" in err[-1], err
+  assert not out.exists()  # refused before anything was rolled out or written
 
 
 @pytest.mark.slow

@@ -13,7 +13,8 @@
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
 # BENCH=1 first runs the throughput rows solo (issue 11: ceiling/env/rollout/training + profile at
-# BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json.
+# BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
+# (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
 # update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
 # U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
@@ -25,12 +26,13 @@ JOBS=${JOBS:-A U V G}
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh
   export XLA_PYTHON_CLIENT_PREALLOCATE=false
-  N=2048; T=${TRAIN_TIME:-360}; TF=${SOLO_TIME:-150}; S=""; R=/tmp/R; E=32; NE=8; K=1
+  N=2048; T=${TRAIN_TIME:-360}; TF=${SOLO_TIME:-150}; S=""; R=/tmp/R; E=32; NE=8; K=1; ON=0..5
 else
   export PYTHONUNBUFFERED=1
-  N=4; T=90; TF=60; R=/tmp/R_tiny; E=2; NE=1; K=0
+  N=4; T=90; TF=60; R=/tmp/R_tiny; E=2; NE=1; K=0; ON=0..0.4  # tiny episodes last 0.5 s
   S="--batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
+[ "${BENCH:-0}" = 1 ] && [ "$K" = 1 ] && T=$((T - ${BENCH_TIME:-150}))  # one call holds both
 common="--num-envs $N --max-time $T --eval-every 20 --log-every 30 --checkpoint-every 1e9 --export-all --final-eval 0 ${EXTRA:-}"
 big() { [ "$K" = 1 ] && echo "$@"; }
 uni="--fault random --random-onset 0,5"
@@ -49,7 +51,7 @@ job() {
 }
 for x in $JOBS; do job $x > /dev/null || exit 2; done
 [ -n "$(echo $JOBS)" ] || { echo "JOBS is empty"; exit 2; }
-rm -rf $R; mkdir -p $R
+rm -rf $R; mkdir -p $R $OUT
 if [ "${BENCH:-0}" = 1 ]; then  # solo on the GPU, before the training jobs take it
   if [ "$K" = 1 ]; then be="--num-envs ${BENCH_ENVS:-2048 8192} --repeats 3 --profile"; else be="--num-envs 4 --repeats 1"; fi
   PYTHONUNBUFFERED=1 timeout ${BENCH_TIME:-150} python benchmarks/run.py --suite throughput $be --json $OUT/bench.json > $OUT/bench.txt 2>&1
@@ -85,11 +87,11 @@ for x in A B C S F G; do
    ev $x 60 --scenario seed-onset --out $R/$x/eval/seed-onset
    ev $x 70 --matrix --episodes $E --out $R/$x/eval/matrix) &
 done
-[ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset 0..5 --backend mujoco --out $R/U/eval/matrix_native &
-[ -d $R/U/policy ] && ev U 70 --matrix --episodes $E --onset 0..5 --out $R/U/eval/matrix &
-[ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset 0..5 --out $R/U/eval/double &
-[ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset 0..5 --out $R/V/eval/matrix &
-[ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset 0..5 --out $R/H/eval/matrix &
+[ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset $ON --backend mujoco --out $R/U/eval/matrix_native &
+[ -d $R/U/policy ] && ev U 70 --matrix --episodes $E --onset $ON --out $R/U/eval/matrix &
+[ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset $ON --out $R/U/eval/double &
+[ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset $ON --out $R/V/eval/matrix &
+[ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
 wait
 if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
