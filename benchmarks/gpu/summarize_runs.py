@@ -41,6 +41,12 @@ def main(root):
       if os.path.exists(p):
         with open(p) as f:
           print(matrix_line(name, json.load(f)))
+    p = os.path.join(root, x, "eval", "double", "double.json")
+    if os.path.exists(p):
+      with open(p) as f:
+        d = json.load(f)
+      print(f"double: success {d['success_rate']:.3f} over 216 pairs x {d['episodes']}; per class "
+            + ", ".join(f"{k} {c['success_rate']:.2f}" for k, c in d["classes"].items()))
 
 
 if __name__ == "__main__":
