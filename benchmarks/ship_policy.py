@@ -63,6 +63,18 @@ def matrix_rows(m: Dict[str, Any]) -> List[str]:
   return out
 
 
+def double_rows(d: Dict[str, Any]) -> List[str]:
+  """The pair-class table of an eval.py double.json: success (and the worst pair's) per class."""
+  from mjx_quad.eval_pairs import KIND_PAIRS, RELATIONS
+  out = [f"216 double faults (two joints on different legs) x {d['episodes']} starts, onset {d['onset_s']} s, "
+         f"backend {d['backend']}: success {d['success_rate']:.1%} over all pairs; per pair class (worst pair):", "",
+         "| legs | " + " | ".join(KIND_PAIRS) + " |", "| --- |" + " ---: |" * len(KIND_PAIRS)]
+  for r in RELATIONS:
+    cells = [d["classes"][f"{r}:{k}"] for k in KIND_PAIRS]
+    out.append(f"| {r} | " + " | ".join(f"{c['success_rate']:.0%} ({c['worst_success_rate']:.0%})" for c in cells) + " |")
+  return out
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--run", required=True)
@@ -92,6 +104,7 @@ def main(argv=None) -> int:
     shutil.copy2(log, os.path.join(logs, "train.log"))
   evals: Dict[str, Dict[str, Any]] = {}
   matrices: Dict[str, Dict[str, Any]] = {}
+  doubles: Dict[str, Dict[str, Any]] = {}
   # evals of THIS policy: RUN/eval holds those of RUN/policy (the best learner), a member's own
   # evals live in RUN/members/m<i>/eval
   edir = os.path.join(a.run, "eval") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "eval")
@@ -105,6 +118,8 @@ def main(argv=None) -> int:
       evals[name] = _load(os.path.join(d, "metrics.json"))
     if os.path.exists(os.path.join(d, "matrix.json")):
       matrices[name] = _load(os.path.join(d, "matrix.json"))
+    if os.path.exists(os.path.join(d, "double.json")):
+      doubles[name] = _load(os.path.join(d, "double.json"))
   curve = None
   if os.path.exists(os.path.join(a.run, "metrics.jsonl")):
     from benchmarks import learning_curve
@@ -141,6 +156,8 @@ def main(argv=None) -> int:
     lines += [f"### `{name}`", ""] + matrix_rows(m) + [""]
     if os.path.exists(os.path.join(a.dest, "eval", name, "matrix.png")):
       lines += [f"![{name}](eval/{name}/matrix.png)", ""]
+  for name, d in doubles.items():
+    lines += [f"### `{name}`", ""] + double_rows(d) + [""]
   with open(os.path.join(a.dest, "README.md"), "w") as f:
     f.write("\n".join(lines))
   print(f"wrote {a.dest}")

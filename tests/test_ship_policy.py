@@ -30,6 +30,11 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
                        for j in joints}}
   _write(str(run / "members" / "m1" / "eval" / "matrix" / "matrix.json"), matrix)
   _write(str(run / "eval" / "matrix" / "matrix.json"), dict(matrix, episodes=99))  # the best learner's
+  classes = {f"{r}:{k}": {"success_rate": 1.0, "worst_success_rate": 1.0}
+             for r in ("front", "rear", "side", "diagonal") for k in ("free+free", "free+locked", "locked+locked")}
+  classes["side:free+free"] = {"success_rate": 0.25, "worst_success_rate": 0.0}
+  _write(str(run / "members" / "m1" / "eval" / "double" / "double.json"),
+         {"episodes": 2, "onset_s": [0.0, 5.0], "backend": "mjx", "success_rate": 0.9375, "classes": classes})
   _write(str(run / "sweep.json"), {"wall_s": 312.4, "stop_reason": "max time 300s reached", "learners": [
       {"learner": 0, "seed": 0, "config": "(defaults)", "time_to_gait_s": None, "env_steps_to_gait": None,
        "best": {"wall_s": 250.0, "summary": {"min_success": 0.5, "mean_success": 0.9}}},
@@ -47,6 +52,8 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
   # mean success over the 4 cells + healthy: (1 + 1 + 0.75 + 1 + 1) / 5 = 95 %; worst FR_knee:free 75 %
   assert "mean success 95.0%, worst 75.0% (FR_knee:free), healthy 100.0% at 0.210 m/s" in text
   assert "| FR_knee | 75% | 0.180 | 100% | 0.200 |" in text and "99 starts" not in text
+  assert "x 2 starts" in text and "success 93.8% over all pairs" in text
+  assert "| side | 25% (0%) | 100% (100%) | 100% (100%) |" in text and "| front | 100% (100%) |" in text
   assert ship_policy.main(["--run", str(tmp_path / "nope"), "--dest", str(dest), "--title", "t",
                            "--command", "c", "--device", "d"]) == 2
 
