@@ -11,9 +11,12 @@ seed  Table 1 of the paper exactly: actor lr 4e-4, critic lr 2e-3, tau 0.001,
       (gamma 0.99, widths 256x256, batch, updates per step) is ours.
 fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-robot
       exploration scales, a wider critic, 32 samples per collected transition, a fall
-      penalty, and faults with onsets spread over the episode. Measured so far on the CPU
-      only (README, "Results"); benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to
-      set these numbers (tau x speed weight x seeds, a bigger learner, the seed preset).
+      penalty, faults with onsets spread over the episode, and the seed reward with a 5x
+      speed weight (K1 = 5: the gait eval's +-20 % speed band is what its failures miss, and
+      -(v - v_target)^2 is weak inside it). Measured so far on the CPU only (README,
+      "Results": K1 = 5 vs 1 over 3 vs 2 runs); benchmarks/gpu/train_and_eval.sh is the GPU
+      sweep that is to set these numbers (speed weight x seeds, a bigger learner, the seed
+      preset).
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ SEED = {
 }
 
 FAST = {
-    "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12"},
+    "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12", "reward_weights": (5.0, -20.0, -50.0, 25.0)},
     "td3": {"tau": 0.05, "gamma": 0.97, "exploration": "mixed", "sigma_min": 0.05, "sigma_max": 0.5,
             "critic_hidden": (512, 512), "actor_hidden": (256, 256)},
     "train": {"updates_per_iter": 32, "batch_size": 16384, "max_episodes": 0, "total_steps": 0,

@@ -1,0 +1,51 @@
+"""The recipes train.py resolves (`configs_from_args`: dataclass defaults < preset < flags),
+checked against the numbers written down by hand: the seed paper's Table 1 for `--preset seed`,
+presets.py's documented `fast` recipe for the default."""
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def train_cli():
+  spec = importlib.util.spec_from_file_location("train_cli_presets", os.path.join(ROOT, "train.py"))
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+def _configs(cli, argv, has_gpu):
+  return cli.configs_from_args(cli.build_parser().parse_args(argv), has_gpu)[:3]
+
+
+@pytest.mark.parametrize("has_gpu", [True, False])
+def test_seed_preset_is_table_1(train_cli, has_gpu):
+  env, td3, train = _configs(train_cli, ["--preset", "seed"], has_gpu)
+  # Table 1: actor lr 4e-4, critic lr 2e-3, tau 0.001, target-noise clip 0.5, 400 steps of 25 ms,
+  # 25 N*m, +-45 deg, 20,000 episodes; the seed reward K = (1, -20, -50, 25) without a fall penalty
+  assert (td3.actor_lr, td3.critic_lr, td3.tau, td3.target_noise_clip) == (4e-4, 2e-3, 0.001, 0.5)
+  assert td3.exploration == "ou"
+  assert (env.episode_steps, env.control_dt, env.torque_limit, env.action_range_deg) == (400, 0.025, 25.0, 45.0)
+  assert env.reward == "seed" and tuple(env.reward_weights) == (1.0, -20.0, -50.0, 25.0) and env.fall_penalty == 0.0
+  assert env.fault == "FR_knee:free"
+  assert train.max_episodes == 20_000
+
+
+@pytest.mark.parametrize("has_gpu", [True, False])
+def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
+  env, td3, train = _configs(train_cli, [], has_gpu)
+  assert (td3.tau, td3.gamma, td3.exploration, td3.sigma_min, td3.sigma_max) == (0.05, 0.97, "mixed", 0.05, 0.5)
+  assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
+  assert env.fault == "FR_knee:free@0..12" and env.reward == "seed"
+  assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
+  assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
+      (2048, 16384, 32, 600.0) if has_gpu else (32, 512, 8, 1800.0))
+  # explicit flags override the preset
+  env, td3, train = _configs(train_cli, ["--reward-weights", "1,-20,-50,25", "--tau", "0.01",
+                                         "--num-envs", "64"], has_gpu)
+  assert tuple(env.reward_weights) == (1.0, -20.0, -50.0, 25.0) and td3.tau == 0.01 and train.num_envs == 64
