@@ -125,9 +125,9 @@ def main(argv=None) -> int:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
-    if (args.matrix or args.double) and parts[-1] >= steps * lp.control_dt:
-      raise ev.EvalError(f"--onset {args.onset} s of --matrix/--double must come before the end of the "
-                         f"{steps * lp.control_dt:g} s episode; give an earlier --onset or a longer --duration")
+    if args.matrix or args.double:
+      ev.check_onset(onset, steps * lp.control_dt, f"--onset {args.onset} s of --matrix/--double",
+                     "; give an earlier --onset or a longer --duration")
     if args.detect:
       from mjx_quad import detect, detect_eval
       detect.Detector(lp.meta)  # a policy the detector cannot read (not PD control) fails here

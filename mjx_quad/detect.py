@@ -95,6 +95,11 @@ class ActionMap:
     return self.home + a * self.target_range
 
 
+def _weights(config: DetectorConfig) -> Dict[str, np.ndarray]:
+  """The classifier weights of `config` (the shipped file unless config.weights names another)."""
+  return detect_net.load(config.weights or detect_net.WEIGHTS)
+
+
 def predict(amap: ActionMap, cfg: DetectorConfig, q: np.ndarray, dq: np.ndarray,
             target: np.ndarray, gain: float = 1.0):
   """End-of-step (angle, velocity) of the healthy one-joint model (substeps of semi-implicit Euler,
@@ -121,7 +126,7 @@ class Detector:
     n = len(self.amap.joints)
     if n != 12 or any(len(x) != n for x in (config.inertia, config.damping, config.scale, config.scale_pos)):
       raise ValueError("the detector config needs 12 values per joint parameter")
-    self.params = detect_net.load(config.weights or detect_net.WEIGHTS)
+    self.params = _weights(config)
     self.threshold = np.asarray(self.params["threshold"] if config.threshold is None else config.threshold,
                                 np.float64)
     self.reset()
@@ -202,8 +207,7 @@ def log_odds_trajectory(traj: Dict[str, np.ndarray], meta: Dict[str, Any],
   amap = ActionMap(meta)
   q, dq, a = (np.asarray(traj[k], np.float64) for k in ("joint_pos", "joint_vel", "action"))
   st = F.step_features(amap, config, q[:-1], dq[:-1], amap.target(a), q[1:], dq[1:])
-  return detect_net.log_odds(detect_net.load(config.weights or detect_net.WEIGHTS),
-                             F.trajectory_windows(st.astype(np.float32)))
+  return detect_net.log_odds(_weights(config), F.trajectory_windows(st.astype(np.float32)))
 
 
 def calibrate(trajs: Sequence[Dict[str, np.ndarray]], meta: Dict[str, Any],

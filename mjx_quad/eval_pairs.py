@@ -23,10 +23,10 @@ import numpy as np
 from mjx_quad import robot
 from mjx_quad.eval_metrics import COM_SOURCE, episode_metrics, summarize
 from mjx_quad.eval_mjx import LoadedPolicy
-from mjx_quad.eval_scenarios import (MIN_SPEED_MPS, EvalError, onset_range, rollout, start_keys,
-                                     steps_for)
+from mjx_quad.eval_scenarios import (MIN_SPEED_MPS, EvalError, check_onset, onset_range, rollout,
+                                     start_keys, steps_for)
+from mjx_quad.faults import KINDS, LEG_OF
 
-KINDS = ("free", "locked")
 RELATIONS = ("front", "rear", "side", "diagonal")
 KIND_PAIRS = ("free+free", "free+locked", "locked+locked")
 _RELATION = {frozenset(("FR", "FL")): "front", frozenset(("RR", "RL")): "rear",
@@ -36,7 +36,7 @@ Condition = Tuple[int, str, int, str]  # (joint a, kind a, joint b, kind b), a <
 
 
 def leg_of(j: int) -> str:
-  return robot.JOINT_NAMES[j].split("_")[0]
+  return robot.LEGS[LEG_OF[j]]
 
 
 def pair_conditions() -> List[Condition]:
@@ -86,9 +86,7 @@ def run_double_matrix(lp: LoadedPolicy, *, episodes: int = 4, seed: int = 0, bac
   if episodes < 1:
     raise EvalError(f"--episodes must be >= 1, got {episodes!r}")
   steps = steps_for(lp, duration_s)
-  if onset_range(onset_s)[1] >= steps * lp.control_dt:
-    raise EvalError(f"double-fault onset {onset_s!r} s must come before the end of the "
-                    f"{steps * lp.control_dt:g} s episode")
+  check_onset(onset_s, steps * lp.control_dt, f"double-fault onset {onset_s!r} s")
   conds, E = pair_conditions(), episodes
   onsets = pair_onsets(onset_s, seed, E)
   keys = start_keys(seed, E)

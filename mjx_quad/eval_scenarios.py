@@ -138,6 +138,13 @@ def onset_range(onset_s) -> Tuple[float, float]:
   return float(lo), float(hi)
 
 
+def check_onset(onset_s, episode_s: float, what: str, hint: str = "") -> None:
+  """EvalError unless every onset of `onset_s` (a time or a (lo, hi) range) comes before the end
+  of the episode_s-long episode; `what` names the onset in the message."""
+  if onset_range(onset_s)[1] >= episode_s:
+    raise EvalError(f"{what} must come before the end of the {episode_s:g} s episode{hint}")
+
+
 def matrix_specs(onset_s=0.0) -> List[str]:
   """'none' + every single-joint fault (12 joints x free/locked), onset at onset_s (or 'lo..hi')."""
   from mjx_quad import faults
@@ -167,8 +174,7 @@ def run_matrix(lp: LoadedPolicy, *, episodes: int = 32, seed: int = 0, backend: 
   specs = matrix_specs(onset_s)
   S, E = len(specs), episodes
   steps = steps_for(lp, duration_s)
-  if onset_range(onset_s)[1] >= steps * lp.control_dt:
-    raise EvalError(f"matrix onset {onset_s!r} s must come before the end of the {steps * lp.control_dt:g} s episode")
+  check_onset(onset_s, steps * lp.control_dt, f"matrix onset {onset_s!r} s")
   keys = start_keys(seed, E)
   onsets = matrix_onsets(onset_s, seed, E)
   fault = stack_faults([faults.parse(s.split("@")[0]) for s in specs for _ in range(E)])

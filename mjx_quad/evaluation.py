@@ -21,7 +21,7 @@ from mjx_quad.eval_mjx import (  # noqa: F401
 from mjx_quad.eval_native import (  # noqa: F401
     NATIVE_SOURCES, NativeRobot, fault_dicts, rollout_native)
 from mjx_quad.eval_scenarios import (  # noqa: F401
-    MIN_SPEED_MPS, SCENARIOS, SEED_TARGETS_MM, EvalError, concat_faults, first_onset,
+    MIN_SPEED_MPS, SCENARIOS, SEED_TARGETS_MM, EvalError, check_onset, concat_faults, first_onset,
     matrix_onsets, matrix_table, matrix_specs, resolve_fault, rollout, run_matrix, run_scenario, scenario_table,
     stack_faults, start_keys, steps_for, write_json)
 from mjx_quad.export import PolicyError  # noqa: F401
