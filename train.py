@@ -126,6 +126,8 @@ FLAGS = [
     ("--actor-hidden", "td3", "actor_hidden", _widths, "actor hidden widths, e.g. 256,256"),
     ("--critic-hidden", "td3", "critic_hidden", _widths, "critic hidden widths, e.g. 512,512"),
     ("--critic-layer-norm", "td3", "critic_layer_norm", int, "1: LayerNorm in the critics' hidden layers"),
+    ("--actor-avg", "td3", "actor_avg", float, "policy averaging: EMA rate per actor step of the actor "
+     "that is evaluated and exported (0: the online actor)"),
     # training loop
     ("--num-envs", "train", "num_envs", _pos_int, f"robots in lockstep (default 2048 on GPU, "
      f"{presets.CPU[presets.DEFAULT]['num_envs']} without one)"),
@@ -274,7 +276,7 @@ def _members(args, seed: int):
 
 def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
   """The exported policy on the paper's two scenarios (MJX, exact home pose): fell, speed, drift."""
-  from mjx_quad import evaluation as ev
+  from mjx_quad import evaluation as ev, runner
   lp = ev.load(policy_dir)
   rows, result = [], {}
   for name in ("seed-sim", "seed-onset"):
@@ -285,9 +287,7 @@ def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
       rows.append(f"  {name:<10} {robot_kind:<7} {'FELL at %.2fs' % r['time_to_fall_s'] if r['fell'] else 'walks':<14} "
                   f"{r['mean_speed_mps']:+.3f} m/s  {r['distance_m']:.2f} m  drift {r['lateral_drift_mm']:.0f} mm"
                   + (f"  |dx| {r['max_dx_mm']:.0f} mm |dy| {r['max_dy_mm']:.0f} mm" if robot_kind == "faulty" else ""))
-  with open(os.path.join(out, "final_eval.json"), "w") as f:
-    import json
-    json.dump(result, f, indent=1, default=float)
+  runner.atomic_json(os.path.join(out, "final_eval.json"), result)
   target = lp.env_config.target_speed
   ok = all(not result[n][k]["fell"] and abs(result[n][k]["mean_speed_mps"] - target) <= 0.2 * target
            for n in result for k in ("faulty", "healthy"))

@@ -138,6 +138,8 @@ class TD3Config:
   critic_layer_norm: LayerNorm after each hidden Dense of the critics.
   compute_dtype: 'float32' or 'bfloat16': the networks' matmul dtype (parameters, optimiser
     states and targets stay float32).
+  actor_avg: policy averaging: > 0 keeps an EMA of the actor's parameters with this rate per
+    actor step, and that average is the policy evaluated and exported (0: the online actor).
   The scalar fields (learning rates, gamma, tau, noise scales) are the defaults
   of `mjx_quad.hparams.HParams`, which a population varies per learner.
   """
@@ -158,6 +160,7 @@ class TD3Config:
   ou_theta: float = 0.15
   sigma_min: float = 0.05
   sigma_max: float = 0.5
+  actor_avg: float = 0.0
 
   def __post_init__(self):
     if self.exploration not in ("ou", "gaussian", "mixed"):
@@ -168,6 +171,8 @@ class TD3Config:
       raise ValueError(f"TD3Config.policy_delay must be >= 1, got {self.policy_delay!r}")
     if not 0.0 < self.tau <= 1.0:
       raise ValueError(f"TD3Config.tau must be in (0, 1], got {self.tau!r}")
+    if not 0.0 <= self.actor_avg < 1.0:
+      raise ValueError(f"TD3Config.actor_avg must be in [0, 1), got {self.actor_avg!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,7 +260,7 @@ def to_jsonable(x):
     return [to_jsonable(v) for v in x]
   if isinstance(x, np.ndarray):
     return x.tolist()
-  if isinstance(x, (np.floating, np.integer)):
+  if isinstance(x, (np.floating, np.integer, np.bool_)):
     x = x.item()
   if isinstance(x, float) and x != x:
     return None

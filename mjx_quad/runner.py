@@ -25,6 +25,7 @@ import numpy as np
 
 from mjx_quad import (checkpoint, distributed, export, fault_mix, gait_eval, hparams, population, run_log,
                       stopping, training)
+from mjx_quad.agent import td3
 from mjx_quad.config import (EnvConfig, TD3Config, TrainConfig, configs_dict, env_config_from_dict,
                              td3_config_from_dict, to_jsonable, train_config_from_dict)
 
@@ -111,7 +112,7 @@ def _with_defaults(key: str, saved):
 def snapshot(trainer, ts, i: int) -> Dict[str, Any]:
   """Host copy of what learner i's policy export needs (actor, obs statistics, hyperparameters)."""
   m = trainer.member(ts, i)
-  return jax.device_get({"actor_params": m.agent.actor_params, "obs_stats": m.obs_stats, "hp": m.hp})
+  return jax.device_get({"actor_params": td3.policy_params(m.agent), "obs_stats": m.obs_stats, "hp": m.hp})
 
 
 def export_learner(path: str, trainer, snap: Dict[str, Any], i: int, extra: Dict[str, Any]) -> None:
@@ -242,10 +243,16 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
            "learners": summaries,
            "reached": [r is not None for r in gait.reached]}
+    if td3_config.actor_avg > 0:  # policy averaging: the online actor's eval beside it, for comparison
+      mo = jax.device_get(trainer.run_evaluation(ts, online=True))
+      per_o = [{k: np.asarray(v)[i] for k, v in mo.items()} for i in range(P)] if trainer.population else [mo]
+      rec["online_learners"] = [gait_eval.summary(x, trainer.gait.cases) for x in per_o]
     if trainer.mixing:
       rec["fault_mix"] = remix(per)
     log.write(rec)
-    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases))
+    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases)
+        + ("" if "online_learners" not in rec else
+           " | online actor min " + " ".join(f"{s['min_success']:.0%}" for s in rec["online_learners"])))
 
   def remix(per):
     """Balanced sampling / curriculum: each learner's next fault mix from its eval (fault_mix.py)."""

@@ -184,9 +184,11 @@ class Trainer:
     """Learner i's state (the state itself for a single learner)."""
     return jax.tree.map(lambda x: x[i], ts) if self.population else ts
 
-  def run_evaluation(self, ts: "TrainState") -> Dict[str, jax.Array]:
-    """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C])."""
-    return self.evaluate(ts.agent.actor_params, ts.obs_stats, self.gait.inputs)
+  def run_evaluation(self, ts: "TrainState", online: bool = False) -> Dict[str, jax.Array]:
+    """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C]): the policy
+    it exports (`td3.policy_params`), or with `online` the online actor."""
+    params = ts.agent.actor_params if online else td3.policy_params(ts.agent)
+    return self.evaluate(params, ts.obs_stats, self.gait.inputs)
 
   # ----- state ----------------------------------------------------------------
   def _example_transition(self) -> replay.Transition:

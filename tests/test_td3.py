@@ -307,3 +307,30 @@ def test_make_networks_learning_rates_clipping_and_policy_delay_one():
                        (0.25, s1.critic_params["params"]["critics"][lc], s0.critic_params["params"]["critics"][lc])):
     d = np.abs(np.asarray(new["bias"]) - np.asarray(old["bias"]))
     np.testing.assert_allclose(d, lr, rtol=1e-2)
+
+
+def test_policy_averaging_tracks_the_actor_and_leaves_learning_alone():
+  """actor_avg = a: after each actor step avg = (1 - a) avg + a actor (computed here from the
+  online parameters); critic-only steps leave it; the online nets, targets and losses are those
+  of the same run without averaging; policy_params is the average (without it: the actor)."""
+  a = 0.25
+  cfg = dataclasses.replace(CFG, actor_avg=a)
+  nets_off, s_off = setup(CFG)
+  nets_on, s_on = setup(cfg)
+  assert s_off.avg_actor_params is None and td3.policy_params(s_off) is s_off.actor_params
+  assert tree_allclose(s_on.avg_actor_params, s_on.actor_params, rtol=0, atol=0)
+  want = [np.asarray(x, np.float64) for x in jax.tree.leaves(s_on.actor_params)]
+  keys = jax.random.split(jax.random.key(7), 4)
+  for i, k in enumerate(keys):
+    s_off, m_off = update(s_off, make_batch(10 + i), k, nets=nets_off, cfg=CFG)
+    s_on, m_on = update(s_on, make_batch(10 + i), k, nets=nets_on, cfg=cfg)
+    for x, y in ((s_on.actor_params, s_off.actor_params), (s_on.critic_params, s_off.critic_params),
+                 (s_on.target_actor_params, s_off.target_actor_params)):
+      assert tree_allclose(x, y, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(m_on["critic_loss"], m_off["critic_loss"], rtol=1e-6)
+    if float(m_on["actor_updated"]):
+      want = [(1 - a) * w + a * np.asarray(p, np.float64) for w, p in zip(want, jax.tree.leaves(s_on.actor_params))]
+    for got, w in zip(jax.tree.leaves(s_on.avg_actor_params), want):
+      np.testing.assert_allclose(got, w, rtol=1e-5, atol=1e-7)
+  assert not tree_allclose(s_on.avg_actor_params, s_on.actor_params)  # two actor steps behind it
+  assert td3.policy_params(s_on) is s_on.avg_actor_params

@@ -5,6 +5,12 @@ Each `update` takes one critic step on the clipped double-Q target; every
 updates #d, #2d, ...) also takes one actor step on -Q_1 and moves BOTH targets
 by Polyak averaging. Observations arrive already normalised.
 
+Policy averaging (`cfg.actor_avg` > 0): the state also keeps an exponential moving
+average of the actor's parameters, avg <- (1 - a) avg + a actor after every actor step.
+It takes no part in learning (targets and exploration use the online actor); it is the
+policy that is evaluated and exported (`policy_params`), because the online actor's
+gait swings from eval to eval while its average moves slowly.
+
 `nets` and `cfg` are static: jit with `static_argnames=("nets", "cfg")` or
 close over them with `functools.partial`. `nets` hashes by identity of its
 optax closures, so build it once per run. The scalar hyperparameters (learning
@@ -41,6 +47,12 @@ class TD3State:
   actor_opt_state: optax.OptState
   critic_opt_state: optax.OptState
   num_updates: jax.Array  # int32 scalar: critic steps taken
+  avg_actor_params: Params = None  # EMA of actor_params (cfg.actor_avg > 0), else None
+
+
+def policy_params(state: TD3State) -> Params:
+  """The actor parameters to evaluate and export: the average if kept, else the online actor."""
+  return state.actor_params if state.avg_actor_params is None else state.avg_actor_params
 
 
 class Networks(NamedTuple):
@@ -78,8 +90,7 @@ def make_networks(action_dim: int, cfg: TD3Config) -> Networks:
 
 
 def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3Config) -> TD3State:
-  """Fresh parameters and optimiser states; targets are copies of the online nets."""
-  del cfg  # widths and learning rates are already in `nets`
+  """Fresh parameters and optimiser states; targets (and the average) are copies of the online nets."""
   k_actor, k_critic = jax.random.split(key)
   obs = jnp.zeros((1, obs_dim), jnp.float32)
   act = jnp.zeros((1, action_dim), jnp.float32)
@@ -94,6 +105,7 @@ def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3
       actor_opt_state=nets.actor_opt.init(actor_params),
       critic_opt_state=nets.critic_opt.init(critic_params),
       num_updates=jnp.int32(0),
+      avg_actor_params=jax.tree.map(jnp.copy, actor_params) if cfg.actor_avg > 0 else None,
   )
 
 
@@ -150,20 +162,23 @@ def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
   num_updates = state.num_updates + 1
 
   def actor_step(operand):
-    actor_params, actor_opt_state, target_actor, target_critic = operand
+    actor_params, actor_opt_state, target_actor, target_critic, avg_actor = operand
     a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, nets, critic_params, batch.obs)
     actor_params, actor_opt_state = _step(nets.actor_opt, a_grads, actor_opt_state, actor_params,
                                           hp.actor_lr)
     target_actor = soft_update(target_actor, actor_params, hp.tau)
     target_critic = soft_update(target_critic, critic_params, hp.tau)
-    out = (actor_params, actor_opt_state, target_actor, target_critic)
+    if avg_actor is not None:
+      avg_actor = soft_update(avg_actor, actor_params, cfg.actor_avg)
+    out = (actor_params, actor_opt_state, target_actor, target_critic, avg_actor)
     return out, (a_loss, optax.tree.norm(a_grads), jnp.float32(1.0))
 
   def skip(operand):
     return operand, (jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0))
 
-  operand = (state.actor_params, state.actor_opt_state, state.target_actor_params, state.target_critic_params)
-  (actor_params, actor_opt_state, target_actor, target_critic), (a_loss, a_norm, did) = jax.lax.cond(
+  operand = (state.actor_params, state.actor_opt_state, state.target_actor_params, state.target_critic_params,
+             state.avg_actor_params)
+  (actor_params, actor_opt_state, target_actor, target_critic, avg_actor), (a_loss, a_norm, did) = jax.lax.cond(
       num_updates % cfg.policy_delay == 0, actor_step, skip, operand)
 
   new_state = TD3State(
@@ -174,6 +189,7 @@ def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
       actor_opt_state=actor_opt_state,
       critic_opt_state=critic_opt_state,
       num_updates=num_updates,
+      avg_actor_params=avg_actor,
   )
   metrics = {
       "critic_loss": c_loss,
