@@ -11,8 +11,10 @@ all cases in one vmapped batch and one jitted `lax.scan`. Per robot:
             "within +-20 % of the target"; at least 2 cm/s when v_target is 0)
 
 and per case the mean of each (speed and drift over the robots that did not fall).
-Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower bound,
-plus the healthy robot; `random` runs the whole single-fault matrix (25 cases); `none`
+Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower bound and,
+where the range allows it, ONSET_DELAY_S (0.2 s, the seed's seed-onset scenario) after it --
+a fault that strikes once the robot walks, which the lower bound alone does not test (measured:
+a CPU policy with 100 % on the lower bound fell 1.3 s into seed-onset) -- plus the healthy robot; `random` runs the whole single-fault matrix (25 cases); `none`
 runs the healthy robot. The fault states and start keys are built once, on the host,
 and passed to the jitted function as arguments (`GaitEval.inputs`).
 """
@@ -33,6 +35,8 @@ SPEED_TOL = 0.2
 MIN_SPEED_BAND = 0.02  # m/s: the success band when v_target is ~0
 EVAL_SEED = 12345       # the starts: fixed, so successive evals are comparable
 METRICS = ("success", "fell", "speed", "drift")
+ONSET_DELAY_S = 0.2    # the second onset of a ranged fault spec's eval: the seed's seed-onset
+_RANGE = re.compile(r"@\s*([0-9.eE+-]+)\s*\.\.\s*([0-9.eE+-]+)")
 
 
 def cases_for(env_config: EnvConfig) -> List[str]:
@@ -42,9 +46,20 @@ def cases_for(env_config: EnvConfig) -> List[str]:
     return matrix_specs()
   if spec == "none":
     return ["none"]
-  fixed = re.sub(r"@\s*([0-9.eE+-]+)\s*\.\.\s*[0-9.eE+-]+", r"@\1", spec)
-  faults.parse(fixed)  # deterministic now, or a clear error
-  return [fixed, "none"]
+  at_lo = _RANGE.sub(lambda m: f"@{m.group(1)}", spec)
+  cases = [at_lo]
+  if any(float(hi) - float(lo) >= ONSET_DELAY_S for lo, hi in _RANGE.findall(spec)):
+    later = _RANGE.sub(lambda m: f"@{_onset(float(m.group(1)), float(m.group(2)))}", spec)
+    cases.append(later)
+  for c in cases:
+    faults.parse(c)  # deterministic now, or a clear error
+  return cases + ["none"]
+
+
+def _onset(lo: float, hi: float) -> str:
+  """ONSET_DELAY_S after lo where the range reaches it (else lo), as a short decimal."""
+  t = lo + ONSET_DELAY_S if hi - lo >= ONSET_DELAY_S else lo
+  return f"{round(t, 6):g}"
 
 
 class Inputs(NamedTuple):

@@ -49,7 +49,11 @@ def test_gait_stop_best_learner_without_a_gait_is_the_best_score():
 
 
 def test_eval_cases_follow_the_training_fault():
-  assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@0..12")) == ["FR_knee:free@0", "none"]
+  # a ranged onset: the lower bound and 0.2 s after it (the seed-onset scenario), where it fits
+  assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@0..12")) == ["FR_knee:free@0", "FR_knee:free@0.2", "none"]
+  assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@1..1.1")) == ["FR_knee:free@1", "none"]
+  assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@0..5,FL_hip:locked@1..3")) == [
+      "FR_knee:free@0,FL_hip:locked@1", "FR_knee:free@0.2,FL_hip:locked@1.2", "none"]
   assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@0.2")) == ["FR_knee:free@0.2", "none"]
   assert gait_eval.cases_for(EnvConfig(fault="none")) == ["none"]
   cases = gait_eval.cases_for(EnvConfig(fault="random"))
@@ -59,15 +63,15 @@ def test_eval_cases_follow_the_training_fault():
 @pytest.mark.slow
 def test_standing_robot_succeeds_at_zero_target_speed():
   env = QuadrupedEnv(EnvConfig(fault="FR_abd:locked@0..1", target_speed=0.0))  # 10 s
-  assert gait_eval.cases_for(env.config) == ["FR_abd:locked@0", "none"]
+  assert gait_eval.cases_for(env.config) == ["FR_abd:locked@0", "FR_abd:locked@0.2", "none"]
   # a third case collapses: with all four knees free the legs fold under the body's weight
   collapse = "FR_knee:free,FL_knee:free,RR_knee:free,RL_knee:free"
   ge = gait_eval.GaitEval(env, gait_eval.cases_for(env.config) + [collapse], episodes=2)
   assert ge.band == gait_eval.MIN_SPEED_BAND
   m = jax.device_get(jax.jit(lambda inp: ge.run(lambda obs: jnp.zeros((obs.shape[0], 12)), inp))(ge.inputs))
-  assert m["success"].shape == (3,)
-  np.testing.assert_array_equal(m["fell"], [0.0, 0.0, 1.0])
-  np.testing.assert_array_equal(m["success"], [1.0, 1.0, 0.0])  # fallen: no success, whatever its speed
-  assert np.all(np.abs(m["speed"][:2]) < 0.01)    # 10 s of standing: settling moves it ~2 cm, no walk
-  assert np.all(m["drift"][:2] < 0.01)            # lateral drift below 1 cm
-  assert np.isnan(m["speed"][2])                  # speed and drift count robots that stayed up only
+  assert m["success"].shape == (4,)
+  np.testing.assert_array_equal(m["fell"], [0.0, 0.0, 0.0, 1.0])
+  np.testing.assert_array_equal(m["success"], [1.0, 1.0, 1.0, 0.0])  # fallen: no success, whatever its speed
+  assert np.all(np.abs(m["speed"][:3]) < 0.01)    # 10 s of standing: settling moves it ~2 cm, no walk
+  assert np.all(m["drift"][:3] < 0.01)            # lateral drift below 1 cm
+  assert np.isnan(m["speed"][3])                  # speed and drift count robots that stayed up only

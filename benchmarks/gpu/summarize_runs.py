@@ -19,6 +19,24 @@ def matrix_line(name, m):
           f"speed min {min(sp):.3f} max {max(sp):.3f} m/s, episodes {m['episodes']}, onset {m['onset_s']}")
 
 
+def averaging_line(path):
+  """Policy averaging (--actor-avg): per learner, evals >= 95 % and the best worst-case success of
+  the evaluated (averaged) policy and of the online actor, from the same evals."""
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    evals = [r for r in map(json.loads, f) if r.get("eval") and "online_learners" in r]
+  if not evals:
+    return None
+  out = []
+  for i in range(len(evals[0]["learners"])):
+    avg = [r["learners"][i]["min_success"] for r in evals]
+    onl = [r["online_learners"][i]["min_success"] for r in evals]
+    out.append(f"learner {i}: averaged >=95 % in {sum(a >= 0.95 for a in avg)}/{len(avg)} evals (best {max(avg):.2f}), "
+               f"online {sum(o >= 0.95 for o in onl)}/{len(onl)} (best {max(onl):.2f})")
+  return "policy averaging: " + "; ".join(out)
+
+
 def main(root):
   for x in "ABCSUVHGF":
     log = os.path.join(root, f"{x}.log")
@@ -29,6 +47,9 @@ def main(root):
       lines = f.read().splitlines()
     print("\n".join([ln for ln in lines if not ln.startswith("[")][-24:]))
     print("\n".join([ln for ln in lines if "gait eval" in ln][-2:]))
+    avg = averaging_line(os.path.join(root, x, "metrics.jsonl"))
+    if avg:
+      print(avg)
     for name in ("seed-sim", "seed-onset"):
       p = os.path.join(root, x, "eval", name, "metrics.json")
       if os.path.exists(p):
