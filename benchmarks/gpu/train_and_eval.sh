@@ -4,7 +4,9 @@
 # or at TRAIN_TIME s; every learner's best policy is exported (--export-all). Concurrent processes
 # slow each other down: a job's wall-clock here is an upper bound of a solo run's.
 #   A  recipe sweep of the default (--preset fast), SWEEP (default: speed weight K1 {1, 5}) x 3
-#      seeds, FR-knee free-swing (each learner is a specialist; RUN/policy is the best one)
+#      seeds, FR-knee free-swing (each learner is a specialist; RUN/policy is the best one), with
+#      policy averaging (--actor-avg AVG, default 0.001; 0 = off): each eval also scores the online
+#      actor, so averaged vs online is paired within every learner
 #   B  FastTD3's shapes: critic 1024x1024, actor 512x512, batch 32768, 3 seeds
 #   C  --preset seed (the paper's Table 1), 3 seeds
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
@@ -38,7 +40,7 @@ big() { [ "$K" = 1 ] && echo "$@"; }
 uni="--fault random --random-onset 0,5"
 job() {
   case $1 in
-    A) echo --sweep "${SWEEP:-speed_weight=1,5}" --seeds 3 ;;
+    A) echo --sweep "${SWEEP:-speed_weight=1,5}" --seeds 3 --actor-avg ${AVG:-0.001} ;;
     B) echo $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) --population 3 ;;
     C) echo --preset seed $(big --updates-per-iter 16) --population 3 ;;
     S) echo --population 3 ;;
