@@ -13,8 +13,10 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       exploration scales, a wider critic, 32 samples per collected transition, a fall
       penalty, faults with onsets spread over the episode, and the seed reward with a 5x
       speed weight (K1 = 5: the gait eval's +-20 % speed band is what its failures miss, and
-      -(v - v_target)^2 is weak inside it). Measured so far on the CPU only (README,
-      "Results": K1 = 5 vs 1 over 3 vs 2 runs); benchmarks/gpu/train_and_eval.sh is the GPU
+      -(v - v_target)^2 is weak inside it), and policy averaging (actor_avg 0.001: the policy
+      evaluated and exported is an EMA of the actor, whose gait swings from eval to eval).
+      Measured so far on the CPU only (README, "Results": K1 = 5 vs 1 over 3 vs 2 runs; the
+      averaged vs the online actor in the same 3 runs); benchmarks/gpu/train_and_eval.sh is the GPU
       sweep that is to set these numbers (speed weight x seeds, a bigger learner, the seed
       preset).
 """
@@ -32,7 +34,7 @@ SEED = {
 FAST = {
     "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12", "reward_weights": (5.0, -20.0, -50.0, 25.0)},
     "td3": {"tau": 0.05, "gamma": 0.97, "exploration": "mixed", "sigma_min": 0.05, "sigma_max": 0.5,
-            "critic_hidden": (512, 512), "actor_hidden": (256, 256)},
+            "critic_hidden": (512, 512), "actor_hidden": (256, 256), "actor_avg": 0.001},
     "train": {"updates_per_iter": 32, "batch_size": 16384, "max_episodes": 0, "total_steps": 0,
               "max_time_s": 600.0},
 }

@@ -29,7 +29,7 @@ def test_seed_preset_is_table_1(train_cli, has_gpu):
   # Table 1: actor lr 4e-4, critic lr 2e-3, tau 0.001, target-noise clip 0.5, 400 steps of 25 ms,
   # 25 N*m, +-45 deg, 20,000 episodes; the seed reward K = (1, -20, -50, 25) without a fall penalty
   assert (td3.actor_lr, td3.critic_lr, td3.tau, td3.target_noise_clip) == (4e-4, 2e-3, 0.001, 0.5)
-  assert td3.exploration == "ou"
+  assert td3.exploration == "ou" and td3.actor_avg == 0.0  # the online actor is the policy
   assert (env.episode_steps, env.control_dt, env.torque_limit, env.action_range_deg) == (400, 0.025, 25.0, 45.0)
   assert env.reward == "seed" and tuple(env.reward_weights) == (1.0, -20.0, -50.0, 25.0) and env.fall_penalty == 0.0
   assert env.fault == "FR_knee:free"
@@ -43,6 +43,7 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
   assert env.fault == "FR_knee:free@0..12" and env.reward == "seed"
   assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
+  assert td3.actor_avg == 0.001
   assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
       (2048, 16384, 32, 600.0) if has_gpu else (32, 512, 8, 1800.0))
   # explicit flags override the preset
