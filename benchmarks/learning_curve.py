@@ -6,7 +6,8 @@ A resumed run appends to the same metrics.jsonl with its wall clock restarting a
 joined end to end, so the x axis is the cumulative wall-clock time of all training processes
 (start-up and compilation included). The gait evals (records with "eval": true) get a third
 panel: each eval's worst-case success rate (for a population: one line per learner) and, for one
-learner, the success rate of each eval case.
+learner, the success rate of each eval case; with policy averaging (--actor-avg) also the online
+actor's worst case in the same evals (dashed).
 """
 import argparse
 import json
@@ -68,6 +69,10 @@ def main(argv=None):
     for i in range(n):
       ax3.plot(te, [100 * r["learners"][i]["min_success"] for r in evals], "o-", ms=3,
                label="worst case" if n == 1 else f"learner {i}: worst case", lw=1.5 if n == 1 else 0.8)
+    if "online_learners" in evals[0]:
+      for i in range(n):
+        ax3.plot(te, [100 * r["online_learners"][i]["min_success"] for r in evals], "x--", ms=3, lw=0.8,
+                 label="online actor: worst case" if n == 1 else f"learner {i}: online actor")
     if n == 1:
       for c in evals[0]["cases"]:
         key = c + "/success"
