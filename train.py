@@ -9,8 +9,8 @@
 
 Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is a FastTD3-style recipe (large
 batches, many updates per step, fast target updates, per-robot noise scales, the seed reward with
-speed weight K1 = 5 and a fall penalty, an averaged actor as the policy; measured on the CPU,
-its GPU sweep is
+speed weight K1 = 5 and a fall penalty; CPU-sized, an averaged actor as the policy; measured
+on the CPU and in one H100 sweep, its GPU sweep is
 benchmarks/gpu/train_and_eval.sh); 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
 tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
 20,000 episodes). Explicit flags override the preset; the [default: ...] values shown below

@@ -13,10 +13,11 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       exploration scales, a wider critic, 32 samples per collected transition, a fall
       penalty, faults with onsets spread over the episode, and the seed reward with a 5x
       speed weight (K1 = 5: the gait eval's +-20 % speed band is what its failures miss, and
-      -(v - v_target)^2 is weak inside it), and policy averaging (actor_avg 0.001: the policy
-      evaluated and exported is an EMA of the actor, whose gait swings from eval to eval).
-      Measured so far on the CPU only (README, "Results": K1 = 5 vs 1 over 3 vs 2 runs; the
-      averaged vs the online actor in the same 3 runs); benchmarks/gpu/train_and_eval.sh is the GPU
+      -(v - v_target)^2 is weak inside it). On an H100 (6 learners in one jit) the online actor met
+      the gait stop (>= 95 % twice) in 3 of 3 seeds by 140 s with K1 = 5, in 2 of 3 with K1 = 1
+      (140 and 166 s) (README, "Results"). CPU-sized, it also averages
+      the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
+      whose gait swings from eval to eval on the CPU); benchmarks/gpu/train_and_eval.sh is the GPU
       sweep that is to set these numbers (speed weight x seeds, a bigger learner, the seed
       preset).
 """
@@ -34,7 +35,7 @@ SEED = {
 FAST = {
     "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12", "reward_weights": (5.0, -20.0, -50.0, 25.0)},
     "td3": {"tau": 0.05, "gamma": 0.97, "exploration": "mixed", "sigma_min": 0.05, "sigma_max": 0.5,
-            "critic_hidden": (512, 512), "actor_hidden": (256, 256), "actor_avg": 0.001},
+            "critic_hidden": (512, 512), "actor_hidden": (256, 256)},
     "train": {"updates_per_iter": 32, "batch_size": 16384, "max_episodes": 0, "total_steps": 0,
               "max_time_s": 600.0},
 }
@@ -45,7 +46,10 @@ CPU = {
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
              "warmup_steps": 5_000, "max_time_s": 1800.0, "eval_every_s": 60.0, "eval_episodes": 8},
 }
-CPU_TD3 = {"fast": {"critic_hidden": (256, 256)}}
+# Policy averaging on the CPU only: measured paired (averaged vs online actor, same evals), it reached
+# the gait stop in 2 of 3 CPU seeds against 1 of 3; on an H100 (6 learners, K1 1 and 5 x 3 seeds)
+# it lagged the online actor by 25-50 s of a 140 s time to gait (README, "Results").
+CPU_TD3 = {"fast": {"critic_hidden": (256, 256), "actor_avg": 0.001}}
 
 PRESETS = {"seed": SEED, "fast": FAST}
 DEFAULT = "fast"

@@ -43,7 +43,7 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
   assert env.fault == "FR_knee:free@0..12" and env.reward == "seed"
   assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
-  assert td3.actor_avg == 0.001
+  assert td3.actor_avg == (0.0 if has_gpu else 0.001)  # averaging helped on the CPU, lagged on an H100
   assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
       (2048, 16384, 32, 600.0) if has_gpu else (32, 512, 8, 1800.0))
   # explicit flags override the preset
