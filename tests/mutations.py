@@ -215,6 +215,13 @@ MUTATIONS: List[Mutation] = [
              "hist = np.concatenate([obs[:, None, :BASE_OBS_SIZE], hist[:, :-1]], axis=1)",
              "hist = hist",
              ("tests/test_history.py",)),
+    Mutation("policy_average_at_tau", "mjx_quad/agent/td3.py",
+             "avg_actor = soft_update(avg_actor, actor_params, cfg.actor_avg)",
+             "avg_actor = soft_update(avg_actor, actor_params, hp.tau)",
+             ("tests/test_td3.py::test_policy_averaging_tracks_the_actor_and_leaves_learning_alone",)),
+    Mutation("gait_eval_without_the_later_onset", "mjx_quad/gait_eval.py",
+             "    cases.append(later)", "    pass",
+             ("tests/test_gait_stop.py::test_eval_cases_follow_the_training_fault",)),
 ]
 
 
