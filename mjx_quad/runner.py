@@ -223,9 +223,12 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       export_policy(reason)  # no eval yet (or stop_on != gait): the current policy
     return path
 
+  def per_learner(m):
+    """An eval's {metric: [C] or [P, C]} on the host -> one {metric: [C]} per learner."""
+    return [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
+
   def evaluate(wall_s: float, env_steps: int):
-    m = jax.device_get(trainer.run_evaluation(ts))
-    per = [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
+    per = per_learner(jax.device_get(trainer.run_evaluation(ts)))
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)
     if main_process and best_exports:
@@ -244,9 +247,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
            "learners": summaries,
            "reached": [r is not None for r in gait.reached]}
     if td3_config.actor_avg > 0:  # policy averaging: the online actor's eval beside it, for comparison
-      mo = jax.device_get(trainer.run_evaluation(ts, online=True))
-      per_o = [{k: np.asarray(v)[i] for k, v in mo.items()} for i in range(P)] if trainer.population else [mo]
-      rec["online_learners"] = [gait_eval.summary(x, trainer.gait.cases) for x in per_o]
+      rec["online_learners"] = [gait_eval.summary(x, trainer.gait.cases)
+                                for x in per_learner(jax.device_get(trainer.run_evaluation(ts, online=True)))]
     if trainer.mixing:
       rec["fault_mix"] = remix(per)
     log.write(rec)
