@@ -90,7 +90,7 @@ for x in A B C S F G; do
    ev $x 70 --matrix --episodes $E --out $R/$x/eval/matrix) &
 done
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset $ON --backend mujoco --out $R/U/eval/matrix_native &
-[ -d $R/U/policy ] && ev U 70 --matrix --episodes $E --onset $ON --out $R/U/eval/matrix &
+[ -d $R/U/policy ] && ev U 100 --matrix --episodes $E --onset $ON --out $R/U/eval/matrix &
 [ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset $ON --out $R/U/eval/double &
 [ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset $ON --out $R/V/eval/matrix &
 [ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
