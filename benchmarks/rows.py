@@ -11,6 +11,8 @@ training: once per K steps.
   ceiling   raw `mjx.step` of the same model, vmapped, `substeps` per control step in a
             lax.scan, controls fixed at zero (robots start from the home pose and collapse:
             contacts and joint limits stay active), no env logic at all.
+  ceiling_hold  the same with the PD law holding the home pose before each physics step
+            (standing robots: a walking robot's contact load, not a collapsed one's).
   env       `AutoReset(QuadrupedEnv(fault='random'))`.step: PD + torque clip + fault masks
             every substep, reward terms, observation, termination, auto-reset; uniform
             random actions.
@@ -98,6 +100,35 @@ def ceiling(n: int, opts: Options) -> Dict[str, Any]:
   return {"row": "ceiling", "num_envs": n, "substeps": substeps, "chunk": k,
           "physics_steps_per_s": n * k * substeps / m.call_s, "finite": finite,
           **_rate_fields(m, n * k)}
+
+
+def ceiling_hold(n: int, opts: Options) -> Dict[str, Any]:
+  """The ceiling with standing robots: raw `mjx.step`, and before each physics step the PD law
+  holding the home pose (ctrl = clip(kp (home - q) - kd dq)), nothing else of the env. Zero
+  torque lets the robots collapse into many ground contacts, which the walking env's robots do
+  not have; this row's contact load is a standing robot's."""
+  base = QuadrupedEnv(opts.env_config())
+  cfg = base.config
+  model, substeps, k = base.mjx_model, base.substeps, opts.env_steps_per_iter
+  qadr, dadr, act, home = base._qadr, base._dadr, base._act, base._home
+  data = _reset_batch(base, n, opts.seed).pipeline_state
+
+  def physics_step(d, _):
+    tau = cfg.kp * (home - d.qpos[qadr]) - cfg.kd * d.qvel[dadr]
+    ctrl = jnp.zeros_like(d.ctrl).at[act].set(jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit))
+    return mjx.step(model, d.replace(ctrl=ctrl)), None
+
+  def one_robot(d):
+    def control_step(d, _):
+      return jax.lax.scan(physics_step, d, None, length=substeps)[0], None
+    return jax.lax.scan(control_step, d, None, length=k)[0]
+
+  fn = jax.jit(jax.vmap(one_robot), donate_argnums=0)
+  m = timing.measure(fn, data, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
+  q = m.state.qpos
+  return {"row": "ceiling_hold", "num_envs": n, "substeps": substeps, "chunk": k,
+          "physics_steps_per_s": n * k * substeps / m.call_s, "finite": bool(jnp.all(jnp.isfinite(q))),
+          "mean_height_m": float(jnp.mean(q[:, 2])), **_rate_fields(m, n * k)}
 
 
 # ----- 2. env -----------------------------------------------------------------------

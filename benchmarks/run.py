@@ -6,7 +6,8 @@
   python benchmarks/run.py --smoke --json /tmp/smoke.json        # every row, tiny, CPU, minutes
 
 Suites (see benchmarks/README.md for what each row means):
-  throughput  at each --num-envs: ceiling (raw mjx.step), env, rollout, training (default G)
+  throughput  at each --num-envs: ceiling (raw mjx.step; _hold: PD-held standing robots), env,
+              rollout, training (default G)
   scaling     training at G = f x K for each --utd factor (at --utd-num-envs), and memory at
               --memory-num-envs robots with a --memory-buffer transition buffer
   peers       Brax SAC and PPO vs ours on the seed scenario at --peer-num-envs, --time-budget each
@@ -191,8 +192,8 @@ class Bench:
     from benchmarks import rows
     for n in sorted(self.args.num_envs):
       self.say(f"-- throughput, {n} robots")
-      for name, fn in (("ceiling", rows.ceiling), ("env", rows.env), ("rollout", rows.rollout),
-                       ("training", rows.training)):
+      for name, fn in (("ceiling", rows.ceiling), ("ceiling_hold", rows.ceiling_hold), ("env", rows.env),
+                       ("rollout", rows.rollout), ("training", rows.training)):
         self.attempt(f"{name} N={n}", fn, n, opts)
       if self.args.profile:
         known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
@@ -301,7 +302,7 @@ def main(argv=None) -> int:
   result = {"meta": meta, "rows": bench.rows, "errors": bench.errors}
   bench.say("")
   bench.say(HEADER)
-  order = {"ceiling": 0, "env": 1, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
+  order = {"ceiling": 0, "ceiling_hold": 0.5, "env": 1, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
            "cpu_native": 6, "cpu_env": 7, "peer": 8, "gait": 9}
   for r in sorted(bench.rows, key=lambda r: (order.get(r["row"], 99), r.get("num_envs") or 0)):
     bench.say(row_line(r))

@@ -92,8 +92,8 @@ done
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset $ON --backend mujoco --out $R/U/eval/matrix_native &
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $E --onset $ON --out $R/U/eval/matrix &
 [ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset $ON --out $R/U/eval/double &
-[ -d $R/V/policy ] && ev V 70 --matrix --episodes $E --onset $ON --out $R/V/eval/matrix &
-[ -d $R/H/policy ] && ev H 70 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
+[ -d $R/V/policy ] && ev V 100 --matrix --episodes $E --onset $ON --out $R/V/eval/matrix &
+[ -d $R/H/policy ] && ev H 100 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
 wait
 if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
