@@ -38,7 +38,6 @@ from mujoco import mjx
 from benchmarks import timing
 from mjx_quad import normalizer, replay
 from mjx_quad.agent import noise as noise_lib
-from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.env import AutoReset, QuadrupedEnv
 from mjx_quad.training import Trainer
