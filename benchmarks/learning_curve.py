@@ -7,7 +7,8 @@ joined end to end, so the x axis is the cumulative wall-clock time of all traini
 (start-up and compilation included). The gait evals (records with "eval": true) get a third
 panel: each eval's worst-case success rate (for a population: one line per learner) and, for one
 learner, the success rate of each eval case; with policy averaging (--actor-avg) also the online
-actor's worst case in the same evals (dashed).
+actor's worst case in the same evals (dashed); for a matrix eval (more than 3 cases) also each
+learner's mean success over the cases.
 """
 import argparse
 import json
@@ -69,11 +70,15 @@ def main(argv=None):
     for i in range(n):
       ax3.plot(te, [100 * r["learners"][i]["min_success"] for r in evals], "o-", ms=3,
                label="worst case" if n == 1 else f"learner {i}: worst case", lw=1.5 if n == 1 else 0.8)
+    if len(evals[0]["cases"]) > 3:  # a matrix eval: the worst of 25 cases says little on its own
+      for i in range(n):
+        ax3.plot(te, [100 * r["learners"][i]["mean_success"] for r in evals], "s-.", ms=3, lw=0.8,
+                 label="mean over cases" if n == 1 else f"learner {i}: mean over cases")
     if "online_learners" in evals[0]:
       for i in range(n):
         ax3.plot(te, [100 * r["online_learners"][i]["min_success"] for r in evals], "x--", ms=3, lw=0.8,
                  label="online actor: worst case" if n == 1 else f"learner {i}: online actor")
-    if n == 1:
+    if n == 1 and len(evals[0]["cases"]) <= 3:
       for c in evals[0]["cases"]:
         key = c + "/success"
         if key in evals[0]["learners"][0]:
