@@ -13,13 +13,14 @@
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
+#   W  U with fault flags AND the history H = 4 (is the history why H learned faster than U?), 3 seeds
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
 # BENCH=1 first runs the throughput rows solo (issue 11: ceiling/env/rollout/training + profile at
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
 # (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
 # update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
-# U, V and H on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
+# U, V, H and W on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
 # double-fault matrix, eval.py --double).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="A U" bash benchmarks/gpu/train_and_eval.sh
@@ -47,6 +48,7 @@ job() {
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
+    W) echo $uni --history 4 $(big --eval-episodes 4) --population 3 ;;
     G) echo --robot go2 --population 2 ;;
     *) echo "unknown job $1" >&2; return 1 ;;
   esac
@@ -60,7 +62,7 @@ if [ "${BENCH:-0}" = 1 ]; then  # solo on the GPU, before the training jobs take
   echo "bench rc $?" >> $OUT/bench.txt
 fi
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
-  for x in A B C S U V H G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
+  for x in A B C S U V H W G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
   tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
   cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
@@ -94,6 +96,7 @@ done
 [ -d $R/U/policy ] && ev U_double 70 --double --episodes $((E / 8 + 1)) --onset $ON --out $R/U/eval/double &
 [ -d $R/V/policy ] && ev V 100 --matrix --episodes $E --onset $ON --out $R/V/eval/matrix &
 [ -d $R/H/policy ] && ev H 100 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
+[ -d $R/W/policy ] && ev W 100 --matrix --episodes $E --onset $ON --out $R/W/eval/matrix &
 wait
 if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
