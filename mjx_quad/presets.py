@@ -44,7 +44,7 @@ FAST = {
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
-             "warmup_steps": 5_000, "max_time_s": 1800.0, "eval_every_s": 60.0, "eval_episodes": 8},
+             "warmup_steps": 5_000, "max_time_s": 3600.0, "eval_every_s": 60.0, "eval_episodes": 8},
 }
 # Policy averaging on the CPU only: measured paired (averaged vs online actor, same evals), it reached
 # the gait stop in 2 of 3 CPU seeds against 1 of 3; on an H100 (6 learners, K1 1 and 5 x 3 seeds)

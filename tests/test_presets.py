@@ -45,7 +45,7 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
   assert td3.actor_avg == (0.0 if has_gpu else 0.001)  # averaging helped on the CPU, lagged on an H100
   assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
-      (2048, 16384, 32, 600.0) if has_gpu else (32, 512, 8, 1800.0))
+      (2048, 16384, 32, 600.0) if has_gpu else (32, 512, 8, 3600.0))
   # explicit flags override the preset
   env, td3, train = _configs(train_cli, ["--reward-weights", "1,-20,-50,25", "--tau", "0.01",
                                          "--num-envs", "64"], has_gpu)

@@ -10,6 +10,7 @@
 #   B  FastTD3's shapes: critic 1024x1024, actor 512x512, batch 32768, 3 seeds
 #   C  --preset seed (the paper's Table 1), 3 seeds
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
+#   T  the main job with --reward track (path tracking: the seed's COM-deviation figures), 3 seeds
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
@@ -19,7 +20,7 @@
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
 # (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
-# update ceiling (45 s). Evals: specialists (A B C S F G) on seed-sim / seed-onset and the matrix,
+# update ceiling (45 s). Evals: specialists (A B C S T F G) on seed-sim / seed-onset and the matrix,
 # U, V, H and W on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
 # double-fault matrix, eval.py --double).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
@@ -45,6 +46,7 @@ job() {
     B) echo $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) --population 3 ;;
     C) echo --preset seed $(big --updates-per-iter 16) --population 3 ;;
     S) echo --population 3 ;;
+    T) echo --reward track --population 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
@@ -62,7 +64,7 @@ if [ "${BENCH:-0}" = 1 ]; then  # solo on the GPU, before the training jobs take
   echo "bench rc $?" >> $OUT/bench.txt
 fi
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
-  for x in A B C S U V H W G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
+  for x in A B C S T U V H W G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
   tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
   cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
@@ -85,7 +87,7 @@ if [ "${SOLO:-0}" = 1 ]; then
 fi
 # the evals of one job run one after another, the jobs' evals side by side
 ev() { timeout ${2:-90} python eval.py --quiet --policy $R/${1%_*}/policy "${@:3}" >> $R/eval_$1.log 2>&1 || echo "eval $1 ${*:3}: rc $?" >> $R/eval_$1.log; }
-for x in A B C S F G; do
+for x in A B C S T F G; do
   [ -d $R/$x/policy ] || continue
   (ev $x 60 --scenario seed-sim --out $R/$x/eval/seed-sim
    ev $x 60 --scenario seed-onset --out $R/$x/eval/seed-onset
