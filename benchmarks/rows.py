@@ -82,40 +82,25 @@ def _reset_batch(env, n: int, seed: int):
 
 
 # ----- 1. ceiling -----------------------------------------------------------------
-def ceiling(n: int, opts: Options) -> Dict[str, Any]:
+def ceiling(n: int, opts: Options, hold: bool = False) -> Dict[str, Any]:
+  """Raw `mjx.step`, `substeps` per control step, K control steps per call; no env logic.
+
+  hold=False: controls fixed at zero (the robots collapse into many ground contacts).
+  hold=True (row `ceiling_hold`): before each physics step the PD law holding the home pose,
+  ctrl = clip(kp (home - q) - kd dq): standing robots, a walking robot's contact load.
+  """
   base = QuadrupedEnv(opts.env_config())
+  cfg, r = base.config, base.robot
   model, substeps, k = base.mjx_model, base.substeps, opts.env_steps_per_iter
   data = _reset_batch(base, n, opts.seed).pipeline_state
-
-  def one_robot(d):
-    def control_step(d, _):
-      d = jax.lax.scan(lambda d, _: (mjx.step(model, d), None), d, None, length=substeps)[0]
-      return d, None
-    return jax.lax.scan(control_step, d, None, length=k)[0]
-
-  fn = jax.jit(jax.vmap(one_robot), donate_argnums=0)
-  m = timing.measure(fn, data, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
-  finite = bool(jnp.all(jnp.isfinite(m.state.qpos)))
-  return {"row": "ceiling", "num_envs": n, "substeps": substeps, "chunk": k,
-          "physics_steps_per_s": n * k * substeps / m.call_s, "finite": finite,
-          **_rate_fields(m, n * k)}
-
-
-def ceiling_hold(n: int, opts: Options) -> Dict[str, Any]:
-  """The ceiling with standing robots: raw `mjx.step`, and before each physics step the PD law
-  holding the home pose (ctrl = clip(kp (home - q) - kd dq)), nothing else of the env. Zero
-  torque lets the robots collapse into many ground contacts, which the walking env's robots do
-  not have; this row's contact load is a standing robot's."""
-  base = QuadrupedEnv(opts.env_config())
-  cfg = base.config
-  model, substeps, k = base.mjx_model, base.substeps, opts.env_steps_per_iter
-  qadr, dadr, act, home = base._qadr, base._dadr, base._act, base._home
-  data = _reset_batch(base, n, opts.seed).pipeline_state
+  qadr, dadr, act = (jnp.asarray(a) for a in (r.qpos_adr, r.dof_adr, r.actuator_id))
+  home = jnp.asarray(r.home_joints, jnp.float32)
 
   def physics_step(d, _):
-    tau = cfg.kp * (home - d.qpos[qadr]) - cfg.kd * d.qvel[dadr]
-    ctrl = jnp.zeros_like(d.ctrl).at[act].set(jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit))
-    return mjx.step(model, d.replace(ctrl=ctrl)), None
+    if hold:
+      tau = cfg.kp * (home - d.qpos[qadr]) - cfg.kd * d.qvel[dadr]
+      d = d.replace(ctrl=jnp.zeros_like(d.ctrl).at[act].set(jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit)))
+    return mjx.step(model, d), None
 
   def one_robot(d):
     def control_step(d, _):
@@ -125,9 +110,16 @@ def ceiling_hold(n: int, opts: Options) -> Dict[str, Any]:
   fn = jax.jit(jax.vmap(one_robot), donate_argnums=0)
   m = timing.measure(fn, data, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
   q = m.state.qpos
-  return {"row": "ceiling_hold", "num_envs": n, "substeps": substeps, "chunk": k,
-          "physics_steps_per_s": n * k * substeps / m.call_s, "finite": bool(jnp.all(jnp.isfinite(q))),
-          "mean_height_m": float(jnp.mean(q[:, 2])), **_rate_fields(m, n * k)}
+  row = {"row": "ceiling_hold" if hold else "ceiling", "num_envs": n, "substeps": substeps, "chunk": k,
+         "physics_steps_per_s": n * k * substeps / m.call_s, "finite": bool(jnp.all(jnp.isfinite(q))),
+         **_rate_fields(m, n * k)}
+  if hold:
+    row["mean_height_m"] = float(jnp.mean(q[:, 2]))
+  return row
+
+
+def ceiling_hold(n: int, opts: Options) -> Dict[str, Any]:
+  return ceiling(n, opts, hold=True)
 
 
 # ----- 2. env -----------------------------------------------------------------------

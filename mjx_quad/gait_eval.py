@@ -15,8 +15,9 @@ Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower b
 where the range allows it, ONSET_DELAY_S (0.2 s, the seed's seed-onset scenario) after it --
 a fault that strikes once the robot walks, which the lower bound alone does not test (measured:
 a CPU policy with 100 % on the lower bound fell 1.3 s into seed-onset) -- plus the healthy
-robot; `random` runs the whole single-fault matrix (25 cases); `none` runs the healthy robot. The fault states and start keys are built once, on the host,
-and passed to the jitted function as arguments (`GaitEval.inputs`).
+robot; `random` runs the whole single-fault matrix (25 cases); `none` runs the healthy robot.
+The fault states and start keys are built once, on the host, and passed to the jitted function
+as arguments (`GaitEval.inputs`).
 """
 from __future__ import annotations
 
