@@ -16,6 +16,10 @@ training: once per K steps.
   env       `AutoReset(QuadrupedEnv(fault='random'))`.step: PD + torque clip + fault masks
             every substep, reward terms, observation, termination, auto-reset; uniform
             random actions.
+  env_hold  the same env with no fault and zero actions (the PD law holding the home pose):
+            ceiling_hold's physics load, so env_hold / ceiling_hold is the env's own overhead
+            (PD, fault masks, lock brakes, reward, observation, auto-reset), and env / env_hold
+            what random faults and random actions add to the physics itself.
   rollout   `Trainer._env_step` scanned K times: env + actor (normalised obs) + exploration
             noise + replay insert + running obs statistics (no TD3 update).
   training  `Trainer.iteration`: the rollout above plus G TD3 updates of batch B.
@@ -123,33 +127,44 @@ def ceiling_hold(n: int, opts: Options) -> Dict[str, Any]:
 
 
 # ----- 2. env -----------------------------------------------------------------------
-def env_chunk_fn(env, n: int, k: int):
-  """jit((state, key) -> (state, key)): K vmapped env steps under uniform random actions."""
+def env_chunk_fn(env, n: int, k: int, hold: bool = False):
+  """jit((state, key) -> (state, key)): K vmapped env steps under uniform random actions
+  (hold: zero actions, i.e. the PD targets at the home pose)."""
 
   def chunk(carry):
     def body(c, _):
       s, key = c
       key, ka = jax.random.split(key)
-      a = jax.random.uniform(ka, (n, env.action_size), minval=-1.0, maxval=1.0)
+      a = jnp.zeros((n, env.action_size)) if hold else jax.random.uniform(
+          ka, (n, env.action_size), minval=-1.0, maxval=1.0)
       return (jax.vmap(env.step)(s, a), key), None
     return jax.lax.scan(body, carry, None, length=k)[0]
 
   return jax.jit(chunk, donate_argnums=0)
 
 
-def env(n: int, opts: Options, row: str = "env", device: Optional[jax.Device] = None) -> Dict[str, Any]:
-  """The env row; with `device` (e.g. the host CPU on a GPU machine) everything runs there."""
+def env(n: int, opts: Options, row: str = "env", device: Optional[jax.Device] = None,
+        hold: bool = False) -> Dict[str, Any]:
+  """The env row; with `device` (e.g. the host CPU on a GPU machine) everything runs there.
+  hold=True (row `env_hold`): no fault, zero actions."""
+  if hold:
+    opts = dataclasses.replace(opts, fault="none")
   with (jax.default_device(device) if device is not None else contextlib.nullcontext()):
     e = AutoReset(QuadrupedEnv(opts.env_config()))
     state = _reset_batch(e, n, opts.seed)
     k = opts.env_steps_per_iter
-    m = timing.measure(env_chunk_fn(e, n, k), (state, jax.random.PRNGKey(opts.seed + 1)),
+    m = timing.measure(env_chunk_fn(e, n, k, hold), (state, jax.random.PRNGKey(opts.seed + 1)),
                        repeats=opts.repeats, min_repeat_s=opts.min_repeat_s)
   s = m.state[0]
   return {"row": row, "num_envs": n, "chunk": k, "fault": opts.fault,
           "platform": next(iter(s.obs.devices())).platform,
           "done_rate": float(jnp.mean(s.done)), "finite": bool(jnp.all(jnp.isfinite(s.obs))),
+          **({"mean_height_m": float(jnp.mean(s.pipeline_state.qpos[:, 2]))} if hold else {}),
           **_rate_fields(m, n * k)}
+
+
+def env_hold(n: int, opts: Options) -> Dict[str, Any]:
+  return env(n, opts, row="env_hold", hold=True)
 
 
 # ----- 3. rollout -------------------------------------------------------------------

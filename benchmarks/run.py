@@ -193,7 +193,7 @@ class Bench:
     for n in sorted(self.args.num_envs):
       self.say(f"-- throughput, {n} robots")
       for name, fn in (("ceiling", rows.ceiling), ("ceiling_hold", rows.ceiling_hold), ("env", rows.env),
-                       ("rollout", rows.rollout), ("training", rows.training)):
+                       ("env_hold", rows.env_hold), ("rollout", rows.rollout), ("training", rows.training)):
         self.attempt(f"{name} N={n}", fn, n, opts)
       if self.args.profile:
         known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
@@ -302,7 +302,7 @@ def main(argv=None) -> int:
   result = {"meta": meta, "rows": bench.rows, "errors": bench.errors}
   bench.say("")
   bench.say(HEADER)
-  order = {"ceiling": 0, "ceiling_hold": 0.5, "env": 1, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
+  order = {"ceiling": 0, "ceiling_hold": 0.5, "env": 1, "env_hold": 1.5, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
            "cpu_native": 6, "cpu_env": 7, "peer": 8, "gait": 9}
   for r in sorted(bench.rows, key=lambda r: (order.get(r["row"], 99), r.get("num_envs") or 0)):
     bench.say(row_line(r))

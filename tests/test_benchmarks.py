@@ -16,7 +16,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-RATE_ROWS = ("ceiling", "ceiling_hold", "env", "rollout", "training", "cpu_native", "cpu_env", "peer", "gait")
+RATE_ROWS = ("ceiling", "ceiling_hold", "env", "env_hold", "rollout", "training", "cpu_native", "cpu_env", "peer", "gait")
 PIECES = ("physics", "env_step", "actor_forward", "noise", "buffer_insert", "update_scan", "rollout",
           "iteration")
 
@@ -80,6 +80,8 @@ def test_smoke_run_writes_every_row(tmp_path):
       assert _positive(r["compile_s"]) and _positive(r["call_s"]), (name, r)
   for r in by_row["ceiling_hold"]:  # the PD hold keeps the robots standing (home torso height 0.26 m)
     assert r["finite"] and r["mean_height_m"] > 0.2, r
+  for r in by_row["env_hold"]:  # zero actions = PD targets at home: standing, healthy, no resets
+    assert r["finite"] and r["mean_height_m"] > 0.2 and r["done_rate"] == 0.0 and r["fault"] == "none", r
   for r in by_row["training"]:
     assert _positive(r["updates_per_s"]) and _positive(r["samples_per_s"]) and math.isfinite(r["critic_loss"])
   assert {r["piece"] for r in by_row["profile"]} == set(PIECES)
