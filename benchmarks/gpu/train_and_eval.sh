@@ -64,7 +64,7 @@ if [ "${BENCH:-0}" = 1 ]; then  # solo on the GPU, before the training jobs take
   echo "bench rc $?" >> $OUT/bench.txt
 fi
 report() {  # what has been measured so far, under $OUT (a call cut at its limit still returns it)
-  for x in A B C S T U V H W G F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done
+  for x in $JOBS F; do cp $R/$x/sweep.json $OUT/sweep_$x.json 2>/dev/null; done  # F: the SOLO run
   python benchmarks/gpu/summarize_runs.py $R > $OUT/log.txt 2>&1
   tail -n 8 $R/eval_*.log >> $OUT/log.txt 2>/dev/null
   cat $R/learner.txt >> $OUT/log.txt 2>/dev/null
