@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help="the double-fault matrix: 216 pairs of joints on different legs, success per pair class")
   p.add_argument("--detect", action="store_true",
                  help="measure the fault detector on every single-joint fault + healthy robots (detect.json)")
+  p.add_argument("--detector-weights", default=None, metavar="NPZ",
+                 help="the --detect classifier [default: POLICY/detector_weights.npz if the policy ships "
+                      "one, else the package's (trained on policies/random_faults' gait)]")
   p.add_argument("--out", default=None, metavar="EVALDIR", help="output directory [default: out/eval-<name>]")
   p.add_argument("--episodes", type=int, default=None,
                  help="starts per scenario [default: 32 for --matrix or with --init-noise > 0; "
@@ -128,9 +131,12 @@ def main(argv=None) -> int:
     if args.matrix or args.double:
       ev.check_onset(onset, steps * lp.control_dt, f"--onset {args.onset} s of --matrix/--double",
                      "; give an earlier --onset or a longer --duration")
+    if args.detector_weights and not args.detect:
+      raise ev.EvalError(f"--detector-weights {args.detector_weights} needs --detect")
     if args.detect:
       from mjx_quad import detect, detect_eval
-      detect.Detector(lp.meta)  # a policy the detector cannot read (not PD control) fails here
+      det_config = detect.DetectorConfig(weights=args.detector_weights or detect.weights_for(lp.path))
+      detect.Detector(lp.meta, det_config)  # a policy it cannot read (not PD control) or bad weights fail here
       det_onset = detect_eval.DEFAULT_ONSET_S if args.onset is None else (parts[0], parts[-1])
       if det_onset[1] >= steps * lp.control_dt:
         raise ev.EvalError(f"--detect onsets {det_onset[0]:g}..{det_onset[1]:g} s must end before the "
@@ -231,7 +237,7 @@ def main(argv=None) -> int:
       data = detect_eval.generate(lp, conds, H, seed=args.seed, backend=args.backend, fault_s=dur,
                                   healthy_s=dur, init_noise=args.init_noise)
       rollout_s, t0 = time.time() - t0, time.time()
-      m = detect_eval.evaluate(data, lp.meta)
+      m = detect_eval.evaluate(data, lp.meta, config=det_config)
       noise = lp.env_config.init_noise if args.init_noise is None else args.init_noise
       m.update(policy=os.path.abspath(lp.path), policy_fault=lp.meta.get("fault"), backend=args.backend,
                seed=args.seed, episodes_per_condition=E, onset_s=list(det_onset), duration_s=dur,

@@ -41,17 +41,26 @@ from mjx_quad.detect_eval import conditions, evaluate, table  # noqa: E402,F401
 
 def generate(policy: str, seed: int, episodes: int, healthy: int, cache: str, backend: str = "mujoco",
              fault_s: float = 6.0, healthy_s: float = 10.0, batch: int = 48) -> Dict[str, np.ndarray]:
-  """`detect_eval.generate` of the policy, cached in `cache` (an .npz) when given."""
+  """`detect_eval.generate` of the policy, cached in `cache` (an .npz) when given. The cache records
+  what it holds (policy, seed, episodes, healthy, backend, durations); a cache of anything else is
+  refused with an error naming it, never silently used."""
+  key = json.dumps(dict(policy=os.path.abspath(policy), seed=seed, episodes=episodes, healthy=healthy,
+                        backend=backend, fault_s=fault_s, healthy_s=healthy_s), sort_keys=True)
   if cache and os.path.exists(cache):
-    d = np.load(cache, allow_pickle=False)
-    return {k: d[k] for k in d.files}
+    with np.load(cache, allow_pickle=False) as d:
+      got = str(d["cache_key"]) if "cache_key" in d.files else "(no record: an old cache)"
+      if got != key:
+        raise SystemExit(f"error: cache {cache} holds other rollouts: {got}; wanted {key}; delete it or give --cache")
+      return {k: d[k] for k in d.files if k != "cache_key"}
   from mjx_quad import evaluation as ev
   res = detect_eval.generate(ev.load(policy), conditions(seed, episodes), healthy, seed=seed, backend=backend,
                              fault_s=fault_s, healthy_s=healthy_s, batch=batch,
                              log=lambda m: print(m, file=sys.stderr, flush=True))
   if cache:
     os.makedirs(os.path.dirname(os.path.abspath(cache)), exist_ok=True)
-    np.savez_compressed(cache, **res)
+    tmp = cache + ".tmp.npz"
+    np.savez_compressed(tmp, cache_key=np.array(key), **res)
+    os.replace(tmp, cache)
   return res
 
 

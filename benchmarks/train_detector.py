@@ -175,13 +175,12 @@ def main(argv=None) -> int:
   else:
     params = fit(a, meta, cfg)
   params = dict(params, threshold=np.zeros(2, np.float32))
-  np.savez(a.out, **params)
-  detect_net.load.cache_clear()
+  detect_net.save(a.out, params)
   healthy = [tr for path in (a.calib or a.train) for tr in healthy_parts(load(path))]
   cfg = detect.calibrate(healthy, meta, dataclasses.replace(cfg, weights=a.out), margin=a.margin)
   params["threshold"] = np.asarray(cfg.threshold, np.float32)
   print(f"thresholds (free, locked) on {len(healthy)} healthy records: {params['threshold']}")
-  np.savez(a.out, **params)
+  detect_net.save(a.out, params)
   print(f"wrote {a.out}")
   return 0
 

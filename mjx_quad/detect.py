@@ -26,6 +26,7 @@ Numbers: docs/detector.md (benchmarks/detector.py).
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -93,6 +94,17 @@ class ActionMap:
   def target(self, action: np.ndarray) -> np.ndarray:
     a = np.clip(np.nan_to_num(np.asarray(action, np.float64)), -1.0, 1.0)
     return self.home + a * self.target_range
+
+
+POLICY_WEIGHTS = "detector_weights.npz"  # a policy's own detector, next to its policy.json
+
+
+def weights_for(policy_dir: str) -> str:
+  """The weights file for a policy: POLICY_DIR/detector_weights.npz when the policy ships its own
+  (trained on its gait: the classifier does not transfer between gaits, docs/detector.md), else
+  the package's (trained on policies/random_faults)."""
+  own = os.path.join(policy_dir, POLICY_WEIGHTS)
+  return own if os.path.isfile(own) else detect_net.WEIGHTS
 
 
 def _weights(config: DetectorConfig) -> Dict[str, np.ndarray]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import os
+import zipfile
 from typing import Dict, List, Sequence
 
 import numpy as np
@@ -20,9 +21,25 @@ CLASSES = ("healthy", "free", "locked")
 
 @functools.lru_cache(maxsize=4)
 def load(path: str = WEIGHTS) -> Dict[str, np.ndarray]:
-  """{mean, std, w0, b0, w1, b1, ..., threshold [2] (free, locked), ...} of a weights file."""
-  with np.load(path, allow_pickle=False) as d:
-    return {k: np.array(d[k]) for k in d.files}
+  """{mean, std, w0, b0, w1, b1, ..., threshold [2] (free, locked), ...} of a weights file.
+  A missing, unreadable or incomplete file is a ValueError naming it."""
+  try:
+    with np.load(path, allow_pickle=False) as d:
+      params = {k: np.array(d[k]) for k in d.files}
+  except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    why = "not an npz of plain arrays" if "pickle" in str(e) else f"{type(e).__name__}: {e}"
+    raise ValueError(f"detector weights {path!r} cannot be read: {why}") from None
+  if "threshold" not in params or not members(params):
+    raise ValueError(f"detector weights {path!r} have no classifier (keys w0.. or m0_w0..) and threshold")
+  return params
+
+
+def save(path: str, params: Dict[str, np.ndarray]) -> None:
+  """Writes a weights file atomically (a temp sibling, then a rename) and drops `load`'s cache."""
+  tmp = path + ".tmp.npz"  # np.savez appends .npz to names without it
+  np.savez(tmp, **params)
+  os.replace(tmp, path)
+  load.cache_clear()
 
 
 def members(params: Dict[str, np.ndarray]) -> List[Dict[str, np.ndarray]]:

@@ -189,3 +189,41 @@ def test_detect_bad_arguments_give_one_line_errors(tmp_path, detect_policy_dir, 
   rc, _, err = _main(capsys, "--policy", detect_policy_dir, "--detect", "--out", str(tmp_path / "o"), *args)
   assert rc == 2
   assert err.startswith("error:") and bad in err and err.count("\n") == 1, err
+
+
+def test_a_policys_own_detector_weights_are_used(detect_policy_dir, tmp_path, capsys):
+  """POLICY/detector_weights.npz replaces the package's classifier: here the package's weights
+  with alarm levels no log-odds reach, so nothing is flagged, which the shipped levels would not
+  give on 24 fault episodes; --detector-weights names a file explicitly."""
+  import shutil
+  from mjx_quad import detect_net
+  pol = str(tmp_path / "pol")
+  shutil.copytree(detect_policy_dir, pol)
+  own = os.path.join(pol, detect.POLICY_WEIGHTS)
+  detect_net.save(own, dict(detect_net.load(detect_net.WEIGHTS), threshold=np.array([1e9, 1e9], np.float32)))
+  assert detect.weights_for(pol) == own and detect.weights_for(detect_policy_dir) == detect_net.WEIGHTS
+  args = ["--detect", "--backend", "mujoco", "--episodes", "1", "--healthy-episodes", "1", "--duration", "1",
+          "--onset", "0.3..0.6"]
+  for policy, extra, name in ((pol, [], own), (detect_policy_dir, ["--detector-weights", own], own),
+                              (pol, ["--detector-weights", detect_net.WEIGHTS], detect_net.WEIGHTS)):
+    out = str(tmp_path / f"det{len(extra)}{policy == pol}")
+    rc, _, err = _main(capsys, "--policy", policy, *args, *extra, "--out", out)
+    assert rc == 0, err
+    with open(os.path.join(out, "detect.json")) as f:
+      m = json.load(f)
+    assert m["config"]["weights"] == name
+    silent = name == own
+    assert (m["accuracy"] == 0 and m["false_alarms"] == 0) if silent else m["accuracy"] > 0, (name, m["accuracy"])
+
+
+@pytest.mark.parametrize("content, bad", [(b"junk", "not an npz of plain arrays"), (None, "No such file")])
+def test_bad_detector_weights_give_one_line_errors(tmp_path, detect_policy_dir, capsys, content, bad):
+  path = str(tmp_path / "w.npz")
+  if content is not None:
+    with open(path, "wb") as f:
+      f.write(content)
+  rc, _, err = _main(capsys, "--policy", detect_policy_dir, "--detect", "--detector-weights", path,
+                     "--out", str(tmp_path / "o"))
+  assert rc == 2 and err.startswith("error:") and path in err and bad in err and err.count("\n") == 1, err
+  rc, _, err = _main(capsys, "--policy", detect_policy_dir, "--detector-weights", path, "--out", str(tmp_path / "o"))
+  assert rc == 2 and "needs --detect" in err and err.count("\n") == 1, err
