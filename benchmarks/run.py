@@ -159,6 +159,7 @@ class Bench:
     self.rows = []
     self.errors = []
     self.t0 = time.perf_counter()
+    self.meta = None  # set by main: then every row and error also rewrites --json (a timeout keeps them)
 
   def say(self, msg: str) -> None:
     print(msg, flush=True)
@@ -166,7 +167,19 @@ class Bench:
   def add(self, r) -> None:
     r.setdefault("elapsed_s", time.perf_counter() - self.t0)
     self.rows.append(r)
+    self.save(complete=False)
     self.say(row_line(r))
+
+  def save(self, complete: bool) -> None:
+    """--json, atomically: every row so far; `complete` is False until the last suite has run."""
+    if not (self.args.json and self.meta is not None):
+      return
+    os.makedirs(os.path.dirname(os.path.abspath(self.args.json)), exist_ok=True)
+    tmp = self.args.json + ".tmp"
+    with open(tmp, "w") as f:
+      json.dump({"meta": dict(self.meta, complete=complete), "rows": self.rows, "errors": self.errors}, f,
+                indent=1, default=_jsonable)
+    os.replace(tmp, self.args.json)
 
   def attempt(self, what: str, fn, *a, **kw):
     try:
@@ -176,6 +189,7 @@ class Bench:
         raise
       self.errors.append({"what": what, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
       self.say(f"{what}: FAILED {type(e).__name__}: {str(e)[:300]}")
+      self.save(complete=False)
       return None
     for r in (out if isinstance(out, list) else [out]):
       self.add(r)
@@ -290,6 +304,7 @@ def main(argv=None) -> int:
               smoke=args.smoke, suites=args.suites, profile=args.profile,
               options={k: getattr(opts, k) for k in opts.__dataclass_fields__},
               compilation_cache=args.cache_dir)
+  bench.meta = meta
   bench.say(f"mjx_quad benchmarks on {meta['device']} ({meta['platform']}), jax {meta['jax']}, mujoco "
             f"{meta['mujoco']}, mjx {meta['mujoco_mjx']}, brax {meta['brax']}, commit {meta['git_commit']}")
   bench.say(HEADER)
@@ -299,7 +314,6 @@ def main(argv=None) -> int:
   if args.profile and "throughput" not in args.suites:
     bench.profile_only(opts)
   meta["total_s"] = time.perf_counter() - bench.t0
-  result = {"meta": meta, "rows": bench.rows, "errors": bench.errors}
   bench.say("")
   bench.say(HEADER)
   order = {"ceiling": 0, "ceiling_hold": 0.5, "env": 1, "env_hold": 1.5, "rollout": 2, "training": 3, "profile": 4, "memory": 5,
@@ -308,10 +322,7 @@ def main(argv=None) -> int:
     bench.say(row_line(r))
   bench.say(f"total {meta['total_s']:.1f}s, {len(bench.rows)} rows, {len(bench.errors)} errors")
   if args.json:
-    d = os.path.dirname(os.path.abspath(args.json))
-    os.makedirs(d, exist_ok=True)
-    with open(args.json, "w") as f:
-      json.dump(result, f, indent=1, default=_jsonable)
+    bench.save(complete=True)
     bench.say(f"wrote {args.json}")
   return 1 if bench.errors else 0
 

@@ -64,6 +64,7 @@ def test_smoke_run_writes_every_row(tmp_path):
   result = json.loads(out.read_text())
   assert result["errors"] == []
   meta = result["meta"]
+  assert meta["complete"] is True
   for k in ("device", "jax", "mujoco", "mujoco_mjx", "brax", "flax"):
     assert meta[k], k
   rows = result["rows"]
@@ -100,3 +101,26 @@ def test_smoke_run_writes_every_row(tmp_path):
   subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "plot.py"), str(out)], cwd=ROOT,
                  env=env, check=True, capture_output=True, timeout=120)
   assert (tmp_path / "smoke.png").stat().st_size > 1000
+
+
+def test_json_keeps_every_row_so_far(tmp_path):
+  """--json is rewritten (atomically) after every row and error, so a run cut by a timeout keeps
+  what it measured, marked incomplete; the final write marks it complete."""
+  import argparse
+  sys.path.insert(0, ROOT)
+  from benchmarks import run
+  out = tmp_path / "b.json"
+  bench = run.Bench(argparse.Namespace(json=str(out), fail_fast=False))
+  bench.say = lambda msg: None
+  bench.add({"row": "ceiling", "num_envs": 4, "env_steps_per_s": 1.0})
+  assert not out.exists()  # no meta yet: nothing to write
+  bench.meta = {"device": "cpu"}
+  bench.add({"row": "env", "num_envs": 4, "env_steps_per_s": 2.0})
+  d = json.loads(out.read_text())
+  assert d["meta"]["complete"] is False and [r["row"] for r in d["rows"]] == ["ceiling", "env"]
+  bench.attempt("rollout N=4", lambda: 1 / 0)
+  d = json.loads(out.read_text())
+  assert len(d["rows"]) == 2 and d["errors"][0]["what"] == "rollout N=4" and "ZeroDivisionError" in d["errors"][0]["error"]
+  bench.save(complete=True)
+  assert json.loads(out.read_text())["meta"]["complete"] is True
+  assert not (tmp_path / "b.json.tmp").exists()
