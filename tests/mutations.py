@@ -222,6 +222,16 @@ MUTATIONS: List[Mutation] = [
     Mutation("gait_eval_without_the_later_onset", "mjx_quad/gait_eval.py",
              "    cases.append(later)", "    pass",
              ("tests/test_gait_stop.py::test_eval_cases_follow_the_training_fault",)),
+    # ---------------------------------------------------------------- detector weights, benchmark JSON
+    Mutation("policy_detector_weights_ignored", "mjx_quad/detect.py",
+             "return own if os.path.isfile(own) else detect_net.WEIGHTS", "return detect_net.WEIGHTS",
+             ("tests/test_detect_eval.py::test_a_policys_own_detector_weights_are_used",)),
+    Mutation("eval_detect_ignores_detector_config", "eval.py",
+             "m = detect_eval.evaluate(data, lp.meta, config=det_config)", "m = detect_eval.evaluate(data, lp.meta)",
+             ("tests/test_detect_eval.py::test_a_policys_own_detector_weights_are_used",)),
+    Mutation("bench_json_only_at_the_end", "benchmarks/run.py",
+             "    self.rows.append(r)\n    self.save(complete=False)", "    self.rows.append(r)",
+             ("tests/test_benchmarks.py::test_json_keeps_every_row_so_far",)),
 ]
 
 
