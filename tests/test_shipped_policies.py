@@ -14,13 +14,12 @@ slightly worse gait (the READMEs' evals measure that).
 """
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
 import pytest
 
-from mjx_quad import evaluation as ev, export
+from mjx_quad import detect, evaluation as ev, export
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 POLICIES = os.path.join(ROOT, "policies")
@@ -36,7 +35,7 @@ def test_the_shipped_policies_are_found():
 def test_shipped_policy_files_agree(name):
   path = os.path.join(POLICIES, name)
   assert os.path.isfile(os.path.join(path, "README.md"))
-  ev.check_robot(ev.load(path))  # raises on robot files changed since export
+  lp = ev.check_robot(ev.load(path))  # raises on robot files changed since export
   pol = export.load_policy(path)
   obs = np.random.default_rng(0).normal(size=(16, pol.obs_size)).astype(np.float32) * 2.0
   act = pol(obs)
@@ -45,13 +44,10 @@ def test_shipped_policy_files_agree(name):
   sess = ort.InferenceSession(os.path.join(path, "actor.onnx"), providers=["CPUExecutionProvider"])
   (onnx_act,) = sess.run(None, {sess.get_inputs()[0].name: obs})
   np.testing.assert_allclose(onnx_act, act, atol=1e-5)
-  weights = os.path.join(path, "detector_weights.npz")
+  weights = os.path.join(path, detect.POLICY_WEIGHTS)
   if os.path.exists(weights):
-    from mjx_quad import detect
-    with open(os.path.join(path, "policy.json")) as f:
-      meta = json.load(f)
     assert detect.weights_for(path) == weights
-    det = detect.Detector(meta, detect.DetectorConfig(weights=weights))
+    det = detect.Detector(lp.meta, detect.DetectorConfig(weights=weights))
     assert np.isfinite(det.threshold).all() and det.threshold.shape == (2,)
 
 
