@@ -127,6 +127,8 @@ FLAGS = [
     ("--actor-hidden", "td3", "actor_hidden", _widths, "actor hidden widths, e.g. 256,256"),
     ("--critic-hidden", "td3", "critic_hidden", _widths, "critic hidden widths, e.g. 512,512"),
     ("--critic-layer-norm", "td3", "critic_layer_norm", int, "1: LayerNorm in the critics' hidden layers"),
+    ("--compute-dtype", "td3", "compute_dtype", str, "the networks' matmul dtype: float32 | bfloat16 "
+     "(parameters and optimiser states stay float32)"),
     ("--actor-avg", "td3", "actor_avg", float, "policy averaging: EMA rate per actor step of the actor "
      "that is evaluated and exported (0: the online actor)"),
     # training loop

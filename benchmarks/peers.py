@@ -1,18 +1,34 @@
-"""Peers on the same env: Brax's own SAC and PPO trainers vs our TD3, same robots, same budget.
+"""Peers on the same env: ours (the default recipe) vs Brax's own SAC and PPO, same robots, same budget.
 
-Each method trains on `QuadrupedEnv` (the seed scenario unless told otherwise) with N robots
-for about `budget_s` seconds of wall clock, compilation included (the clock starts before the
-trainer is built, as a user would time `train()`). Every `budget_s / (num_evals - 1)` the
-policy is evaluated with Brax's own `acting.Evaluator` (deterministic actions, `num_eval_envs`
-fresh robots, one episode each of at most `episode_steps` steps; `eval/episode_reward` = mean
-episode return), so all three are judged by the same yardstick. Brax trainers are stopped by
-raising from their `progress_fn` once the budget is spent.
+Each method trains with N robots for about `budget_s` seconds of wall clock, compilation and
+evaluations included (the clock starts before the trainer is built, as a user would time
+`train()`). Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/presets.py`):
+its GPU form when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env
+overrides (K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the
+common env's fault) make OUR training env; its run-length fields (max_time_s, max_episodes,
+total_steps, eval_every_s, eval_episodes) are dropped: the budget and the evaluations below govern.
+The curve's config records ours' recipe. Brax SAC and PPO train on the common env (the seed
+scenario unless told otherwise).
+
+Every method is judged on the common env by one yardstick (`peer_gait.GaitEvaluator`), every
+`budget_s / (num_evals - 1)` s: Brax's `acting.Evaluator` (deterministic actions, `num_eval_envs`
+fresh robots, one episode each of at most `episode_steps` steps; eval_return = mean episode
+return), then the project's gait eval of the same deterministic policy (`mjx_quad.gait_eval`:
+`gait_episodes` fixed starts per case, the seed fault from t = 0 and the healthy robot; success =
+the worst case's share of robots still up after the whole episode and within +-20 % of the target
+speed, the training stop rule's test). Both evals' time counts inside every method's budget alike;
+`env_steps_per_s` excludes them. Reported per method: env steps/s, the curve [(t, env_steps,
+eval_return, gait_success, gait_speed)], time to the documented target return and to the best
+return every method reached ('common'), and `time_to_gait_s`, the first eval with gait success
+>= 95 % (None if never). Brax trainers are stopped by raising from their `progress_fn` once the
+budget is spent.
 
 How the env meets Brax (checked against brax 0.14.2's source):
   * `brax.envs.training.wrap` = VmapWrapper -> EpisodeWrapper(episode_length) ->
     AutoResetWrapper; we pass the base `QuadrupedEnv`, not our `AutoReset`.
   * `reset(rng)` / `step(state, action)` for one robot, `observation_size` (int),
-    `action_size` (12): as Brax expects.
+    `action_size` (12): as Brax expects. The policy sees the base env's raw `obs`, as in the gait
+    eval (see `peer_gait`).
   * INCOMPATIBILITY: Brax's `EvalWrapper` adds `metrics['reward']` at reset and
     `EpisodeWrapper` scans `step` (action_repeat) with the state as carry, so `step` must keep
     every metric key it is given; `QuadrupedEnv.step` builds a fresh metrics dict, and the
@@ -28,15 +44,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import jax
 import numpy as np
 from brax import envs as brax_envs
 from brax.envs.base import Wrapper
-from brax.training import acting
 
-from benchmarks import brax_compat
+from benchmarks import brax_compat, peer_gait
+from mjx_quad import gait_eval, presets
+from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.env import QuadrupedEnv
 from mjx_quad.rewards import DEFAULT_TARGET_RETURN
@@ -59,7 +76,7 @@ class _TimeUp(Exception):
 
 @dataclasses.dataclass
 class Curve:
-  """(seconds since start, env steps, eval return) at each evaluation, and training rates."""
+  """(seconds since start, env steps, eval return, gait fields) at each evaluation, and training rates."""
   method: str
   num_envs: int
   points: List[Dict[str, float]] = dataclasses.field(default_factory=list)
@@ -67,7 +84,15 @@ class Curve:
   stop: str = ""
   config: Dict[str, Any] = dataclasses.field(default_factory=dict)
 
-  def summary(self, levels: Dict[str, float]) -> Dict[str, Any]:
+  def record(self, t: float, env_steps: int, metrics: Dict[str, Any], say: Callable[[str], None]) -> None:
+    """One evaluation point from a GaitEvaluator's metrics."""
+    p = {"t": t, "env_steps": int(env_steps),
+         "eval_return": float(metrics.get("eval/episode_reward", float("nan"))), **peer_gait.point(metrics)}
+    self.points.append(p)
+    say(f"    {self.method:9s} t={t:7.1f}s steps={p['env_steps']:>11,d} eval_return={p['eval_return']:8.3f} "
+        f"gait={p.get('gait_success', float('nan')):4.0%} at {p.get('gait_speed', float('nan')):.3f} m/s")
+
+  def summary(self, levels: Dict[str, float], gait: gait_eval.GaitEval) -> Dict[str, Any]:
     rets = [p["eval_return"] for p in self.points]
     # the first epoch's rate includes compilation: report the later ones where there are any
     steady = self.epoch_sps[1:] or self.epoch_sps
@@ -81,6 +106,7 @@ class Curve:
            "stop": self.stop, "curve": self.points, "config": self.config}
     for name, level in levels.items():
       out[f"time_to_{name}_s"] = next((p["t"] for p in self.points if p["eval_return"] >= level), None)
+    out.update(peer_gait.summary(self.points, gait))
     return out
 
 
@@ -90,7 +116,8 @@ def brax_env(env_config: EnvConfig) -> Wrapper:
 
 # ----- configurations -------------------------------------------------------------------
 def sac_kwargs(n: int, episode_steps: int, smoke: bool) -> Dict[str, Any]:
-  """Brax SAC at our update-to-data ratio: 1 update of batch B per N env steps (ours: G = K)."""
+  """Brax SAC at the dataclass defaults' update-to-data ratio (G = K: 1 update of B = 8192 per N
+  env steps, 1M buffer); ours' fast recipe does 4 updates of 16384 per N env steps on a GPU."""
   tc = TrainConfig()
   if smoke:
     return dict(num_envs=n, batch_size=16, min_replay_size=16, max_replay_size=4096,
@@ -116,6 +143,26 @@ def ppo_kwargs(n: int, episode_steps: int, smoke: bool) -> Dict[str, Any]:
               deterministic_eval=True)
 
 
+# the preset's fields about how long a train.py run lasts and how it evaluates: the peers' budget
+# and evaluations govern here instead (and N is the peers' robot count)
+NOT_HERE = ("num_envs", "max_time_s", "max_episodes", "total_steps", "eval_every_s", "eval_episodes")
+
+
+def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,
+                 has_gpu: Optional[bool] = None) -> Tuple[EnvConfig, TD3Config, TrainConfig, Dict[str, Any]]:
+  """Ours' training env and configs: the default preset (GPU form unless jax runs on the CPU) on
+  top of the common env, N robots; smoke: tiny batches on top. Returns (..., recipe record)."""
+  has_gpu = jax.default_backend() != "cpu" if has_gpu is None else has_gpu
+  o = presets.overrides(presets.DEFAULT, has_gpu)
+  train = {k: v for k, v in o["train"].items() if k not in NOT_HERE}
+  train.update(num_envs=n, seed=seed)
+  if smoke:
+    train.update(batch_size=16, buffer_size=4096, warmup_steps=0)
+  recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": o["env"],
+            "td3": o["td3"], "train": train, "dropped": {k: v for k, v in o["train"].items() if k in NOT_HERE}}
+  return (dataclasses.replace(env_config, **o["env"]), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
+
+
 def _num_timesteps(algo: str, kw: Dict[str, Any], est_sps: float, budget_s: float, num_evals: int,
                    smoke: bool) -> int:
   """Enough steps to outlast the budget at the estimated rate (the budget stops the run)."""
@@ -136,7 +183,7 @@ def _num_timesteps(algo: str, kw: Dict[str, Any], est_sps: float, budget_s: floa
 
 # ----- Brax trainers -------------------------------------------------------------------
 def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps: float,
-             num_evals: int = 10, smoke: bool = False, seed: int = 0,
+             gait: gait_eval.GaitEval, num_evals: int = 10, smoke: bool = False, seed: int = 0,
              say: Callable[[str], None] = print) -> Curve:
   if algo == "sac":
     from brax.training.agents.sac import train as trainer_mod
@@ -146,25 +193,25 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
     kw = ppo_kwargs(n, env_config.episode_steps, smoke)
   else:
     raise ValueError(f"unknown brax trainer {algo!r}")
+  assert kw["deterministic_eval"], "the gait eval judges the deterministic policy"
   num_timesteps = _num_timesteps(algo, kw, est_sps, budget_s, num_evals, smoke)
   curve = Curve(method=f"brax_{algo}", num_envs=n,
-                config=dict(kw, num_timesteps=num_timesteps, num_evals=num_evals))
+                config=dict(kw, num_timesteps=num_timesteps, num_evals=num_evals, train_env=env_config.fault))
   t0 = time.perf_counter()
 
   def progress(step, metrics):
     t = time.perf_counter() - t0
-    ret = float(metrics.get("eval/episode_reward", float("nan")))
-    curve.points.append({"t": t, "env_steps": int(step), "eval_return": ret})
+    curve.record(t, step, metrics, say)
     if "training/sps" in metrics:
       curve.epoch_sps.append(float(metrics["training/sps"]))
-    say(f"    {curve.method:9s} t={t:7.1f}s steps={int(step):>11,d} eval_return={ret:8.3f}")
     if not smoke and t >= budget_s:
       raise _TimeUp()
 
   env = brax_env(env_config)
   try:
-    trainer_mod.train(env, num_timesteps=num_timesteps, num_evals=num_evals, seed=seed,
-                      progress_fn=progress, **kw)
+    with peer_gait.evaluators(gait):  # Brax's own evaluator, plus the gait eval
+      trainer_mod.train(env, num_timesteps=num_timesteps, num_evals=num_evals, seed=seed,
+                        progress_fn=progress, **kw)
     curve.stop = "all steps done"
   except _TimeUp:
     curve.stop = "time budget"
@@ -172,37 +219,35 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
 
 
 # ----- ours, judged by the same evaluator ---------------------------------------------
-def run_ours(env_config: EnvConfig, n: int, budget_s: float, num_evals: int = 10,
-             smoke: bool = False, seed: int = 0, train_overrides: Optional[Dict[str, Any]] = None,
+def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.GaitEval,
+             num_evals: int = 10, smoke: bool = False, seed: int = 0,
+             train_overrides: Optional[Dict[str, Any]] = None,
              say: Callable[[str], None] = print) -> Curve:
+  """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`."""
   t0 = time.perf_counter()
-  tc_kw = dict(num_envs=n, seed=seed)
-  if smoke:
-    tc_kw.update(batch_size=16, buffer_size=4096, warmup_steps=0)
-  tc_kw.update(train_overrides or {})
-  tc = TrainConfig(**tc_kw)
-  trainer = Trainer(env_config, TD3Config(), tc)
+  train_env, td3_cfg, tc, recipe = ours_configs(env_config, n, seed, smoke)
+  tc = dataclasses.replace(tc, **(train_overrides or {}))
+  trainer = Trainer(train_env, td3_cfg, tc)
+  if trainer.obs_size != gait.env.observation_size:
+    raise ValueError(f"ours' training obs ({trainer.obs_size}) differs from the eval env's "
+                     f"({gait.env.observation_size})")
   curve = Curve(method="ours_td3", num_envs=n,
-                config={"num_envs": n, "env_steps_per_iter": tc.env_steps_per_iter,
-                        "updates_per_iter": tc.updates_per_iter, "batch_size": tc.batch_size,
-                        "buffer_size": tc.buffer_size, "warmup_steps": tc.warmup_steps,
-                        "num_evals": num_evals})
-  num_eval_envs = n if smoke else 128
-  evaluator = acting.Evaluator(
+                config={"recipe": recipe, "train_env": train_env.fault, "num_envs": n,
+                        "env_steps_per_iter": tc.env_steps_per_iter, "updates_per_iter": tc.updates_per_iter,
+                        "batch_size": tc.batch_size, "buffer_size": tc.buffer_size,
+                        "warmup_steps": tc.warmup_steps, "num_evals": num_evals})
+  evaluator = peer_gait.GaitEvaluator(
       brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
       lambda params: (lambda obs, key: (trainer.policy(params[1], params[0], obs), {})),
-      num_eval_envs=num_eval_envs, episode_length=env_config.episode_steps, action_repeat=1,
-      key=jax.random.PRNGKey(seed + 7))
+      num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
+      key=jax.random.PRNGKey(seed + 7), gait=gait)
   ts = trainer.init(jax.random.PRNGKey(seed))
   steps_per_iter = n * tc.env_steps_per_iter
   it = 0
 
-  def evaluate():
-    m = evaluator.run_evaluation((ts.obs_stats, ts.agent.actor_params), {})
-    t = time.perf_counter() - t0
-    ret = float(m["eval/episode_reward"])
-    curve.points.append({"t": t, "env_steps": it * steps_per_iter, "eval_return": ret})
-    say(f"    {curve.method:9s} t={t:7.1f}s steps={it * steps_per_iter:>11,d} eval_return={ret:8.3f}")
+  def evaluate():  # the policy ours evaluates and exports (the averaged actor where kept)
+    m = evaluator.run_evaluation((ts.obs_stats, td3.policy_params(ts.agent)), {})
+    curve.record(time.perf_counter() - t0, it * steps_per_iter, m, say)
 
   evaluate()
   every = budget_s / max(num_evals - 1, 1)
@@ -229,14 +274,15 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, num_evals: int = 10
   return curve
 
 
-def compare(curves: List[Curve], target: float) -> List[Dict[str, Any]]:
+def compare(curves: List[Curve], target: float, gait: gait_eval.GaitEval) -> List[Dict[str, Any]]:
   """Summaries with the time each method took to reach (a) the documented target return and
-  (b) the best return that EVERY method reached ('common'), the fair "same return" level."""
+  (b) the best return that EVERY method reached ('common'), the fair "same return" level, and
+  (c) the gait eval's success level ('gait')."""
   bests = [max(p["eval_return"] for p in c.points) for c in curves if c.points]
   levels = {"target": target}
   if bests:
     levels["common"] = min(bests)
-  rows = [c.summary(levels) for c in curves]
+  rows = [c.summary(levels, gait) for c in curves]
   for r in rows:
     r["target_return"] = target
     r["common_return"] = levels.get("common")
@@ -245,16 +291,18 @@ def compare(curves: List[Curve], target: float) -> List[Dict[str, Any]]:
 
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
-            env_config: Optional[EnvConfig] = None,
+            env_config: Optional[EnvConfig] = None, gait_episodes: int = 16,
             say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
+  gait = peer_gait.make_gait(env_config, gait_episodes)
   curves = []
   for method in methods:
-    say(f"  peer {method} at {n} robots, budget {budget_s:g}s")
+    say(f"  peer {method} at {n} robots, budget {budget_s:g}s, gait eval {len(gait.cases)} cases x "
+        f"{gait.episodes} starts")
     if method == "ours":
-      curves.append(run_ours(env_config, n, budget_s, num_evals, smoke, say=say))
+      curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps
-      curves.append(run_brax(method, env_config, n, budget_s, est, num_evals, smoke, say=say))
+      curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, say=say))
   target = DEFAULT_TARGET_RETURN[env_config.reward]
-  return compare(curves, target)
+  return compare(curves, target, gait)

@@ -10,7 +10,8 @@ Suites (see benchmarks/README.md for what each row means):
               rollout, training (default G)
   scaling     training at G = f x K for each --utd factor (at --utd-num-envs), and memory at
               --memory-num-envs robots with a --memory-buffer transition buffer
-  peers       Brax SAC and PPO vs ours on the seed scenario at --peer-num-envs, --time-budget each
+  peers       ours (default recipe, --preset fast) vs Brax SAC and PPO at --peer-num-envs, --peer-budget
+              each; all judged on the seed scenario: eval return and gait-eval success over time
   cpu         native MuJoCo (mujoco.rollout, all threads and 1) and our env on the host CPU
   gait        time from `python train.py` launch to the target return (--time-budget at most)
   all         all of the above (gait first: it needs the GPU before this process takes it)
@@ -59,8 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--peer-num-envs", nargs="+", type=int, default=None, help="peers: robots [2048; smoke 4]")
   p.add_argument("--peer-methods", nargs="+", default=["ours", "sac", "ppo"], choices=["ours", "sac", "ppo"])
   p.add_argument("--peer-evals", type=int, default=8, help="peers: evaluations per run (the first at t = 0)")
+  p.add_argument("--peer-budget", type=float, default=180.0,
+                 help="peers: seconds of wall clock per method, compilation and evaluations included [180]")
+  p.add_argument("--peer-gait-episodes", type=int, default=None,
+                 help="peers: starts per case of the gait eval at each evaluation [16; smoke 2]")
   p.add_argument("--time-budget", type=float, default=45.0,
-                 help="seconds of wall clock (compile included) per peer method and for gait [45]")
+                 help="gait: seconds of wall clock (compile included) of the train.py run [45]")
   p.add_argument("--gait-num-envs", type=int, default=2048)
   p.add_argument("--gait-target", type=float, default=None, help="gait: target mean return [the reward's default]")
   p.add_argument("--gait-args", default="", help="gait: extra train.py arguments, one string")
@@ -89,6 +94,7 @@ def resolve(args) -> None:
   args.min_repeat_s = args.min_repeat_s if args.min_repeat_s is not None else (0.02 if s else 0.3)
   args.utd_num_envs = args.utd_num_envs or ([4] if s else [2048])
   args.peer_num_envs = args.peer_num_envs or ([4] if s else [2048])
+  args.peer_gait_episodes = args.peer_gait_episodes or (2 if s else 16)
   args.cpu_num_envs = args.cpu_num_envs or ([4] if s else [64])
   args.native_num_envs = args.native_num_envs or ([8] if s else [64, 1024])
   args.native_threads = args.native_threads or sorted({os.cpu_count() or 1, 1}, reverse=True)
@@ -139,7 +145,9 @@ def row_line(r) -> str:
     extra = (f"state {_fmt(r['state_mib'], ',.1f')} MiB, peak {_fmt(r.get('device_peak_in_use_mib'), ',.1f')} MiB")
   if r["row"] == "peer":
     extra = (f"best {_fmt(r['best_return'], '.2f')} | to common {_fmt(r.get('time_to_common_s'), '.1f')}s"
-             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s")
+             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s | gait best "
+             f"{_fmt(r.get('best_gait_success'), '.0%')}, to {_fmt(r.get('gait_success_level'), '.0%')} "
+             f"{_fmt(r.get('time_to_gait_s'), '.1f')}s")
   if r["row"] == "gait":
     extra = (f"target {_fmt(r['target_return'], 'g')} at {_fmt(r['time_to_target_s'], '.1f')}s | best "
              f"{_fmt(r['best_recent_return'], '.2f')} | first log {_fmt(r['first_log_s'], '.1f')}s")
@@ -259,7 +267,7 @@ class Bench:
   def peers(self, opts):
     from benchmarks import peers, rows
     for n in self.args.peer_num_envs:
-      self.say(f"-- peers at {n} robots, {self.args.time_budget:g}s each")
+      self.say(f"-- peers at {n} robots, {self.args.peer_budget:g}s each")
       env_r = self.find("env", n)
       train_r = self.find("training", n, updates_per_iter=opts.updates_per_iter)
       if not self.args.smoke:
@@ -268,9 +276,9 @@ class Bench:
         train_r = train_r or self.attempt(f"training N={n}", rows.training, n, opts)
       est_env = env_r["env_steps_per_s"] if env_r else 1e3
       est_train = train_r["env_steps_per_s"] if train_r else 1e3
-      self.attempt(f"peers N={n}", peers.run_all, n, self.args.time_budget, est_env, est_train,
+      self.attempt(f"peers N={n}", peers.run_all, n, self.args.peer_budget, est_env, est_train,
                    num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
-                   methods=self.args.peer_methods, say=self.say)
+                   methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes, say=self.say)
 
   def gait(self, opts):
     from benchmarks import gait

@@ -92,6 +92,7 @@ def test_smoke_run_writes_every_row(tmp_path):
   assert {r["method"] for r in by_row["peer"]} == {"ours_td3", "brax_sac", "brax_ppo"}
   for r in by_row["peer"]:
     assert r["evals"] >= 2 and math.isfinite(r["best_return"]) and _positive(r["wall_s"]), r
+    _check_peer_gait(r)
   threads = {r["threads"] for r in by_row["cpu_native"]}
   assert 1 in threads
   g = by_row["gait"][0]
@@ -101,6 +102,85 @@ def test_smoke_run_writes_every_row(tmp_path):
   subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "plot.py"), str(out)], cwd=ROOT,
                  env=env, check=True, capture_output=True, timeout=120)
   assert (tmp_path / "smoke.png").stat().st_size > 1000
+
+
+def _check_peer_gait(r):
+  """A peer row's gait fields: every eval judged, success a share, time to gait at an eval point."""
+  assert r["gait_cases"] == ["FR_knee:free", "none"] and r["gait_success_level"] == 0.95, r
+  for p in r["curve"]:
+    assert 0.0 <= p["gait_success"] <= p["gait_mean_success"] <= 1.0 and p["gait_eval_s"] > 0, p
+  assert 0.0 <= r["best_gait_success"] <= 1.0
+  t = r["time_to_gait_s"]
+  assert t is None or (0.0 <= t <= r["wall_s"] and t in [p["t"] for p in r["curve"]]), r
+  if r["method"] == "ours_td3":  # the default recipe, sized for this machine
+    rec = r["config"]["recipe"]
+    assert rec["preset"] == "fast" and rec["form"] in ("cpu", "gpu") and "max_time_s" in rec["dropped"], rec
+    assert r["config"]["train_env"] == "FR_knee:free@0..12", r["config"]
+
+
+def test_peer_time_to_gait_and_ours_recipe():
+  from benchmarks import peer_gait, peers
+  from mjx_quad import presets
+  from mjx_quad.config import EnvConfig
+  class G:  # what summary reads of a GaitEval
+    cases, episodes = ["FR_knee:free", "none"], 16
+  pts = [{"t": 0.0, "gait_success": 0.0, "gait_speed": 0.0}, {"t": 10.0, "gait_success": 0.5, "gait_speed": 0.1},
+         {"t": 20.0, "gait_success": 0.95, "gait_speed": 0.2}, {"t": 30.0, "gait_success": 1.0, "gait_speed": 0.21}]
+  s = peer_gait.summary(pts, G)
+  assert s["time_to_gait_s"] == 20.0 and s["best_gait_success"] == 1.0 and s["gait_speed_at_best"] == 0.21
+  assert peer_gait.summary(pts[:3][:2], G)["time_to_gait_s"] is None
+  assert peer_gait.point({"gait/success": 0.5, "gait/speed": 0.1, "eval/episode_reward": 3.0}) == \
+      {"gait_success": 0.5, "gait_speed": 0.1}
+  common = EnvConfig(episode_steps=50)
+  for has_gpu in (False, True):
+    env, td3_cfg, tc, rec = peers.ours_configs(common, 64, seed=3, has_gpu=has_gpu)
+    o = presets.overrides(presets.DEFAULT, has_gpu)
+    assert env.fault == o["env"]["fault"] and env.reward_weights == o["env"]["reward_weights"]
+    assert env.episode_steps == 50 and common.fault == "FR_knee:free"  # on top of the common env
+    assert td3_cfg.tau == o["td3"]["tau"] and td3_cfg.critic_hidden == o["td3"]["critic_hidden"]
+    assert tc.num_envs == 64 and tc.seed == 3 and tc.batch_size == o["train"]["batch_size"]
+    assert tc.max_time_s is None and rec["form"] == ("gpu" if has_gpu else "cpu")
+    assert set(rec["dropped"]) <= set(peers.NOT_HERE) and "max_time_s" in rec["dropped"]
+  assert peers.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
+
+
+def test_peer_evaluator_swap_is_undone():
+  from brax.training import acting
+  from benchmarks import peer_gait
+  original = acting.Evaluator
+  with pytest.raises(RuntimeError):
+    with peer_gait.evaluators(gait="G"):
+      assert acting.Evaluator.func is peer_gait.GaitEvaluator and acting.Evaluator.keywords == {"gait": "G"}
+      raise RuntimeError
+  assert acting.Evaluator is original
+
+
+@pytest.mark.slow
+def test_brax_policy_sees_the_gait_evals_observation():
+  """The Brax eval env (training.wrap over KeepMetrics(QuadrupedEnv)) hands the policy the same
+  observation, at reset and after a step, as the gait eval's own env for its seed-fault case."""
+  import jax
+  import jax.numpy as jnp
+  import numpy as np
+  from brax import envs as brax_envs
+  from benchmarks import peer_gait, peers
+  from mjx_quad.config import EnvConfig
+  ec = EnvConfig(episode_steps=50)
+  gait = peer_gait.make_gait(ec, 2)
+  E = gait.episodes
+  keys, fault = gait.inputs.keys[:E], jax.tree.map(lambda x: x[:E], gait.inputs.fault)  # case 0
+  assert gait.cases[0] == ec.fault
+  wrapped = brax_envs.training.wrap(peers.brax_env(ec), episode_length=ec.episode_steps)
+  action = 0.3 * jnp.ones((E, 12))
+
+  def both(keys, fault):
+    b = wrapped.reset(keys)
+    g = jax.vmap(gait.env.reset)(keys, fault)
+    return b.obs, g.obs, wrapped.step(b, action).obs, jax.vmap(gait.env.step)(g, action).obs
+
+  b0, g0, b1, g1 = jax.jit(both)(keys, fault)
+  np.testing.assert_array_equal(np.asarray(b0), np.asarray(g0))
+  np.testing.assert_array_equal(np.asarray(b1), np.asarray(g1))
 
 
 def test_json_keeps_every_row_so_far(tmp_path):

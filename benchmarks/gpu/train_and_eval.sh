@@ -10,6 +10,8 @@
 #   B  FastTD3's shapes: critic 1024x1024, actor 512x512, batch 32768, 3 seeds
 #   C  --preset seed (the paper's Table 1), 3 seeds
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
+#   L  the main job with bfloat16 matmuls (--compute-dtype bfloat16; params stay float32), 3 seeds:
+#      with S in the same call, learning in both precisions side by side (issue 11)
 #   T  the main job with --reward track (path tracking: the seed's COM-deviation figures), 3 seeds
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
@@ -20,9 +22,9 @@
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
 # (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
-# update ceiling (45 s). Evals: specialists (A B C S T F G) on seed-sim / seed-onset and the matrix,
+# update ceiling (45 s). Evals: specialists (A B C S L T F G) on seed-sim / seed-onset and the matrix,
 # U, V, H and W on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
-# double-fault matrix, eval.py --double).
+# double-fault matrix, eval.py --double). MATRIX=0 skips the specialists' matrix (evaluate it on the CPU).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="A U" bash benchmarks/gpu/train_and_eval.sh
 set -u
@@ -46,6 +48,7 @@ job() {
     B) echo $(big --critic-hidden 1024,1024 --actor-hidden 512,512 --batch-size 32768) --population 3 ;;
     C) echo --preset seed $(big --updates-per-iter 16) --population 3 ;;
     S) echo --population 3 ;;
+    L) echo --compute-dtype bfloat16 --population 3 ;;
     T) echo --reward track --population 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
@@ -87,11 +90,11 @@ if [ "${SOLO:-0}" = 1 ]; then
 fi
 # the evals of one job run one after another, the jobs' evals side by side
 ev() { timeout ${2:-90} python eval.py --quiet --policy $R/${1%_*}/policy "${@:3}" >> $R/eval_$1.log 2>&1 || echo "eval $1 ${*:3}: rc $?" >> $R/eval_$1.log; }
-for x in A B C S T F G; do
+for x in A B C S L T F G; do
   [ -d $R/$x/policy ] || continue
   (ev $x 60 --scenario seed-sim --out $R/$x/eval/seed-sim
    ev $x 60 --scenario seed-onset --out $R/$x/eval/seed-onset
-   ev $x 70 --matrix --episodes $E --out $R/$x/eval/matrix) &
+   [ "${MATRIX:-1}" = 1 ] && ev $x 70 --matrix --episodes $E --out $R/$x/eval/matrix) &
 done
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $NE --onset $ON --backend mujoco --out $R/U/eval/matrix_native &
 [ -d $R/U/policy ] && ev U 100 --matrix --episodes $E --onset $ON --out $R/U/eval/matrix &

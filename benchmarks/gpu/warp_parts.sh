@@ -2,10 +2,11 @@
 # GPU in parts, over consecutive calls that keep the machine warm (it is given back 30 s after a
 # call ends): ignored paths already on the machine stay between calls unless a carried path blocks
 # them, so each part rides in its own folder.
-#   here, once:        bash benchmarks/gpu/warp_parts.sh split     # .warp1/ .. .warp4/ (~45 MB each)
-#   call 1..3:         run(command="bash benchmarks/gpu/warp_parts.sh have", carry=[".warpK"])
+#   here, once:        bash benchmarks/gpu/warp_parts.sh split     # .warp1/ (14 MiB) .warp2-4/ (~45 MB)
+#   call 1:            run(command="<work>", carry=[".whl", ".warp1"])  (tree + both <= 64 MiB)
+#   calls 2, 3:        run(command="<work>", carry=[".warp2"]), then [".warp3"]
 #   call 4:            run(command="bash benchmarks/gpu/warp_parts.sh join && <benchmark>",
-#                          carry=[".whl", ".warp4"])
+#                          carry=[".warp4"])
 # `join` checks the parts' sha256 against .warp1/SHA256 and installs the wheel into /tmp/site
 # (as common.sh does for .whl); then e.g.
 #   source benchmarks/gpu/common.sh && python benchmarks/run.py --suite throughput --impl warp ...
@@ -17,7 +18,9 @@ case "${1:-}" in
       --implementation cp --platform manylinux_2_28_x86_64 -d /tmp/warpwheels warp-lang==1.19.0
     W=$(ls /tmp/warpwheels/warp_lang-1.19.0-*.whl)
     rm -rf .warp1 .warp2 .warp3 .warp4 /tmp/warpsplit && mkdir -p /tmp/warpsplit
-    split -b 45M -d -a 1 "$W" /tmp/warpsplit/part
+    # part0 (14 MiB) rides with .whl (30 MB) in the first call; parts 1-3 (~45 MB each) alone
+    head -c 14M "$W" > /tmp/warpsplit/part0 && tail -c +$((14 * 1048576 + 1)) "$W" > /tmp/warpsplit/rest
+    (cd /tmp/warpsplit && split -n 3 -d -a 1 --numeric-suffixes=1 rest part && rm rest)
     for k in 0 1 2 3; do mkdir -p .warp$((k + 1)); mv /tmp/warpsplit/part$k .warp$((k + 1))/; done
     (basename "$W"; sha256sum "$W" | cut -d' ' -f1) > .warp1/SHA256
     for k in 1 2 3 4; do grep -qx "/.warp$k/" .git/info/exclude || echo "/.warp$k/" >> .git/info/exclude; done
