@@ -53,6 +53,32 @@ def test_table_and_plot_series_from_rows(tmp_path):
   assert os.path.getsize(png) > 1000
 
 
+def test_plot_peers_draws_curves_and_rejects_no_peer_rows(tmp_path, capsys):
+  from benchmarks import plot_peers
+
+  def peer(method, t_gait):
+    curve = [{"t": 5.0 + 10.0 * i, "env_steps": 1000 * i, "eval_return": 4.0 * i, "gait_success": min(1.0, 0.3 * i),
+              "gait_mean_success": min(1.0, 0.4 * i), "gait_speed": 0.1 * i, "gait_eval_s": 0.5} for i in range(5)]
+    curve[1]["eval_return"] = float("nan")  # as Brax can report
+    return {"row": "peer", "method": method, "num_envs": 2048, "env_steps_per_s": 1e5, "wall_s": 50.0,
+            "curve": curve, "common_return": 8.0, "time_to_common_s": 25.0, "time_to_gait_s": t_gait,
+            "gait_success_level": 0.95}
+
+  src = tmp_path / "peers.json"
+  src.write_text(json.dumps({"meta": {"device": "test"}, "errors": [],
+                             "rows": [peer("ours_td3", 45.0), peer("brax_sac", None), peer("brax_ppo", None)]}))
+  assert plot_peers.main([str(src)]) == 0
+  png = tmp_path / "peers_peers.png"
+  assert capsys.readouterr().out.strip() == str(png) and png.stat().st_size > 1000
+  assert plot_peers.main([str(src), "-o", str(tmp_path / "x.png")]) == 0 and (tmp_path / "x.png").stat().st_size > 1000
+  empty = tmp_path / "empty.json"
+  empty.write_text(json.dumps({"meta": {}, "rows": [{"row": "env", "num_envs": 4, "env_steps_per_s": 1.0}]}))
+  with pytest.raises(SystemExit, match="empty.json has no peer rows"):
+    plot_peers.main([str(empty)])
+  with pytest.raises(SystemExit, match="cannot read .*missing.json"):
+    plot_peers.main([str(tmp_path / "missing.json")])
+
+
 @pytest.mark.slow
 def test_smoke_run_writes_every_row(tmp_path):
   out = tmp_path / "smoke.json"
