@@ -85,6 +85,7 @@ FLAGS = [
     ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab | track (seed reward, "
      "movement incentive paid on the reference path x = v_target*t; mjx_quad/rewards.py)"),
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
+    ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
     ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),
     ("--nominal-height", "env", "nominal_height", float, "z_nom of r_Fs, m"),
     ("--fall-penalty", "env", "fall_penalty", float, "reward added on a fall (0 = seed reward exactly)"),

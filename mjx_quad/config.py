@@ -57,6 +57,7 @@ class EnvConfig:
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
   reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward.
+  track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
   target_speed: desired forward speed v_target (m/s). 0.2 by default: under the
     seed reward a step earns K4*Ts/Tf = 0.0625 - (v_x - v_target)^2 - ..., so
     with v_target <= 0.25 m/s standing still is not worse than falling, and
@@ -99,6 +100,7 @@ class EnvConfig:
   init_noise: float = 0.05
   model_path: Optional[str] = None  # None = the packaged models/quadruped.xml
   robot: Optional[str] = None  # robot spec path; None = our robot (see above)
+  track_sigma: float = 0.05
   impl: str = "jax"  # MJX implementation: 'jax' | 'warp' (MuJoCo Warp, in MJX; needs warp-lang)
   warp_worlds: int = 16384  # impl 'warp': the most robots one vmapped batch may hold (contact buffers)
 
@@ -111,6 +113,8 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
     if self.reward not in ("seed", "matlab", "track"):
       raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab' or 'track', got {self.reward!r}")
+    if not self.track_sigma > 0:
+      raise ValueError(f"EnvConfig.track_sigma must be > 0 (metres), got {self.track_sigma!r}")
     if self.episode_steps <= 0:
       raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
     if self.control_dt <= 0:

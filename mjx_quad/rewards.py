@@ -13,7 +13,7 @@
          paid only on the reference path, so the faulty robot follows where the
          healthy one would be instead of only matching its speed on average:
           r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km*r_track
-          r_track = exp(-((x - v_target*t) / TRACK_SIGMA_M)^2), x the torso's forward
+          r_track = exp(-((x - v_target*t) / track_sigma)^2), x the torso's forward
           position (0 at reset), t the episode time.
         r_v keeps a gradient towards the speed when the robot is far off the path.
 
@@ -37,9 +37,6 @@ class RewardInputs(NamedTuple):
   prev_action: jax.Array # [12] action of the previous step, in [-1, 1]
   x: jax.Array = 0.0     # forward (world x) position of the torso, m (0 at reset)
   t: jax.Array = 0.0     # time since the episode started, s
-
-
-TRACK_SIGMA_M = 0.05  # `track`: width of the path-tracking kernel (m)
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -79,7 +76,7 @@ def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Ar
 
 
 def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
-  return jnp.exp(-jnp.square((x.x - cfg.target_speed * x.t) / TRACK_SIGMA_M))
+  return jnp.exp(-jnp.square((x.x - cfg.target_speed * x.t) / cfg.track_sigma))
 
 
 def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:

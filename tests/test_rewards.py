@@ -57,6 +57,21 @@ def test_max_episode_return():
   assert 10 * float(rewards.seed(x, cfg)[0]) == pytest.approx(25.0, abs=1e-5)
 
 
+def test_track_by_hand():
+  # at t = 2 s the reference is x = 0.2 * 2 = 0.4 m; the robot 2 cm behind it
+  x = _inputs()._replace(x=jnp.float32(0.38), t=jnp.float32(2.0))
+  seed_total, _ = rewards.seed(x, EnvConfig())
+  for sigma in (0.05, 0.02):
+    cfg = EnvConfig(reward="track", track_sigma=sigma)
+    total, terms = rewards.track(x, cfg)
+    expect = np.exp(-(0.02 / sigma) ** 2)  # 0.852 (5 cm kernel), e^-1 (2 cm)
+    assert float(terms["r_track"]) == pytest.approx(expect, rel=1e-5)
+    # only the movement incentive K4 * r_Km = 25 * 0.0025 is scaled by the kernel
+    assert float(total) == pytest.approx(float(seed_total) - 0.0625 * (1 - expect), abs=1e-6)
+  with pytest.raises(ValueError, match="track_sigma"):
+    EnvConfig(track_sigma=0.0)
+
+
 def test_matlab_by_hand():
   cfg = EnvConfig(reward="matlab")
   total, terms = rewards.matlab(_inputs(), cfg)
