@@ -18,8 +18,10 @@ are the dataclass defaults under the preset. Without a GPU the preset shrinks to
 
 A run stops (--stop-on gait, the default) when the deterministic policy walks: success
 (no fall in 10 s, mean speed within 20 % of the target) >= 95 % on the healthy and the faulty
-robot in two gait evals in a row; or at --max-time / the step budget. RUN/policy is the best
-eval's policy; the run ends by evaluating it on seed-sim and seed-onset.
+robot in two gait evals in a row (--gait-consecutive); or at --max-time / the step budget.
+RUN/policy is the best eval's policy (worst-case success, then mean success, then the faulty
+robot's COM deviation from the healthy one); the run ends by evaluating it on seed-sim and
+seed-onset.
 """
 from __future__ import annotations
 
@@ -159,6 +161,8 @@ FLAGS = [
     ("--eval-every", "train", "eval_every_s", float, "seconds between gait evals"),
     ("--eval-episodes", "train", "eval_episodes", _pos_int, "random starts per gait eval case"),
     ("--gait-success", "train", "gait_success", float, "gait stop: success rate needed on every case"),
+    ("--gait-consecutive", "train", "gait_consecutive", _pos_int, "gait stop: evals in a row at that "
+     "rate (a large value trains on to the time cap, exporting the best eval: success, then the COM path)"),
     ("--max-time", "train", "max_time_s", float, "stop (and save) after this many seconds of wall-clock"),
     ("--fault-balance", "train", "fault_balance", float, "'random' faults: balanced sampling B in [0, 1]: "
      "a share B of the faulty robots drawn in proportion to each condition's failure rate in the "

@@ -9,8 +9,16 @@ all cases in one vmapped batch and one jitted `lax.scan`. Per robot:
   drift     max_t |y(t) - y(0)| of the torso while up, m
   success   not fell and |speed - v_target| <= SPEED_TOL * v_target (the issue's
             "within +-20 % of the target"; at least 2 cm/s when v_target is 0)
+  com_dx/dy the COM deviation of DESIGN.md: max_t |x(t) - x_h(t)| and |y(t) - y_h(t)| of the whole
+            robot's centre of mass (`subtree_com` of the torso, as eval.py's, here as the physics
+            step computed it: one substep behind qpos) against the healthy case's robot from the
+            same start, m (counted where both stayed up; 0 for the healthy case itself, NaN where
+            the cases include no 'none')
 
-and per case the mean of each (speed and drift over the robots that did not fall).
+and per case the mean of each (speed and drift over the robots that did not fall). `summary`
+adds `com_ratio`, the worst faulty case's max(com_dx / 8 mm, com_dy / 5 mm) (<= 1: the seed's COM
+figures met), which `score` uses to break ties in success: of two evals that walk equally well,
+the one whose faulty robot stays closer to the healthy one is the better policy.
 Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower bound and,
 where the range allows it, ONSET_DELAY_S (0.2 s, the seed's seed-onset scenario) after it --
 a fault that strikes once the robot walks, which the lower bound alone does not test (measured:
@@ -35,7 +43,8 @@ from mjx_quad.evaluation import matrix_specs
 SPEED_TOL = 0.2
 MIN_SPEED_BAND = 0.02  # m/s: the success band when v_target is ~0
 EVAL_SEED = 12345       # the starts: fixed, so successive evals are comparable
-METRICS = ("success", "fell", "speed", "drift")
+METRICS = ("success", "fell", "speed", "drift", "com_dx", "com_dy")
+SEED_COM_M = (0.008, 0.005)  # the seed's COM deviation figures, X and Y (m)
 ONSET_DELAY_S = 0.2    # the second onset of a ranged fault spec's eval: the seed's seed-onset
 _RANGE = re.compile(r"@\s*([0-9.eE+-]+)\s*\.\.\s*([0-9.eE+-]+)")
 
@@ -83,6 +92,7 @@ class GaitEval:
     one = [faults.parse(s) for s in self.cases]
     fault = jax.tree.map(lambda *x: jnp.repeat(jnp.stack(x), E, axis=0), *one)
     self.inputs = Inputs(keys=jnp.tile(keys, (C, 1)), fault=fault)
+    self.healthy = self.cases.index("none") if "none" in self.cases else None
     v = env.config.target_speed
     self.band = max(SPEED_TOL * abs(v), MIN_SPEED_BAND)
 
@@ -93,6 +103,7 @@ class GaitEval:
     x0 = state.pipeline_state.qpos[:, 0]
     y0 = state.pipeline_state.qpos[:, 1]
     B = x0.shape[0]
+    torso = env.robot.torso_id
 
     def body(carry, _):
       state, fell, drift = carry
@@ -100,10 +111,10 @@ class GaitEval:
       fell = fell | (nxt.metrics["fell"] > 0) | (nxt.metrics["nonfinite"] > 0)
       y = nxt.pipeline_state.qpos[:, 1]
       drift = jnp.where(fell, drift, jnp.maximum(drift, jnp.abs(y - y0)))
-      return (nxt, fell, drift), None
+      return (nxt, fell, drift), nxt.pipeline_state.subtree_com[:, torso, :2]
 
     init = (state, jnp.zeros(B, bool), jnp.zeros(B, jnp.float32))
-    (final, fell, drift), _ = jax.lax.scan(body, init, None, length=self.steps)
+    (final, fell, drift), xy = jax.lax.scan(body, init, None, length=self.steps)  # xy [T, B, 2]
     duration = self.steps * env.config.control_dt
     speed = (final.pipeline_state.qpos[:, 0] - x0) / duration
     up = ~fell
@@ -117,8 +128,17 @@ class GaitEval:
       m = mask.reshape(C, E).astype(jnp.float32)
       return jnp.where(jnp.sum(m, 1) > 0, jnp.sum(x * m, 1) / jnp.maximum(jnp.sum(m, 1), 1.0), jnp.nan)
 
-    return {"success": per_case(success), "fell": per_case(fell),
-            "speed": per_case(speed, up), "drift": per_case(drift, up)}
+    out = {"success": per_case(success), "fell": per_case(fell),
+           "speed": per_case(speed, up), "drift": per_case(drift, up)}
+    if self.healthy is None:
+      out["com_dx"] = out["com_dy"] = jnp.full(C, jnp.nan, jnp.float32)
+    else:
+      xy = xy.reshape(self.steps, C, E, 2)
+      dev = jnp.max(jnp.abs(xy - xy[:, self.healthy][:, None]), axis=0)  # [C, E, 2]
+      both = up.reshape(C, E) & up.reshape(C, E)[self.healthy][None]
+      out["com_dx"] = per_case(dev[..., 0].reshape(-1), both.reshape(-1))
+      out["com_dy"] = per_case(dev[..., 1].reshape(-1), both.reshape(-1))
+    return out
 
 
 def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
@@ -127,7 +147,8 @@ def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
   s = np.asarray(m["success"], np.float64)
   speed = np.asarray(m["speed"], np.float64)
   out = {"min_success": float(s.min()), "mean_success": float(s.mean()),
-         "mean_speed": float(np.nanmean(speed)) if np.isfinite(speed).any() else float("nan")}
+         "mean_speed": float(np.nanmean(speed)) if np.isfinite(speed).any() else float("nan"),
+         "com_ratio": com_ratio(m, cases), **worst_com_mm(m, cases)}
   if len(cases) <= 4:  # per-case entries for a fault spec's few cases (not the 25-case matrix)
     for c, spec in enumerate(cases):
       for k in METRICS:
@@ -135,6 +156,28 @@ def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
   return out
 
 
+def com_ratio(m: Dict[str, np.ndarray], cases: List[str]) -> float:
+  """The worst faulty case's max(com_dx / 8 mm, com_dy / 5 mm); NaN without a measure."""
+  if "com_dx" not in m:
+    return float("nan")
+  r = [max(float(dx) / SEED_COM_M[0], float(dy) / SEED_COM_M[1])
+       for c, dx, dy in zip(cases, np.asarray(m["com_dx"]), np.asarray(m["com_dy"]))
+       if c != "none" and np.isfinite(dx) and np.isfinite(dy)]
+  return max(r) if r else float("nan")
+
+
+def worst_com_mm(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
+  """The largest com_dx and com_dy over the faulty cases, in mm (NaN without a measure)."""
+  out = {}
+  for k in ("com_dx", "com_dy"):
+    v = [float(x) for c, x in zip(cases, np.asarray(m.get(k, [np.nan] * len(cases)))) if c != "none"]
+    v = [x for x in v if np.isfinite(x)]
+    out[f"{k}_mm"] = max(v) * 1e3 if v else float("nan")
+  return out
+
+
 def score(s: Dict[str, float]):
-  """Orders evals of a learner: worst-case success first, then mean success."""
-  return (s["min_success"], s["mean_success"])
+  """Orders evals of a learner: worst-case success first, then mean success, then the closer COM
+  path (lower com_ratio; an eval without one ranks below one with it)."""
+  c = s.get("com_ratio", float("nan"))
+  return (s["min_success"], s["mean_success"], -c if np.isfinite(c) else -np.inf)

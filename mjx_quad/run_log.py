@@ -63,8 +63,11 @@ def eval_line(wall_s: float, summaries, cases) -> str:
     s = summaries[0]
     per = " ".join(f"{c}: {s[c + '/success']:.0%} v {s[c + '/speed']:+.3f}" for c in cases
                    if c + "/success" in s)
+    com = ""
+    if math.isfinite(s.get("com_dx_mm", float("nan"))):
+      com = f" | COM vs healthy dx {s['com_dx_mm']:.0f} dy {s['com_dy_mm']:.0f} mm"
     return (f"[{wall_s:7.1f}s] gait eval: success min {s['min_success']:.0%} mean "
-            f"{s['mean_success']:.0%} | {per}")
+            f"{s['mean_success']:.0%} | {per}{com}")
   mins = " ".join(f"{s['min_success']:.0%}" for s in summaries)
   return f"[{wall_s:7.1f}s] gait eval, worst-case success per learner: {mins}"
 

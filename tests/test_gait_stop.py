@@ -48,6 +48,31 @@ def test_gait_stop_best_learner_without_a_gait_is_the_best_score():
   assert g.best_learner() == 1
 
 
+def test_com_deviation_breaks_ties_in_success():
+  cases = ["FR_knee:free@0", "FR_knee:free@0.2", "none"]
+  # com_dx / com_dy in m per case: the worst faulty case against the seed's 8 / 5 mm
+  m = {"success": np.ones(3), "fell": np.zeros(3), "speed": np.full(3, 0.2), "drift": np.zeros(3),
+       "com_dx": np.array([0.004, 0.016, 0.0]), "com_dy": np.array([0.010, 0.001, 0.0])}
+  s = gait_eval.summary(m, cases)
+  assert s["com_ratio"] == pytest.approx(2.0)  # max(4/8, 10/5, 16/8, 1/5)
+  assert s["com_dx_mm"] == pytest.approx(16.0) and s["com_dy_mm"] == pytest.approx(10.0)
+  closer = gait_eval.summary(dict(m, com_dx=np.array([0.004, 0.006, 0.0])), cases)
+  assert closer["com_ratio"] == pytest.approx(2.0)  # dy 10 mm still the worst
+  closer = gait_eval.summary(dict(m, com_dy=np.array([0.002, 0.001, 0.0])), cases)
+  assert closer["com_ratio"] == pytest.approx(2.0)  # dx 16 mm now the worst
+  best = gait_eval.summary(dict(m, com_dx=np.array([0.004, 0.006, 0.0]), com_dy=np.array([0.002, 0.001, 0.0])), cases)
+  assert best["com_ratio"] == pytest.approx(0.75)
+  unmeasured = gait_eval.summary(dict(m, com_dx=np.full(3, np.nan), com_dy=np.full(3, np.nan)), cases)
+  assert np.isnan(unmeasured["com_ratio"]) and np.isnan(unmeasured["com_dx_mm"])
+  worse_gait = gait_eval.summary(dict(m, success=np.array([0.9, 1.0, 1.0])), cases)
+  # success first; at equal success the closer path; an eval without a COM measure last
+  assert gait_eval.score(worse_gait) < gait_eval.score(unmeasured) < gait_eval.score(s) < gait_eval.score(best)
+  g = stopping.GaitStop(1)
+  assert g.update([s], 1.0, 1) == [0]
+  assert g.update([unmeasured], 2.0, 2) == [] and g.update([best], 3.0, 3) == [0]
+  assert g.best[0]["wall_s"] == 3.0
+
+
 def test_eval_cases_follow_the_training_fault():
   # a ranged onset: the lower bound and 0.2 s after it (the seed-onset scenario), where it fits
   assert gait_eval.cases_for(EnvConfig(fault="FR_knee:free@0..12")) == ["FR_knee:free@0", "FR_knee:free@0.2", "none"]
@@ -75,3 +100,23 @@ def test_standing_robot_succeeds_at_zero_target_speed():
   assert np.all(np.abs(m["speed"][:3]) < 0.01)    # 10 s of standing: settling moves it ~2 cm, no walk
   assert np.all(m["drift"][:3] < 0.01)            # lateral drift below 1 cm
   assert np.isnan(m["speed"][3])                  # speed and drift count robots that stayed up only
+  # COM deviation against the healthy case (index 2), robot by robot from the same start: the
+  # healthy robot against itself is exactly 0, the fallen case has none; recomputed here from the
+  # raw COM paths of the same batch
+  np.testing.assert_array_equal(m["com_dx"][2], 0.0)
+  assert np.isnan(m["com_dx"][3]) and np.isnan(m["com_dy"][3])
+
+  def com_paths(inp):
+    st = jax.vmap(env.reset)(inp.keys, inp.fault)
+
+    def body(st, _):
+      nxt = jax.vmap(env.step)(st, jnp.zeros((st.obs.shape[0], 12)))
+      return nxt, nxt.pipeline_state.subtree_com[:, env.robot.torso_id, :2]
+    return jax.lax.scan(body, st, None, length=ge.steps)[1]
+
+  xy = np.asarray(jax.jit(com_paths)(ge.inputs)).reshape(ge.steps, 4, 2, 2)  # [T, case, robot, xy]
+  for c in (0, 1):
+    dev = np.abs(xy[:, c] - xy[:, 2]).max(axis=0)  # [robot, xy]
+    assert dev.max() > 1e-5  # the locked abduction moves the standing robot a little
+    np.testing.assert_allclose([m["com_dx"][c], m["com_dy"][c]], dev.mean(axis=0), atol=1e-6)
+  assert np.all(m["com_dx"][:2] < 0.01) and np.all(m["com_dy"][:2] < 0.01)
