@@ -84,6 +84,12 @@ def plot(result, path: str) -> str:
   ax.set_title(title)
   ax.grid(True, which="both", alpha=0.3)
   ax.legend(fontsize=8, loc="best")
+  return save(fig, path, meta)
+
+
+def save(fig, path: str, meta) -> str:
+  """The versions footer, then the PNG (shared by benchmarks/plot_peers.py); closes the figure."""
+  import matplotlib.pyplot as plt
   fig.text(0.01, 0.01, f"jax {meta.get('jax')}, mujoco {meta.get('mujoco')}, mjx {meta.get('mujoco_mjx')}, "
            f"brax {meta.get('brax')}, commit {str(meta.get('git_commit'))[:10]}", fontsize=7, alpha=0.7)
   fig.tight_layout(rect=(0, 0.03, 1, 1))

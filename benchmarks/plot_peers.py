@@ -17,6 +17,12 @@ import math
 import os
 import sys
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+
+from benchmarks.plot import save  # noqa: E402
+
 LABELS = {"ours_td3": "ours (TD3, default recipe)", "brax_sac": "Brax SAC", "brax_ppo": "Brax PPO"}
 COLORS = {"ours_td3": "C2", "brax_sac": "C0", "brax_ppo": "C1"}
 MARKERS = {"ours_td3": "o", "brax_sac": "s", "brax_ppo": "D"}
@@ -104,12 +110,7 @@ def plot(result, path: str) -> str:
   if meta.get("smoke"):
     title += "  [SMOKE: meaningless numbers]"
   fig.suptitle(title)
-  fig.text(0.01, 0.01, f"jax {meta.get('jax')}, mujoco {meta.get('mujoco')}, mjx {meta.get('mujoco_mjx')}, "
-           f"brax {meta.get('brax')}, commit {str(meta.get('git_commit'))[:10]}", fontsize=7, alpha=0.7)
-  fig.tight_layout(rect=(0, 0.03, 1, 1))
-  fig.savefig(path, dpi=120)
-  plt.close(fig)
-  return path
+  return save(fig, path, meta)
 
 
 def main(argv=None) -> int:

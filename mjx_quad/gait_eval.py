@@ -158,8 +158,6 @@ def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
 
 def com_ratio(m: Dict[str, np.ndarray], cases: List[str]) -> float:
   """The worst faulty case's max(com_dx / 8 mm, com_dy / 5 mm); NaN without a measure."""
-  if "com_dx" not in m:
-    return float("nan")
   r = [max(float(dx) / SEED_COM_M[0], float(dy) / SEED_COM_M[1])
        for c, dx, dy in zip(cases, np.asarray(m["com_dx"]), np.asarray(m["com_dy"]))
        if c != "none" and np.isfinite(dx) and np.isfinite(dy)]
@@ -170,7 +168,7 @@ def worst_com_mm(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]
   """The largest com_dx and com_dy over the faulty cases, in mm (NaN without a measure)."""
   out = {}
   for k in ("com_dx", "com_dy"):
-    v = [float(x) for c, x in zip(cases, np.asarray(m.get(k, [np.nan] * len(cases)))) if c != "none"]
+    v = [float(x) for c, x in zip(cases, np.asarray(m[k])) if c != "none"]
     v = [x for x in v if np.isfinite(x)]
     out[f"{k}_mm"] = max(v) * 1e3 if v else float("nan")
   return out
