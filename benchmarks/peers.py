@@ -277,15 +277,21 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
 def compare(curves: List[Curve], target: float, gait: gait_eval.GaitEval) -> List[Dict[str, Any]]:
   """Summaries with the time each method took to reach (a) the documented target return and
   (b) the best return that EVERY method reached ('common'), the fair "same return" level, and
-  (c) the gait eval's success level ('gait')."""
+  (c) the gait eval's success level ('gait').
+
+  'common' is only set when it lies above every method's first eval return: a level that some
+  method's untrained policy already scores says nothing about learning (H200, 120 s each: SAC's
+  best, -64, was below ours' untrained -22). Each row carries `start_return` (its first eval)."""
   bests = [max(p["eval_return"] for p in c.points) for c in curves if c.points]
+  starts = [c.points[0]["eval_return"] for c in curves if c.points]
   levels = {"target": target}
-  if bests:
+  if bests and min(bests) > max(starts):
     levels["common"] = min(bests)
   rows = [c.summary(levels, gait) for c in curves]
-  for r in rows:
+  for r, c in zip(rows, curves):
     r["target_return"] = target
     r["common_return"] = levels.get("common")
+    r["start_return"] = c.points[0]["eval_return"] if c.points else None
   return rows
 
 

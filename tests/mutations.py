@@ -230,6 +230,9 @@ MUTATIONS: List[Mutation] = [
              "dev = jnp.max(jnp.abs(xy - xy[:, self.healthy][:, None]), axis=0)",
              "dev = jnp.max(jnp.abs(xy - xy[:, self.healthy, ::-1][:, None]), axis=0)",
              ("tests/test_gait_stop.py::test_standing_robot_succeeds_at_zero_target_speed",)),
+    Mutation("peers_common_below_an_untrained_start", "benchmarks/peers.py",
+             'if bests and min(bests) > max(starts):', "if bests:",
+             ("tests/test_benchmarks.py::test_peer_common_return_lies_above_every_start",)),
     # ---------------------------------------------------------------- detector weights, benchmark JSON
     Mutation("policy_detector_weights_ignored", "mjx_quad/detect.py",
              "return own if os.path.isfile(own) else detect_net.WEIGHTS", "return detect_net.WEIGHTS",

@@ -170,6 +170,26 @@ def test_peer_time_to_gait_and_ours_recipe():
   assert peers.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
 
 
+def test_peer_common_return_lies_above_every_start():
+  from benchmarks import peers
+  class G:
+    cases, episodes = ["FR_knee:free", "none"], 16
+  def curve(method, pts):
+    c = peers.Curve(method, 2048)
+    c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
+    return c
+  # the H200 run's returns: SAC's best (-64) is below ours' untrained -22, so no common level
+  h200 = [curve("ours", [(39.3, -22.2), (82.5, -1.1), (104.6, 24.3)]), curve("sac", [(53.9, -215.0), (140.4, -64.0)]),
+          curve("ppo", [(44.2, -221.4), (129.9, 4.0)])]
+  rows = peers.compare(h200, 15.0, G)
+  assert [r["common_return"] for r in rows] == [None] * 3 and [r["start_return"] for r in rows] == [-22.2, -215.0, -221.4]
+  assert "time_to_common_s" not in rows[0] and [r["time_to_target_s"] for r in rows] == [104.6, None, None]
+  # every best above every start: the common level is the lowest best, each method's first eval reaching it
+  rows = peers.compare([curve("ours", [(10.0, -30.0), (20.0, 5.0), (30.0, 24.0)]),
+                        curve("sac", [(15.0, -40.0), (50.0, -5.0), (90.0, 8.0)])], 15.0, G)
+  assert [r["common_return"] for r in rows] == [8.0, 8.0] and [r["time_to_common_s"] for r in rows] == [30.0, 90.0]
+
+
 def test_peer_evaluator_swap_is_undone():
   from brax.training import acting
   from benchmarks import peer_gait
