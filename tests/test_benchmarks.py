@@ -190,6 +190,30 @@ def test_peer_common_return_lies_above_every_start():
   assert [r["common_return"] for r in rows] == [8.0, 8.0] and [r["time_to_common_s"] for r in rows] == [30.0, 90.0]
 
 
+def test_summarize_main_gives_per_seed_rows_and_spread(tmp_path, capsys):
+  import importlib.util
+  spec = importlib.util.spec_from_file_location("summarize_main", os.path.join(ROOT, "benchmarks/gpu/summarize_main.py"))
+  sm = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(sm)
+  def walk(fell, v, dx, dy):
+    return {"faulty": {"fell": fell, "mean_speed_mps": v, "max_dx_mm": dx, "max_dy_mm": dy}}
+  for seed, t, dx in ((0, 90.0, 100.0), (1, None, 300.0), (2, 120.0, 50.0)):
+    d = tmp_path / f"s{seed}"
+    d.mkdir()
+    (d / "result.json").write_text(json.dumps({"stop_reason": "gait reached" if t else "max time 150s reached",
+                                               "wall_s": t or 150.0, "learners": [{"time_to_gait_s": t, "env_steps_to_gait": 1}]}))
+    (d / "final_eval.json").write_text(json.dumps({"seed-sim": walk(t is None, 0.2, dx, 10.0), "seed-onset": walk(False, 0.2, 5.0, 5.0)}))
+  (tmp_path / "s3").mkdir()  # a run cut before it wrote anything
+  rows = sm.main(str(tmp_path))
+  out = capsys.readouterr().out
+  assert rows[3]["stop"] == "no result.json" and rows[3]["seed-sim"] is None
+  assert "time to gait s: 105.0 [90.0, 120.0] over 2 (reached 2/4)" in out
+  assert "seed-sim max_dx_mm: 100.0 [50.0, 300.0] over 3" in out and "seed 1: max time 150s reached" in out
+  assert "FELL 0.200 m/s 300/10 mm" in out
+  with pytest.raises(SystemExit, match="no s<seed>"):
+    sm.main(str(tmp_path / "s0"))
+
+
 def test_peer_evaluator_swap_is_undone():
   from brax.training import acting
   from benchmarks import peer_gait

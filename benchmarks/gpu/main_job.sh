@@ -1,8 +1,11 @@
 # The README's main job alone on the GPU (issue 9: time to gait as a user sees it): `python train.py`
 # with its defaults (on a GPU: the fast preset at 2048 robots, gait stop, final eval of the exported
 # policy), capped at MAIN_TIME s (default 200) so that the call keeps room for what follows.
-# Results: $OUT/main/ (log, metrics.jsonl, sweep.json, final_eval.json, policy/).
-# CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/main_job.sh
+# SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
+# issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16").
+# Results: $OUT/main/s<seed>/ (train.log, metrics.jsonl, result.json, final_eval.json, config.json,
+# policy/) and $OUT/main/summary.txt (per seed and the median [min, max]: benchmarks/gpu/summarize_main.py).
+# CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out SEEDS="0 1" bash benchmarks/gpu/main_job.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh; S=""
@@ -10,9 +13,13 @@ else
   export PYTHONUNBUFFERED=1; MAIN_TIME=${MAIN_TIME:-60}
   S="--num-envs 4 --batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
-R=/tmp/R_main; rm -rf $R; mkdir -p $OUT/main
-timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} $S --out $R > $OUT/main/train.log 2>&1
-echo "train.py rc $?" >> $OUT/main/train.log
-for f in metrics.jsonl sweep.json final_eval.json config.json; do cp $R/$f $OUT/main/ 2>/dev/null; done
-cp -r $R/policy $OUT/main/ 2>/dev/null
-grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $OUT/main/train.log | tail -n 25
+for seed in ${SEEDS:-0}; do
+  R=/tmp/R_main_s$seed; D=$OUT/main/s$seed; rm -rf $R; mkdir -p $D
+  timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S ${EXTRA:-} \
+    --out $R > $D/train.log 2>&1
+  echo "train.py rc $?" >> $D/train.log
+  for f in metrics.jsonl result.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
+  cp -r $R/policy $D/ 2>/dev/null
+  grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $D/train.log | tail -n 12
+done
+python benchmarks/gpu/summarize_main.py $OUT/main | tee $OUT/main/summary.txt

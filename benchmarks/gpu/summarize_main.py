@@ -1,0 +1,63 @@
+"""Per-seed rows and the median [min, max] over seeds of benchmarks/gpu/main_job.sh's runs.
+
+  python benchmarks/gpu/summarize_main.py OUT/main      # reads OUT/main/s<seed>/{result,final_eval}.json
+
+Per seed: why it stopped, its wall-clock, the time and env steps to the gait stop (None: not met),
+and the exported policy's seed-sim / seed-onset walk (fell, faulty speed, max |dx| / |dy| in mm).
+"""
+import json
+import os
+import re
+import sys
+
+import numpy as np
+
+
+def _load(path):
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
+def seed_row(run_dir):
+  res, fin = _load(os.path.join(run_dir, "result.json")), _load(os.path.join(run_dir, "final_eval.json"))
+  row = {"stop": res["stop_reason"] if res else "no result.json", "wall_s": res["wall_s"] if res else None,
+         "time_to_gait_s": None, "env_steps_to_gait": None}
+  if res and res.get("learners"):
+    row["time_to_gait_s"] = res["learners"][0].get("time_to_gait_s")
+    row["env_steps_to_gait"] = res["learners"][0].get("env_steps_to_gait")
+  for name in ("seed-sim", "seed-onset"):
+    f = (fin or {}).get(name, {}).get("faulty")
+    row[name] = None if f is None else {k: f.get(k) for k in ("fell", "mean_speed_mps", "max_dx_mm", "max_dy_mm")}
+  return row
+
+
+def _spread(values):
+  v = [x for x in values if x is not None]
+  if not v:
+    return "-"
+  return f"{np.median(v):.1f} [{min(v):.1f}, {max(v):.1f}] over {len(v)}"
+
+
+def main(root):
+  seeds = sorted((int(m.group(1)), d) for d in os.listdir(root) if (m := re.fullmatch(r"s(\d+)", d)))
+  if not seeds:
+    raise SystemExit(f"summarize_main: no s<seed>/ run directories under {root!r}")
+  rows = {s: seed_row(os.path.join(root, d)) for s, d in seeds}
+  for s, r in rows.items():
+    walk = "; ".join(f"{n} " + ("-" if r[n] is None else
+                               f"{'FELL' if r[n]['fell'] else 'up'} {r[n]['mean_speed_mps']:.3f} m/s "
+                               f"{r[n]['max_dx_mm']:.0f}/{r[n]['max_dy_mm']:.0f} mm") for n in ("seed-sim", "seed-onset"))
+    print(f"seed {s}: {r['stop']}, wall {r['wall_s'] or float('nan'):.1f} s, to gait {r['time_to_gait_s']} s "
+          f"({r['env_steps_to_gait']} env steps); {walk}")
+  print(f"time to gait s: {_spread([r['time_to_gait_s'] for r in rows.values()])} "
+        f"(reached {sum(r['time_to_gait_s'] is not None for r in rows.values())}/{len(rows)})")
+  for n in ("seed-sim", "seed-onset"):
+    for k in ("max_dx_mm", "max_dy_mm"):
+      print(f"{n} {k}: {_spread([r[n][k] if r[n] else None for r in rows.values()])}")
+  return rows
+
+
+if __name__ == "__main__":
+  main(sys.argv[1])
