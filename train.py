@@ -237,11 +237,11 @@ def main(argv=None) -> int:
   from mjx_quad import distributed
   distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
-  from mjx_quad import checkpoint, faults, runner
+  from mjx_quad import checkpoint, faults, run_dir, runner
   has_gpu = jax.default_backend() == "gpu"
   try:
     if args.resume:
-      env_cfg, td3_cfg, train_cfg = runner.load_run_configs(args.resume)
+      env_cfg, td3_cfg, train_cfg = run_dir.load_run_configs(args.resume)
       budget = {f: getattr(args, f) for f in RESUMABLE if getattr(args, f) is not None}
       given = [flag for flag, _, field, _, _ in FLAGS if getattr(args, field) is not None
                and field not in budget]
@@ -253,7 +253,7 @@ def main(argv=None) -> int:
       if args.population or args.sweep:
         print("error: --resume uses the run's saved population; drop --population/--sweep", file=sys.stderr)
         return 2
-      members = runner.load_run_members(args.resume)
+      members = run_dir.load_run_members(args.resume)
     else:
       env_cfg, td3_cfg, train_cfg, _ = configs_from_args(args, has_gpu)
       faults.parse_spec(env_cfg.fault)  # fail fast on a bad spec
@@ -264,7 +264,7 @@ def main(argv=None) -> int:
                          quiet=args.quiet, devices=args.devices, members=members,
                          export_all=args.export_all)
     if args.final_eval and not summary["stop_reason"].startswith("interrupted"):
-      _final_eval(os.path.join(out, runner.POLICY_SUBDIR), out, quiet=args.quiet)
+      _final_eval(os.path.join(out, run_dir.POLICY_SUBDIR), out, quiet=args.quiet)
   except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
@@ -284,7 +284,7 @@ def _members(args, seed: int):
 
 def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
   """The exported policy on the paper's two scenarios (MJX, exact home pose): fell, speed, drift."""
-  from mjx_quad import evaluation as ev, runner
+  from mjx_quad import evaluation as ev, run_dir
   lp = ev.load(policy_dir)
   rows, result = [], {}
   for name in ("seed-sim", "seed-onset"):
@@ -295,7 +295,7 @@ def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
       rows.append(f"  {name:<10} {robot_kind:<7} {'FELL at %.2fs' % r['time_to_fall_s'] if r['fell'] else 'walks':<14} "
                   f"{r['mean_speed_mps']:+.3f} m/s  {r['distance_m']:.2f} m  drift {r['lateral_drift_mm']:.0f} mm"
                   + (f"  |dx| {r['max_dx_mm']:.0f} mm |dy| {r['max_dy_mm']:.0f} mm" if robot_kind == "faulty" else ""))
-  runner.atomic_json(os.path.join(out, "final_eval.json"), result)
+  run_dir.atomic_json(os.path.join(out, "final_eval.json"), result)
   target = lp.env_config.target_speed
   ok = all(not result[n][k]["fell"] and abs(result[n][k]["mean_speed_mps"] - target) <= 0.2 * target
            for n in result for k in ("faulty", "healthy"))

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import checkpoint, runner, training
+from mjx_quad import checkpoint, run_dir, runner, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 N = 4            # robots
@@ -303,7 +303,7 @@ def test_step_budget_stops_and_saves(tmp_path, use_trainer):
   s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=600)
   assert s["stop_reason"].startswith("step budget"), s["stop_reason"]
   assert s["iterations"] == 5 and _records(out)[-1]["env_steps"] == 5 * N
-  assert checkpoint.latest_step(os.path.join(out, runner.CKPT_SUBDIR)) == 5
+  assert checkpoint.latest_step(os.path.join(out, run_dir.CKPT_SUBDIR)) == 5
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
@@ -320,9 +320,9 @@ def test_signal_saves_checkpoint_and_policy(tmp_path, use_trainer, sig):
   assert not leaked, "the runner did not handle the signal"
   assert s["stop_reason"].startswith("interrupted") and sig.name in s["stop_reason"], s["stop_reason"]
   assert s["iterations"] == 3
-  ck = os.path.join(out, runner.CKPT_SUBDIR)
+  ck = os.path.join(out, run_dir.CKPT_SUBDIR)
   assert checkpoint.latest_step(ck) == 3
-  assert os.path.isfile(os.path.join(out, runner.POLICY_SUBDIR, "actor.npz"))
+  assert os.path.isfile(os.path.join(out, run_dir.POLICY_SUBDIR, "actor.npz"))
   tr = s["trainer"]
   tree, meta, _ = checkpoint.restore(ck, tr.checkpoint_tree(s["state"]))
   assert meta["iteration"] == 3 and sig.name in meta["reason"]
