@@ -281,7 +281,8 @@ def compare(curves: List[Curve], target: float, gait: gait_eval.GaitEval) -> Lis
 
   'common' is only set when it lies above every method's first eval return: a level that some
   method's untrained policy already scores says nothing about learning (H200, 120 s each: SAC's
-  best, -64, was below ours' untrained -22). Each row carries `start_return` (its first eval)."""
+  best, -64, was below ours' untrained -22); so a method with a single eval (its best is its
+  start) leaves it unset. Each row carries `start_return` (its first eval)."""
   bests = [max(p["eval_return"] for p in c.points) for c in curves if c.points]
   starts = [c.points[0]["eval_return"] for c in curves if c.points]
   levels = {"target": target}

@@ -206,7 +206,7 @@ def test_summarize_main_gives_per_seed_rows_and_spread(tmp_path, capsys):
   (tmp_path / "s3").mkdir()  # a run cut before it wrote anything
   rows = sm.main(str(tmp_path))
   out = capsys.readouterr().out
-  assert rows[3]["stop"] == "no result.json" and rows[3]["seed-sim"] is None
+  assert rows[3]["stop"] == "no result.json / sweep.json" and rows[3]["seed-sim"] is None
   assert "time to gait s: 105.0 [90.0, 120.0] over 2 (reached 2/4)" in out
   assert "seed-sim max_dx_mm: 100.0 [50.0, 300.0] over 3" in out and "seed 1: max time 150s reached" in out
   assert "FELL 0.200 m/s 300/10 mm" in out

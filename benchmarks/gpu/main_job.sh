@@ -2,9 +2,11 @@
 # with its defaults (on a GPU: the fast preset at 2048 robots, gait stop, final eval of the exported
 # policy), capped at MAIN_TIME s (default 200) so that the call keeps room for what follows.
 # SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
-# issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16").
-# Results: $OUT/main/s<seed>/ (train.log, metrics.jsonl, result.json, final_eval.json, config.json,
-# policy/) and $OUT/main/summary.txt (per seed and the median [min, max]: benchmarks/gpu/summarize_main.py).
+# issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16"; not --seed).
+# Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
+# Results: $OUT/main/s<seed>/ (train.log, metrics.jsonl, result.json or with --population sweep.json,
+# final_eval.json, config.json, policy/) and $OUT/main/summary.txt (per seed and the median
+# [min, max]: benchmarks/gpu/summarize_main.py).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out SEEDS="0 1" bash benchmarks/gpu/main_job.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
@@ -18,7 +20,7 @@ for seed in ${SEEDS:-0}; do
   timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S ${EXTRA:-} \
     --out $R > $D/train.log 2>&1
   echo "train.py rc $?" >> $D/train.log
-  for f in metrics.jsonl result.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
+  for f in metrics.jsonl result.json sweep.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
   cp -r $R/policy $D/ 2>/dev/null
   grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $D/train.log | tail -n 12
 done

@@ -21,12 +21,14 @@ def _load(path):
 
 
 def seed_row(run_dir):
-  res, fin = _load(os.path.join(run_dir, "result.json")), _load(os.path.join(run_dir, "final_eval.json"))
-  row = {"stop": res["stop_reason"] if res else "no result.json", "wall_s": res["wall_s"] if res else None,
+  res = _load(os.path.join(run_dir, "result.json")) or _load(os.path.join(run_dir, "sweep.json"))  # population
+  fin = _load(os.path.join(run_dir, "final_eval.json"))
+  row = {"stop": res["stop_reason"] if res else "no result.json / sweep.json", "wall_s": res["wall_s"] if res else None,
          "time_to_gait_s": None, "env_steps_to_gait": None}
   if res and res.get("learners"):
-    row["time_to_gait_s"] = res["learners"][0].get("time_to_gait_s")
-    row["env_steps_to_gait"] = res["learners"][0].get("env_steps_to_gait")
+    first = res["learners"][res.get("best_learner") or 0]  # a population: its best learner
+    row["time_to_gait_s"] = first.get("time_to_gait_s")
+    row["env_steps_to_gait"] = first.get("env_steps_to_gait")
   for name in ("seed-sim", "seed-onset"):
     f = (fin or {}).get(name, {}).get("faulty")
     row[name] = None if f is None else {k: f.get(k) for k in ("fell", "mean_speed_mps", "max_dx_mm", "max_dy_mm")}
@@ -49,7 +51,7 @@ def main(root):
     walk = "; ".join(f"{n} " + ("-" if r[n] is None else
                                f"{'FELL' if r[n]['fell'] else 'up'} {r[n]['mean_speed_mps']:.3f} m/s "
                                f"{r[n]['max_dx_mm']:.0f}/{r[n]['max_dy_mm']:.0f} mm") for n in ("seed-sim", "seed-onset"))
-    print(f"seed {s}: {r['stop']}, wall {r['wall_s'] or float('nan'):.1f} s, to gait {r['time_to_gait_s']} s "
+    print(f"seed {s}: {r['stop']}, wall {float('nan') if r['wall_s'] is None else r['wall_s']:.1f} s, to gait {r['time_to_gait_s']} s "
           f"({r['env_steps_to_gait']} env steps); {walk}")
   print(f"time to gait s: {_spread([r['time_to_gait_s'] for r in rows.values()])} "
         f"(reached {sum(r['time_to_gait_s'] is not None for r in rows.values())}/{len(rows)})")
