@@ -121,7 +121,9 @@ def iqm_ci(a: Sequence[float], reps: int = BOOTSTRAP_REPS, seed: int = 0) -> Lis
   return [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
 
 
-def _spread(values: Sequence[float]) -> Dict[str, Any]:
+def spread(values: Sequence[float]) -> Dict[str, Any]:
+  """median / min / max / n over the finite values (None: no value), plus the IQM and its bootstrap
+  interval from IQM_MIN_SEEDS values on."""
   a = np.asarray([v for v in values if v is not None and math.isfinite(v)], np.float64)
   if not len(a):
     return {"median": None, "min": None, "max": None, "n": 0}
@@ -149,9 +151,9 @@ def results(trainer, gait, configs: Dict[str, Any], wall_s: float, stop_reason: 
     groups.append({
         "config": label, "overrides": rs[0]["overrides"], "seeds": [r["seed"] for r in rs],
         "reached": sum(r["time_to_gait_s"] is not None for r in rs),
-        "time_to_gait_s": _spread([r["time_to_gait_s"] for r in rs]),
-        "env_steps_to_gait": _spread([r["env_steps_to_gait"] for r in rs]),
-        "best_min_success": _spread([r["best"]["summary"]["min_success"] if r["best"] else None for r in rs]),
+        "time_to_gait_s": spread([r["time_to_gait_s"] for r in rs]),
+        "env_steps_to_gait": spread([r["env_steps_to_gait"] for r in rs]),
+        "best_min_success": spread([r["best"]["summary"]["min_success"] if r["best"] else None for r in rs]),
     })
   inf = float("inf")
   groups.sort(key=lambda g: (-g["reached"], g["time_to_gait_s"]["median"] or inf,

@@ -80,7 +80,7 @@ def test_iqm_and_its_bootstrap_interval_by_hand():
   lo, hi = population.iqm_ci([0.9, 1.0, 0.95, 0.2, 1.0, 0.97], reps=500)
   assert 0.2 <= lo <= population.iqm([0.9, 1.0, 0.95, 0.2, 1.0, 0.97]) <= hi <= 1.0
   assert population.iqm_ci([0.5] * 4) == [0.5, 0.5]
-  s = population._spread([0.1, 0.2, 0.3])
+  s = population.spread([0.1, 0.2, 0.3])
   assert "iqm" not in s and s["median"] == 0.2  # too few seeds for an IQM
-  s = population._spread([0.1, 0.2, 0.3, 0.4, None])
+  s = population.spread([0.1, 0.2, 0.3, 0.4, None])
   assert s["n"] == 4 and s["iqm"] == pytest.approx(0.25) and len(s["iqm_ci95"]) == 2

@@ -10,7 +10,9 @@ import os
 import re
 import sys
 
-import numpy as np
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+from mjx_quad.population import spread  # noqa: E402
 
 
 def _load(path):
@@ -36,10 +38,9 @@ def seed_row(run_dir):
 
 
 def _spread(values):
-  v = [x for x in values if x is not None]
-  if not v:
-    return "-"
-  return f"{np.median(v):.1f} [{min(v):.1f}, {max(v):.1f}] over {len(v)}"
+  """median [min, max] over the seeds that have a value (population.spread, as sweep.json's)."""
+  s = spread(values)
+  return "-" if s["median"] is None else f"{s['median']:.1f} [{s['min']:.1f}, {s['max']:.1f}] over {s['n']}"
 
 
 def main(root):
