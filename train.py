@@ -107,6 +107,8 @@ FLAGS = [
      "models/go2/go2.json); its gains and nominal height fill --kp/--kd/--torque-limit/--nominal-height "
      "left at their defaults (default: our robot, models/quadruped.xml)"),
     ("--observe-fault", "env", "observe_fault", int, "1: fault flags in the observation, 0: hidden"),
+    ("--observe-path", "env", "observe_path", int, "1: the path error x - v_target*t in the observation "
+     "(what --reward track pays for; default 0)"),
     ("--history", "env", "history", _nonneg_int, "H: append the base observation of the previous H "
      "control steps (fault inference from the robot's own sensing with --observe-fault 0)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
@@ -170,7 +172,7 @@ FLAGS = [
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
-BOOL_FIELDS = ("observe_fault", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum")
+BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -68,6 +68,9 @@ class EnvConfig:
   fault: spec in the grammar of `mjx_quad.faults.parse` ('none', 'random',
     'FR_knee:free@0.2', ...); 'random' uses `fault_sampler`.
   observe_fault: append the active fault flags (free[12], locked[12]) to obs.
+  observe_path: append the path error x - target_speed*t (m; the torso's forward position
+    against the reference path that the `track` reward pays for, which the base observation
+    lacks: without it that reward is not a function of what the policy sees).
   history: H, append the base observation (48 numbers) of the previous H control
     steps (0 = none); with observe_fault off, the policy infers the fault itself.
   min_height: torso height (m) under which the robot has fallen.
@@ -94,6 +97,7 @@ class EnvConfig:
   fault: str = "FR_knee:free"
   fault_sampler: FaultConfig = FaultConfig()
   observe_fault: bool = True
+  observe_path: bool = False
   history: int = 0
   min_height: float = 0.15
   max_tilt_deg: float = 60.0

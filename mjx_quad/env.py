@@ -43,6 +43,7 @@ from mjx_quad.config import EnvConfig
 State = brax_base.State
 JOINT_VEL_SCALE = 0.1
 BASE_OBS_SIZE = 48  # height .. prev_action: the part of the observation a history stacks
+PATH_SOURCE = "qpos[0] - target_speed * time"
 HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
 
 
@@ -138,6 +139,8 @@ class QuadrupedEnv(brax_base.Env):
     if self.config.observe_fault:
       layout += [("fault_free", 12, 1.0, "free & (time >= onset)"),
                  ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
+    if self.config.observe_path:
+      layout.append(("path_error", 1, 1.0, PATH_SOURCE))
     if self.config.history:
       layout.append(("history", self.config.history * BASE_OBS_SIZE, 1.0, HISTORY_SOURCE))
     return layout
@@ -251,6 +254,8 @@ class QuadrupedEnv(brax_base.Env):
     if self.config.observe_fault:
       free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]
+    if self.config.observe_path:
+      parts.append(data.qpos[0:1] - self.config.target_speed * data.time)
     if history is not None:
       parts.append(history.reshape(-1))
     return jnp.concatenate(parts).astype(jnp.float32)

@@ -22,6 +22,7 @@ from mjx_quad.eval_mjx import LoadedPolicy
 from mjx_quad.export import PolicyError
 
 BASE_OBS_SIZE = 48  # = env.BASE_OBS_SIZE (this module imports no jax): what a history stacks
+PATH_SOURCE = "qpos[0] - target_speed * time"  # = env.PATH_SOURCE
 HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
 
 
@@ -37,6 +38,7 @@ NATIVE_SOURCES = {
     "prev_action": "previous action",
     "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)",
+    "path_error": PATH_SOURCE,
     "history": HISTORY_SOURCE,
 }
 
@@ -98,6 +100,7 @@ class NativeRobot:
                           f"supported by the native backend")
       self.terms.append((name, int(t["offset"]), int(t["size"]), float(t["scale"])))
     cfg = lp.env_config
+    self.target_speed = cfg.target_speed
     self.min_height = cfg.min_height
     self.max_tilt = math.radians(cfg.max_tilt_deg)
 
@@ -128,6 +131,7 @@ class NativeRobot:
         "prev_action": lambda: prev_action,
         "fault_free": lambda: free_now.astype(np.float64),
         "fault_locked": lambda: locked_now.astype(np.float64),
+        "path_error": lambda: d.qpos[0:1] - self.target_speed * d.time,
         "history": lambda: history.reshape(-1),
     }
     out = np.zeros(self.lp.policy.obs_size, np.float64)
