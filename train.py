@@ -9,7 +9,8 @@
 
 Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is a FastTD3-style recipe (large
 batches, many updates per step, fast target updates, per-robot noise scales, the seed reward with
-speed weight K1 = 5 and a fall penalty; CPU-sized, an averaged actor as the policy; measured
+speed weight K1 = 5 and a fall penalty; CPU-sized, an averaged actor as the policy and the
+track reward with the path error observed and no fault flags; measured
 on the CPU and in one H100 sweep, its GPU sweep is
 benchmarks/gpu/train_and_eval.sh); 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
 tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
@@ -108,7 +109,7 @@ FLAGS = [
      "left at their defaults (default: our robot, models/quadruped.xml)"),
     ("--observe-fault", "env", "observe_fault", int, "1: fault flags in the observation, 0: hidden"),
     ("--observe-path", "env", "observe_path", int, "1: the path error x - v_target*t in the observation "
-     "(what --reward track pays for; default 0)"),
+     "(what --reward track pays for)"),
     ("--history", "env", "history", _nonneg_int, "H: append the base observation of the previous H "
      "control steps (fault inference from the robot's own sensing with --observe-fault 0)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
@@ -175,17 +176,24 @@ FLAGS = [
 BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum")
 
 
+def _shown(v):
+  return int(v) if isinstance(v, bool) else v
+
+
 def build_parser() -> argparse.ArgumentParser:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   defaults = {"env": EnvConfig(), "td3": TD3Config(), "train": TrainConfig(), "fault": FaultConfig()}
   fast = presets.overrides(presets.DEFAULT, has_gpu=True)
+  cpu = presets.overrides(presets.DEFAULT, has_gpu=False)
   for flag, group, field, typ, help_ in FLAGS:
     d = getattr(defaults[group], field)
     if isinstance(d, bool):
       d = int(d)
     shown = f"{d}"
-    if field in fast.get(group, {}):
-      shown = f"{fast[group][field]} under --preset {presets.DEFAULT} on a GPU; dataclass default {d}"
+    on_gpu, on_cpu = fast.get(group, {}).get(field, d), cpu.get(group, {}).get(field, d)
+    if field in fast.get(group, {}) or field in cpu.get(group, {}):
+      shown = (f"{_shown(on_gpu)} under --preset {presets.DEFAULT} on a GPU, {_shown(on_cpu)} on a CPU; "
+               f"dataclass default {d}")
     p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
                    help=f"{help_} [default: {shown}]")
   p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),

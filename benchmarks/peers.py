@@ -146,6 +146,8 @@ def ppo_kwargs(n: int, episode_steps: int, smoke: bool) -> Dict[str, Any]:
 # the preset's fields about how long a train.py run lasts and how it evaluates: the peers' budget
 # and evaluations govern here instead (and N is the peers' robot count)
 NOT_HERE = ("num_envs", "max_time_s", "max_episodes", "total_steps", "eval_every_s", "eval_episodes")
+# the preset's env fields that change the observation: every method is judged on the common env's
+OBS_FIELDS = ("observe_fault", "observe_path", "history")
 
 
 def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,
@@ -158,9 +160,12 @@ def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = Fal
   train.update(num_envs=n, seed=seed)
   if smoke:
     train.update(batch_size=16, buffer_size=4096, warmup_steps=0)
-  recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": o["env"],
-            "td3": o["td3"], "train": train, "dropped": {k: v for k, v in o["train"].items() if k in NOT_HERE}}
-  return (dataclasses.replace(env_config, **o["env"]), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
+  env = {k: v for k, v in o["env"].items() if k not in OBS_FIELDS}
+  dropped = {k: v for k, v in o["train"].items() if k in NOT_HERE}
+  dropped.update({k: v for k, v in o["env"].items() if k in OBS_FIELDS})
+  recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": env,
+            "td3": o["td3"], "train": train, "dropped": dropped}
+  return (dataclasses.replace(env_config, **env), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
 
 
 def _num_timesteps(algo: str, kw: Dict[str, Any], est_sps: float, budget_s: float, num_evals: int,

@@ -17,7 +17,8 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       the gait stop (>= 95 % twice) in 3 of 3 seeds by 140 s with K1 = 5, in 2 of 3 with K1 = 1
       (140 and 166 s) (README, "Results"). CPU-sized, it also averages
       the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
-      whose gait swings from eval to eval on the CPU); benchmarks/gpu/train_and_eval.sh is the GPU
+      whose gait swings from eval to eval on the CPU), and trains the `track` reward with the
+      path error observed and no fault flags (a gait in about 6 min instead of 36 on 2 cores); benchmarks/gpu/train_and_eval.sh is the GPU
       sweep that is to set these numbers (speed weight x seeds, a bigger learner, the seed
       preset).
 """
@@ -40,7 +41,11 @@ FAST = {
               "max_time_s": 600.0},
 }
 
-# Without a GPU: CPU-sized robots and batches (the learning settings stay the preset's).
+# Without a GPU: CPU-sized robots and batches (the learning settings stay the preset's), and for
+# `fast` the path-tracking reward with the path error observed and no fault flags: 3 of 3 CPU seeds
+# would have met the gait stop at 304-379 s (0.50-0.66 M env steps), where the seed reward's needed
+# 2170 s for seed 0, and the faulty robot kept 5x closer to the healthy one (README, "Results").
+CPU_ENV = {"fast": {"reward": "track", "observe_path": True, "observe_fault": False}}
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
@@ -61,6 +66,7 @@ def overrides(name: str, has_gpu: bool) -> Dict[str, Dict]:
     raise ValueError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
   out = {g: dict(v) for g, v in PRESETS[name].items()}
   if not has_gpu:
+    out["env"].update(CPU_ENV.get(name, {}))
     out["train"].update(CPU[name])
     out["td3"].update(CPU_TD3.get(name, {}))
   return out

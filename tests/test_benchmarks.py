@@ -166,7 +166,10 @@ def test_peer_time_to_gait_and_ours_recipe():
     assert td3_cfg.tau == o["td3"]["tau"] and td3_cfg.critic_hidden == o["td3"]["critic_hidden"]
     assert tc.num_envs == 64 and tc.seed == 3 and tc.batch_size == o["train"]["batch_size"]
     assert tc.max_time_s is None and rec["form"] == ("gpu" if has_gpu else "cpu")
-    assert set(rec["dropped"]) <= set(peers.NOT_HERE) and "max_time_s" in rec["dropped"]
+    assert set(rec["dropped"]) <= set(peers.NOT_HERE + peers.OBS_FIELDS) and "max_time_s" in rec["dropped"]
+    # one observation for every method: the CPU preset's path error / hidden flags stay out
+    assert (env.observe_fault, env.observe_path, env.history) == (True, False, 0)
+    assert env.reward == o["env"].get("reward", "seed")
   assert peers.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
 
 
