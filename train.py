@@ -177,6 +177,7 @@ BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", 
 
 
 def _shown(v):
+  """A default as --help shows it: booleans as the 0/1 the flags take."""
   return int(v) if isinstance(v, bool) else v
 
 
@@ -186,14 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
   fast = presets.overrides(presets.DEFAULT, has_gpu=True)
   cpu = presets.overrides(presets.DEFAULT, has_gpu=False)
   for flag, group, field, typ, help_ in FLAGS:
-    d = getattr(defaults[group], field)
-    if isinstance(d, bool):
-      d = int(d)
+    d = _shown(getattr(defaults[group], field))
     shown = f"{d}"
-    on_gpu, on_cpu = fast.get(group, {}).get(field, d), cpu.get(group, {}).get(field, d)
     if field in fast.get(group, {}) or field in cpu.get(group, {}):
-      shown = (f"{_shown(on_gpu)} under --preset {presets.DEFAULT} on a GPU, {_shown(on_cpu)} on a CPU; "
-               f"dataclass default {d}")
+      on_gpu, on_cpu = (_shown(o.get(group, {}).get(field, d)) for o in (fast, cpu))
+      shown = f"{on_gpu} under --preset {presets.DEFAULT} on a GPU, {on_cpu} on a CPU; dataclass default {d}"
     p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
                    help=f"{help_} [default: {shown}]")
   p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),

@@ -19,8 +19,8 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
       whose gait swings from eval to eval on the CPU), and trains the `track` reward with the
       path error observed and no fault flags (a gait in about 6 min instead of 36 on 2 cores);
-      benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to set these numbers (speed weight x seeds, a bigger learner, the seed
-      preset).
+      benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to set these numbers (speed
+      weight x seeds, a bigger learner, the seed preset).
 """
 from __future__ import annotations
 
@@ -42,9 +42,10 @@ FAST = {
 }
 
 # Without a GPU: CPU-sized robots and batches (the learning settings stay the preset's), and for
-# `fast` the path-tracking reward with the path error observed and no fault flags: 3 of 3 CPU seeds
-# would have met the gait stop at 304-379 s (0.50-0.66 M env steps), where the seed reward needed
-# 2170 s for seed 0, and the faulty robot kept 5x closer to the healthy one (README, "Results").
+# `fast` the path-tracking reward with the path error observed and no fault flags: `python train.py`
+# met the gait stop at 372 [370, 380] s over 3 CPU seeds, where the seed reward needed 2170 s for
+# seed 0, with seed-sim's max |dx| / |dy| 17 [13, 59] / 28 [21, 34] mm against 383 / 93 mm
+# (README, "Results").
 CPU_ENV = {"fast": {"reward": "track", "observe_path": True, "observe_fault": False}}
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
