@@ -3,7 +3,7 @@
 Per policy directory (one with a policy.json):
 * it loads (numpy loader and the eval loader, which checks the SHA-256 of every robot file it
   was trained on against the files in this checkout: a changed models/ file fails here);
-* actor.onnx computes the same function as actor.npz (onnxruntime, 1e-5) on random observations
+* actor.onnx computes the same function as actor.npz (onnxruntime, 5e-5) on random observations
   of the documented size, and the actions are finite and inside [-1, 1];
 * a policy that ships its own fault detector (detector_weights.npz) has one `detect` can read;
 * healthy, in native MuJoCo (CPU, float64: not the simulator it was trained in), two robots from
@@ -43,7 +43,9 @@ def test_shipped_policy_files_agree(name):
   ort = pytest.importorskip("onnxruntime")
   sess = ort.InferenceSession(os.path.join(path, "actor.onnx"), providers=["CPUExecutionProvider"])
   (onnx_act,) = sess.run(None, {sess.get_inputs()[0].name: obs})
-  np.testing.assert_allclose(onnx_act, act, atol=1e-5)
+  # float32 both ways, summed in different orders (onnxruntime's kernels differ by CPU): 1.2e-5
+  # seen on an AMD EPYC where the actor is steep; a broken export is off by 1e-2 or more
+  np.testing.assert_allclose(onnx_act, act, atol=5e-5)
   weights = os.path.join(path, detect.POLICY_WEIGHTS)
   if os.path.exists(weights):
     assert detect.weights_for(path) == weights
