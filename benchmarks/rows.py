@@ -43,7 +43,8 @@ from benchmarks import timing
 from mjx_quad import normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.auto_reset import AutoReset
+from mjx_quad.env import QuadrupedEnv
 from mjx_quad.training import Trainer
 
 

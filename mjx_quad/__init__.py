@@ -10,7 +10,10 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name):
-  if name in ("QuadrupedEnv", "AutoReset"):
-    from mjx_quad import env
-    return getattr(env, name)
+  if name == "QuadrupedEnv":
+    from mjx_quad.env import QuadrupedEnv
+    return QuadrupedEnv
+  if name == "AutoReset":
+    from mjx_quad.auto_reset import AutoReset
+    return AutoReset
   raise AttributeError(f"module 'mjx_quad' has no attribute {name!r}")

@@ -32,7 +32,8 @@ from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.auto_reset import AutoReset
+from mjx_quad.env import QuadrupedEnv
 from mjx_quad.rewards import DEFAULT_TARGET_RETURN
 
 RECENT = 100  # the stop rule's window: last 100 finished episodes

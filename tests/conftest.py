@@ -20,7 +20,8 @@ import pytest
 
 from mjx_quad import faults, robot
 from mjx_quad.config import EnvConfig, FaultConfig
-from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.auto_reset import AutoReset
+from mjx_quad.env import QuadrupedEnv
 
 NBATCH = 4  # robots per batched call in every test (one compile per function)
 NJ = robot.NUM_JOINTS

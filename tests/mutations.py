@@ -47,16 +47,16 @@ LK = "tests/test_links.py"
 ON = "tests/test_onnx.py"
 
 MUTATIONS: List[Mutation] = [
-    # ---------------------------------------------------------------- env.py: auto-reset
-    Mutation("autoreset_resets_with_old_fault", "mjx_quad/env.py",
+    # ----------------------------------------------------------- auto_reset.py: auto-reset
+    Mutation("autoreset_resets_with_old_fault", "mjx_quad/auto_reset.py",
              'fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None,',
              'fresh = self.reset(k_reset, state.info["fault"],',
              (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
-    Mutation("autoreset_ignores_keep_fault", "mjx_quad/env.py",
+    Mutation("autoreset_ignores_keep_fault", "mjx_quad/auto_reset.py",
              'fresh = self.reset(k_reset, state.info["fault"] if self.keep_fault else None,',
              "fresh = self.reset(k_reset, None,",
              (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
-    Mutation("autoreset_mix_weights_not_passed_on", "mjx_quad/env.py",
+    Mutation("autoreset_mix_weights_not_passed_on", "mjx_quad/auto_reset.py",
              'mix.get("fault_weights"), mix.get("onset_scale"))', "None, None)",
              (f"{EL}::test_auto_reset_mix_draws_fresh_faults_with_the_robots_weights",)),
     Mutation("sampler_weighted_first_joint_not_first", "mjx_quad/faults.py",
@@ -66,7 +66,7 @@ MUTATIONS: List[Mutation] = [
              "fail = (1.0 - np.clip(np.asarray(success, np.float64)[1:], 0.0, 1.0) + FLOOR) * pf",
              "fail = pf",
              ("tests/test_fault_mix.py::test_balance_weights_by_hand",)),
-    Mutation("autoreset_fault_left_out_of_reset_selection", "mjx_quad/env.py",
+    Mutation("autoreset_fault_left_out_of_reset_selection", "mjx_quad/auto_reset.py",
              'keep = {k: info[k] for k in ("rng", "truncation")}',
              'keep = {k: info[k] for k in ("rng", "truncation", "fault")}',
              (f"{EL}::test_auto_reset_redraws_the_fault_unless_kept",)),
@@ -97,7 +97,7 @@ MUTATIONS: List[Mutation] = [
              "    if self.config.observe_fault:\n      free_now, locked_now",
              "    if True:\n      free_now, locked_now",
              (f"{EL}::test_observation_without_fault_flags",)),
-    Mutation("final_obs_is_the_reset_obs", "mjx_quad/env.py",
+    Mutation("final_obs_is_the_reset_obs", "mjx_quad/auto_reset.py",
              "info.update(final_obs=nxt.obs,", "info.update(final_obs=jnp.where(done, fresh.obs, nxt.obs),",
              (f"{LK}::test_next_obs_is_the_next_obs_unless_the_episode_ended",)),
     # ---------------------------------------------------------------- env.py: fault timing

@@ -23,7 +23,8 @@ from brax.envs import base as brax_base
 
 from mjx_quad import faults
 from mjx_quad.config import EnvConfig, FaultConfig
-from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.auto_reset import AutoReset
+from mjx_quad.env import QuadrupedEnv
 
 H = 0.005        # physics timestep of the MJCF
 DT = 0.025       # control period

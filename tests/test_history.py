@@ -22,7 +22,8 @@ from eval_fixtures import make_fixture_policy
 from mjx_quad import evaluation as ev
 from mjx_quad import faults
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import AutoReset, QuadrupedEnv
+from mjx_quad.auto_reset import AutoReset
+from mjx_quad.env import QuadrupedEnv
 
 H = 2
 CFG = EnvConfig(fault="FR_knee:free@0.05", observe_fault=False, history=H, episode_steps=3)

@@ -61,7 +61,7 @@ def test_warp_auto_reset_and_training_iteration():
   pytest.importorskip("warp")
   from mjx_quad import training
   from mjx_quad.config import TD3Config, TrainConfig
-  from mjx_quad.env import AutoReset
+  from mjx_quad.auto_reset import AutoReset
   env = AutoReset(QuadrupedEnv(EnvConfig(fault="FR_knee:free", impl="warp", episode_steps=3, warp_worlds=4)))
   s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
   step = jax.jit(jax.vmap(env.step))
