@@ -13,9 +13,9 @@ import jax
 import jax.numpy as jnp
 
 from mjx_quad.env import QuadrupedEnv, State, mjx  # env imports MJX quietly, before brax
-from brax.envs import base as brax_base  # noqa: E402
+from brax.envs import base as brax_base
 
-from mjx_quad import faults  # noqa: E402
+from mjx_quad import faults
 
 
 class AutoReset(brax_base.Wrapper):
