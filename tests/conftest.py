@@ -13,18 +13,37 @@ collide with fixtures of other test modules.
 """
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-import pytest
+import os
+import shutil
+import tempfile
 
-from mjx_quad import faults, robot
-from mjx_quad.config import EnvConfig, FaultConfig
-from mjx_quad.auto_reset import AutoReset
-from mjx_quad.env import QuadrupedEnv
+# One persistent XLA compilation cache for the whole session, set before jax starts: the
+# train.py / eval.py subprocesses inherit it, so a resume or a second CLI run with the same
+# shapes loads what an earlier one compiled instead of compiling MJX again. Fresh per session
+# (nothing carries over between CI runs) unless JAX_COMPILATION_CACHE_DIR is already set.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+  os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjx_quad_test_cache_")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+
+import jax  # noqa: E402  (after the cache settings above)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mjx_quad import faults, robot  # noqa: E402
+from mjx_quad.auto_reset import AutoReset  # noqa: E402
+from mjx_quad.config import EnvConfig, FaultConfig  # noqa: E402
+from mjx_quad.env import QuadrupedEnv  # noqa: E402
 
 NBATCH = 4  # robots per batched call in every test (one compile per function)
 NJ = robot.NUM_JOINTS
+
+
+def pytest_unconfigure(config):
+  if _OWN_CACHE:
+    shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
 def _stack(trees):

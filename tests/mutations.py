@@ -13,8 +13,9 @@ survives or errs (no tests collected, collection error, a string that no longer 
     python tests/mutations.py NAME ...     # the named mutations only
     MJX_QUAD_MUTATIONS=1 python -m pytest -q tests/test_mutations.py   # the same, as a slow test
 
-No dependency beyond pytest. The working tree is copied as it is (uncommitted changes included),
-without .git, .venv and run outputs.
+No dependency beyond pytest and pytest-xdist (both in the test extras; each run is in-process,
+`-n 0`). The working tree is copied as it is (uncommitted changes included), without .git, .venv
+and run outputs.
 """
 from __future__ import annotations
 
@@ -293,7 +294,8 @@ def run_one(m: Mutation, keep: bool = False) -> Tuple[str, float, str]:
     apply(root, m)
     env = dict(os.environ, PYTHONPATH=root, PYTHONDONTWRITEBYTECODE="1")
     env.pop("MJX_QUAD_MUTATIONS", None)  # never recurse
-    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *m.tests]
+    # -n 0: in-process (with xdist workers, -x ends in exit status 2, "interrupted", not 1)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider", *m.tests]
     # guard: the copy's package is the one imported
     probe = subprocess.run([sys.executable, "-c", "import mjx_quad, os; print(os.path.realpath(mjx_quad.__file__))"],
                            cwd=root, env=env, capture_output=True, text=True)
