@@ -38,7 +38,7 @@ def averaging_line(path):
 
 
 def main(root):
-  for x in "ABCSLTUVHWGF":
+  for x in "ABCSLTPUVHWGF":
     log = os.path.join(root, f"{x}.log")
     if not os.path.exists(log):
       continue

@@ -13,6 +13,7 @@
 #   L  the main job with bfloat16 matmuls (--compute-dtype bfloat16; params stay float32), 3 seeds:
 #      with S in the same call, learning in both precisions side by side (issue 11)
 #   T  the main job with --reward track (path tracking: the seed's COM-deviation figures), 3 seeds
+#   P  T with the path error observed and no fault flags (the CPU default's env), 3 seeds
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
@@ -22,7 +23,7 @@
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
 # (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
-# update ceiling (45 s). Evals: specialists (A B C S L T F G) on seed-sim / seed-onset and the matrix,
+# update ceiling (45 s). Evals: specialists (A B C S L T P F G) on seed-sim / seed-onset and the matrix,
 # U, V, H and W on the matrix with onsets drawn in [0, 5] s (MJX; U also native MuJoCo and the
 # double-fault matrix, eval.py --double). MATRIX=0 skips the specialists' matrix (evaluate it on the CPU).
 # Results: $OUT/log.txt, $OUT/sweep_<X>.json, $OUT/runs.tgz (run dirs without tb/ and checkpoints).
@@ -50,6 +51,7 @@ job() {
     S) echo --population 3 ;;
     L) echo --compute-dtype bfloat16 --population 3 ;;
     T) echo --reward track --population 3 ;;
+    P) echo --reward track --observe-path 1 --observe-fault 0 --population 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
@@ -90,7 +92,7 @@ if [ "${SOLO:-0}" = 1 ]; then
 fi
 # the evals of one job run one after another, the jobs' evals side by side
 ev() { timeout ${2:-90} python eval.py --quiet --policy $R/${1%_*}/policy "${@:3}" >> $R/eval_$1.log 2>&1 || echo "eval $1 ${*:3}: rc $?" >> $R/eval_$1.log; }
-for x in A B C S L T F G; do
+for x in A B C S L T P F G; do
   [ -d $R/$x/policy ] || continue
   (ev $x 60 --scenario seed-sim --out $R/$x/eval/seed-sim
    ev $x 60 --scenario seed-onset --out $R/$x/eval/seed-onset
