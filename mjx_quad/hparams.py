@@ -12,6 +12,7 @@ instead of in the static (hashable) config dataclasses:
   sigma_min, sigma_max        'mixed' exploration: per-robot scale range
   fall_penalty                reward added on a fall (replaces EnvConfig.fall_penalty)
   speed_weight                K1 of the seed / track reward's r_v (replaces reward_weights[0])
+  lateral_weight              K2 of the seed / track reward's r_yo = y^2 (replaces reward_weights[1])
 
 Shapes (widths, batch, updates per iteration, robots) and discrete choices
 (exploration kind, reward variant) stay in the configs: runs that differ in them
@@ -41,7 +42,10 @@ SOURCES = {
     "sigma_max": ("td3", "sigma_max"),
     "fall_penalty": ("env", "fall_penalty"),
     "speed_weight": ("env", "reward_weights[0]"),
+    "lateral_weight": ("env", "reward_weights[1]"),
 }
+# learner field -> (index into EnvConfig.reward_weights, the reward term it weighs)
+REWARD_WEIGHTS = {"speed_weight": (0, "r_v"), "lateral_weight": (1, "r_yo")}
 NAMES = tuple(SOURCES)
 
 
@@ -59,11 +63,12 @@ class HParams:
   sigma_max: Any
   fall_penalty: Any
   speed_weight: Any
+  lateral_weight: Any
 
 
 def _get(cfg, field: str) -> float:
-  if field == "reward_weights[0]":
-    return float(cfg.reward_weights[0])
+  if field.startswith("reward_weights["):
+    return float(cfg.reward_weights[int(field[len("reward_weights["):-1])])
   return float(getattr(cfg, field))
 
 
@@ -116,8 +121,12 @@ def as_dict(hp: HParams) -> Dict[str, Any]:
 def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]):
   """(EnvConfig, TD3Config) with `values` written into their fields (for export/records)."""
   env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values
-            and f != "reward_weights[0]"}
-  if "speed_weight" in values:
-    env_kw["reward_weights"] = (float(values["speed_weight"]),) + tuple(env.reward_weights[1:])
+            and n not in REWARD_WEIGHTS}
+  weights = list(env.reward_weights)
+  for n, (i, _) in REWARD_WEIGHTS.items():
+    if n in values:
+      weights[i] = float(values[n])
+  if tuple(weights) != tuple(env.reward_weights):
+    env_kw["reward_weights"] = tuple(weights)
   td3_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "td3" and n in values}
   return dataclasses.replace(env, **env_kw), dataclasses.replace(td3, **td3_kw)

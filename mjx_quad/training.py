@@ -247,11 +247,12 @@ class Trainer:
     nxt = jax.vmap(self.env.step)(ts.env_state, action)
     done = nxt.done > 0
     trunc = nxt.info["truncation"]
-    # the learner's fall penalty and speed weight K1 replace the env config's (equal unless a
-    # population varies them; K1 acts on the seed / track rewards' r_v term only)
+    # the learner's fall penalty and reward weights K1, K2 replace the env config's (equal unless
+    # a population varies them; they act on the seed / track rewards' r_v and r_yo terms only)
     reward = nxt.reward + (ts.hp.fall_penalty - self.env_config.fall_penalty) * nxt.metrics["fell"]
-    if "r_v" in nxt.metrics:
-      reward = reward + (ts.hp.speed_weight - self.env_config.reward_weights[0]) * nxt.metrics["r_v"]
+    for name, (i, term) in hparams.REWARD_WEIGHTS.items():
+      if term in nxt.metrics:
+        reward = reward + (getattr(ts.hp, name) - self.env_config.reward_weights[i]) * nxt.metrics[term]
     trans = replay.Transition(obs=obs, action=action, reward=reward,
                               next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
                               truncated=trunc)

@@ -21,7 +21,8 @@ TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16,
             warmup_steps=8, eval_episodes=1)
 ENV = EnvConfig(fault="FR_knee:free@0.1", episode_steps=6)
 TD3 = TD3Config(policy_delay=1)
-MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("speed_weight", 4.0), ("tau", 0.3)))]
+MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("speed_weight", 4.0),
+                                                  ("lateral_weight", -300.0), ("tau", 0.3)))]
 ITERS = 4
 
 
@@ -72,6 +73,16 @@ def test_parse_sweep_grid_seeds_and_errors(tmp_path):
       population.parse_sweep(bad)
   with pytest.raises(ValueError, match="--seeds must be >= 1"):
     population.parse_sweep("tau=0.1", seeds=0)
+
+
+def test_reward_weight_fields_write_their_own_index():
+  env = EnvConfig(reward_weights=(1.0, -20.0, -50.0, 25.0))
+  assert hparams.defaults(env, TD3)["lateral_weight"] == -20.0
+  e, _ = hparams.apply_to_configs(env, TD3, {"lateral_weight": -300.0})
+  assert e.reward_weights == (1.0, -300.0, -50.0, 25.0)
+  e, _ = hparams.apply_to_configs(env, TD3, {"speed_weight": 5.0, "lateral_weight": -40.0, "tau": 0.2})
+  assert e.reward_weights == (5.0, -40.0, -50.0, 25.0)
+  assert hparams.apply_to_configs(env, TD3, {"tau": 0.2})[0].reward_weights == env.reward_weights
 
 
 def test_iqm_and_its_bootstrap_interval_by_hand():
