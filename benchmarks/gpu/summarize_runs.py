@@ -4,6 +4,7 @@
 """
 import json
 import os
+import re
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
@@ -38,10 +39,9 @@ def averaging_line(path):
 
 
 def main(root):
-  for x in "ABCSLTPUVHWGF":
+  # every job's log, whatever its letter (train_and_eval.sh names them <X>.log; F: the SOLO run)
+  for x in sorted(f[:-4] for f in os.listdir(root) if re.fullmatch(r"[A-Z]\.log", f)):
     log = os.path.join(root, f"{x}.log")
-    if not os.path.exists(log):
-      continue
     print(f"=== {x}")
     with open(log) as f:
       lines = f.read().splitlines()
