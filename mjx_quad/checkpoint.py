@@ -10,13 +10,15 @@ its path instead of being skipped.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Sequence, Set, Tuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
+from etils import epath
 
 
 class CheckpointError(RuntimeError):
@@ -47,11 +49,15 @@ def save(directory: str, step: int, state: Any, meta: Dict[str, Any], keep: int 
 
 def restore(directory: str, target: Any, step: Optional[int] = None,
             expect: Optional[Dict[str, Any]] = None,
-            normalize: Optional[Callable[[str, Any], Any]] = None) -> Tuple[Any, Dict[str, Any], int]:
+            normalize: Optional[Callable[[str, Any], Any]] = None,
+            grown: Sequence[str] = ()) -> Tuple[Any, Dict[str, Any], int]:
   """Restores checkpoint `step` (default: latest) into the structure of `target`.
 
   expect: meta entries (e.g. configs) that must equal the saved ones; normalize(key, saved) maps
   a saved entry before the comparison (e.g. fills config fields added since with their defaults).
+  grown: top-level entries of `target` that are dataclass records of arrays which may have gained
+  fields since the checkpoint was written (e.g. the learners' hyperparameters): the fields the
+  checkpoint lacks keep `target`'s values, the others are restored.
   """
   if not os.path.isdir(directory):
     raise CheckpointError(f"no checkpoint directory at {directory!r}")
@@ -74,10 +80,29 @@ def restore(directory: str, target: Any, step: Optional[int] = None,
             f"(saved {meta.get(key)!r}, now {want!r})")
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
     try:
+      saved = _saved_fields(path, target, grown)
+      for key, have in saved.items():  # restore only the fields the checkpoint has
+        abstract[key] = {f: getattr(abstract[key], f) for f in _field_names(target[key]) if f in have}
       state = m.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+      for key in saved:  # the fields added since keep target's values
+        state[key] = dataclasses.replace(target[key], **state[key])
     except Exception as e:
       raise CheckpointError(f"corrupt or incompatible checkpoint {path!r} ({type(e).__name__}: {str(e)[:300]})") from None
   # Re-materialise as plain (uncommitted) device arrays: orbax returns committed arrays, and a
   # jitted step fed those compiles a second time on its next call (measured: +34 s on CPU).
   state = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), state)
   return state, meta, step
+
+
+def _field_names(record) -> Tuple[str, ...]:
+  return tuple(f.name for f in dataclasses.fields(record))
+
+
+def _saved_fields(path: str, target: Any, keys: Sequence[str]) -> Dict[str, Set[str]]:
+  """{key: the fields the checkpoint at `path` holds under key}, for each key of `keys` where the
+  checkpoint holds fewer fields than target[key] (written before fields were added)."""
+  if not keys:
+    return {}
+  tree = ocp.StandardCheckpointHandler().metadata(epath.Path(path) / "state")
+  return {k: set(tree[k]) for k in keys
+          if k in tree and set(tree[k]) < set(_field_names(target[k]))}

@@ -56,7 +56,7 @@ def restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
     expect["buffer_shards"] = trainer.num_shards
   try:
     tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
-                                          normalize=_with_defaults)
+                                          normalize=_with_defaults, grown=("hp",))
   except checkpoint.CheckpointError as e:
     if "'buffer_shards'" not in str(e):
       raise
@@ -66,7 +66,7 @@ def restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
           f"resume with --devices set to the saved count") from None
     del expect["buffer_shards"]  # saved before the count was recorded: single-device runs, one ring
     tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
-                                          normalize=_with_defaults)
+                                          normalize=_with_defaults, grown=("hp",))
   ts = trainer.from_checkpoint_tree(ts, tree)
   if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
     ts = distributed.put(ts, trainer.state_shardings)

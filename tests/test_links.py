@@ -22,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import checkpoint, run_dir, runner, training
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad import checkpoint, hparams, run_dir, runner, training
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict
 
 N = 4            # robots
 E = 4            # steps per episode
@@ -251,6 +251,26 @@ def test_resume_restores_every_leaf_exactly(driven, link_trainer, tmp_path):
   for a, b in ((res.agent, ts.agent), (res.obs_stats, ts.obs_stats), (res.rng, ts.rng), (res.buffer, ts.buffer)):
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
       np.testing.assert_array_equal(_np(x), _np(y))
+
+
+def test_resume_of_a_checkpoint_from_before_a_hyperparameter_was_added(driven, link_trainer, tmp_path):
+  """A checkpoint written before `lateral_weight` existed (its hp record lacks the field) resumes
+  through run_dir.restore: the saved fields come back, the new one keeps the run's value."""
+  tr = link_trainer
+  ts, _, _ = driven
+  saved = jax.device_get(tr.checkpoint_tree(ts))
+  old_hp = {k: np.float32(v) for k, v in hparams.as_dict(saved["hp"]).items() if k != "lateral_weight"}
+  old_hp["tau"] = np.float32(0.123)  # differs from the run's tau: must come from the checkpoint
+  saved["hp"] = old_hp
+  configs = configs_dict(ENV_CFG, TD3_CFG, TRAIN_CFG)
+  meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "buffer_shards": tr.num_shards}
+  checkpoint.save(str(tmp_path / "ck"), 7, saved, meta)
+  fresh = tr.init(jax.random.PRNGKey(1))
+  res, _ = run_dir.restore(tr, fresh, str(tmp_path / "ck"), configs, lambda *a: None)
+  assert float(res.hp.tau) == pytest.approx(0.123)
+  assert float(res.hp.lateral_weight) == float(fresh.hp.lateral_weight) == ENV_CFG.reward_weights[1]
+  np.testing.assert_array_equal(_np(res.agent.actor_params["params"]["Dense_0"]["kernel"]),
+                                _np(ts.agent.actor_params["params"]["Dense_0"]["kernel"]))
 
 
 # ----------------------------------------------------------------------------- the host loop
