@@ -41,8 +41,8 @@ SOURCES = {
     "sigma_min": ("td3", "sigma_min"),
     "sigma_max": ("td3", "sigma_max"),
     "fall_penalty": ("env", "fall_penalty"),
-    "speed_weight": ("env", "reward_weights[0]"),
-    "lateral_weight": ("env", "reward_weights[1]"),
+    "speed_weight": ("env", "reward_weights"),    # its index: REWARD_WEIGHTS
+    "lateral_weight": ("env", "reward_weights"),
 }
 # learner field -> (index into EnvConfig.reward_weights, the reward term it weighs)
 REWARD_WEIGHTS = {"speed_weight": (0, "r_v"), "lateral_weight": (1, "r_yo")}
@@ -66,16 +66,16 @@ class HParams:
   lateral_weight: Any
 
 
-def _get(cfg, field: str) -> float:
-  if field.startswith("reward_weights["):
-    return float(cfg.reward_weights[int(field[len("reward_weights["):-1])])
+def _get(cfg, name: str, field: str) -> float:
+  if name in REWARD_WEIGHTS:
+    return float(cfg.reward_weights[REWARD_WEIGHTS[name][0]])
   return float(getattr(cfg, field))
 
 
 def defaults(env: EnvConfig, td3: TD3Config) -> Dict[str, float]:
   """The configs' values of every field, as Python floats."""
   groups = {"env": env, "td3": td3}
-  return {name: _get(groups[g], f) for name, (g, f) in SOURCES.items()}
+  return {name: _get(groups[g], name, f) for name, (g, f) in SOURCES.items()}
 
 
 def validate(name: str, value: float) -> None:

@@ -54,9 +54,12 @@ def restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
   expect = {"configs": {k: configs[k] for k in ("env", "td3")}}
   if tc.save_buffer:  # the buffer's leading axis is its shard (device) count
     expect["buffer_shards"] = trainer.num_shards
+
+  def restore_tree():  # reads `expect` when called
+    return checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
+                              normalize=_with_defaults, grown=("hp",))
   try:
-    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
-                                          normalize=_with_defaults, grown=("hp",))
+    tree, meta, step = restore_tree()
   except checkpoint.CheckpointError as e:
     if "'buffer_shards'" not in str(e):
       raise
@@ -65,8 +68,7 @@ def restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
           f"{e}: a saved replay buffer holds one ring per device of the run that saved it; "
           f"resume with --devices set to the saved count") from None
     del expect["buffer_shards"]  # saved before the count was recorded: single-device runs, one ring
-    tree, meta, step = checkpoint.restore(ckpt_dir, trainer.checkpoint_tree(ts), expect=expect,
-                                          normalize=_with_defaults, grown=("hp",))
+    tree, meta, step = restore_tree()
   ts = trainer.from_checkpoint_tree(ts, tree)
   if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
     ts = distributed.put(ts, trainer.state_shardings)
