@@ -261,7 +261,8 @@ class QuadrupedEnv(brax_base.Env):
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
     return rewards.RewardInputs(
         v_x=data.qvel[0], y=data.qpos[1], z=data.qpos[2],
-        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time)
+        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time,
+        v_y=data.qvel[1])
 
 
 def check_impl(impl: str) -> str:

@@ -13,6 +13,7 @@ instead of in the static (hashable) config dataclasses:
   fall_penalty                reward added on a fall (replaces EnvConfig.fall_penalty)
   speed_weight                K1 of the seed / track reward's r_v (replaces reward_weights[0])
   lateral_weight              K2 of the seed / track reward's r_yo = y^2 (replaces reward_weights[1])
+  sway_weight                 K5 of the track reward's r_vy = v_y^2 (replaces EnvConfig.sway_weight)
 
 Shapes (widths, batch, updates per iteration, robots) and discrete choices
 (exploration kind, reward variant) stay in the configs: runs that differ in them
@@ -43,9 +44,15 @@ SOURCES = {
     "fall_penalty": ("env", "fall_penalty"),
     "speed_weight": ("env", "reward_weights"),    # its index: REWARD_WEIGHTS
     "lateral_weight": ("env", "reward_weights"),
+    "sway_weight": ("env", "sway_weight"),
 }
-# learner field -> (index into EnvConfig.reward_weights, the reward term it weighs)
-REWARD_WEIGHTS = {"speed_weight": (0, "r_v"), "lateral_weight": (1, "r_yo")}
+# learner field -> its index in EnvConfig.reward_weights
+REWARD_WEIGHTS = {"speed_weight": 0, "lateral_weight": 1}
+# learner field -> the env metric it multiplies in the reward: a learner's value replaces the env
+# config's by adding (learner - config) * metric to each step's reward (a term that the reward
+# variant lacks, e.g. r_vy under 'seed', leaves the field without effect)
+REWARD_TERMS = {"fall_penalty": "fell", "speed_weight": "r_v", "lateral_weight": "r_yo",
+                "sway_weight": "r_vy"}
 NAMES = tuple(SOURCES)
 
 
@@ -64,11 +71,12 @@ class HParams:
   fall_penalty: Any
   speed_weight: Any
   lateral_weight: Any
+  sway_weight: Any
 
 
 def _get(cfg, name: str, field: str) -> float:
   if name in REWARD_WEIGHTS:
-    return float(cfg.reward_weights[REWARD_WEIGHTS[name][0]])
+    return float(cfg.reward_weights[REWARD_WEIGHTS[name]])
   return float(getattr(cfg, field))
 
 
@@ -123,7 +131,7 @@ def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]
   env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values
             and n not in REWARD_WEIGHTS}
   weights = list(env.reward_weights)
-  for n, (i, _) in REWARD_WEIGHTS.items():
+  for n, i in REWARD_WEIGHTS.items():
     if n in values:
       weights[i] = float(values[n])
   if tuple(weights) != tuple(env.reward_weights):

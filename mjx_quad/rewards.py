@@ -16,6 +16,8 @@
           r_track = exp(-((x - v_target*t) / track_sigma)^2), x the torso's forward
           position (0 at reset), t the episode time.
         r_v keeps a gradient towards the speed when the robot is far off the path.
+        Optional sway term (off by default): + K5*r_vy, r_vy = v_y^2 the torso's lateral
+        (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
@@ -37,6 +39,7 @@ class RewardInputs(NamedTuple):
   prev_action: jax.Array # [12] action of the previous step, in [-1, 1]
   x: jax.Array = 0.0     # forward (world x) position of the torso, m (0 at reset)
   t: jax.Array = 0.0     # time since the episode started, s
+  v_y: jax.Array = 0.0   # lateral (world y) velocity of the torso, m/s
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -79,12 +82,17 @@ def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
   return jnp.exp(-jnp.square((x.x - cfg.target_speed * x.t) / cfg.track_sigma))
 
 
+def r_vy(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.v_y)
+
+
 def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
   terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
   terms["r_track"] = r_track(x, cfg)
+  terms["r_vy"] = r_vy(x, cfg)
   k1, k2, k3, k4 = cfg.reward_weights
   reward = (k1 * terms["r_v"] + k2 * terms["r_yo"] + k3 * terms["r_Fs"]
-            + k4 * terms["r_Km"] * terms["r_track"])
+            + k4 * terms["r_Km"] * terms["r_track"] + cfg.sway_weight * terms["r_vy"])
   return reward, terms
 
 

@@ -131,6 +131,7 @@ class Trainer:
     hps = [hparams.make(env_config, td3_config, dict(m.overrides)) for m in self.members]
     self.hp = hps[0]  # the single learner's (population: member 0's)
     self.member_hp = hparams.stack(hps)
+    self._config_hp = hparams.defaults(env_config, td3_config)  # Python floats: what the env pays
     self.gait = gait_eval.GaitEval(self.base_env, gait_eval.cases_for(env_config),
                                    train_config.eval_episodes)
     if self.mixing and tuple(self.gait.cases) != faults.condition_names():
@@ -247,12 +248,12 @@ class Trainer:
     nxt = jax.vmap(self.env.step)(ts.env_state, action)
     done = nxt.done > 0
     trunc = nxt.info["truncation"]
-    # the learner's fall penalty and reward weights K1, K2 replace the env config's (equal unless
-    # a population varies them; they act on the seed / track rewards' r_v and r_yo terms only)
-    reward = nxt.reward + (ts.hp.fall_penalty - self.env_config.fall_penalty) * nxt.metrics["fell"]
-    for name, (i, term) in hparams.REWARD_WEIGHTS.items():
+    # the learner's fall penalty and reward weights replace the env config's (equal unless a
+    # population varies them; each acts on its own term, where the reward variant has it)
+    reward = nxt.reward
+    for name, term in hparams.REWARD_TERMS.items():
       if term in nxt.metrics:
-        reward = reward + (getattr(ts.hp, name) - self.env_config.reward_weights[i]) * nxt.metrics[term]
+        reward = reward + (getattr(ts.hp, name) - self._config_hp[name]) * nxt.metrics[term]
     trans = replay.Transition(obs=obs, action=action, reward=reward,
                               next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
                               truncated=trunc)

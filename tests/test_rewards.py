@@ -68,6 +68,13 @@ def test_track_by_hand():
     assert float(terms["r_track"]) == pytest.approx(expect, rel=1e-5)
     # only the movement incentive K4 * r_Km = 25 * 0.0025 is scaled by the kernel
     assert float(total) == pytest.approx(float(seed_total) - 0.0625 * (1 - expect), abs=1e-6)
+  # the sway term, off by default, adds K5 * v_y^2: 0.1 m/s sideways at K5 = -5 costs 0.05
+  sway = x._replace(v_y=jnp.float32(0.1))
+  base, _ = rewards.track(sway, EnvConfig(reward="track"))
+  assert float(base) == pytest.approx(float(rewards.track(x, EnvConfig(reward="track"))[0]), abs=1e-7)
+  total, terms = rewards.track(sway, EnvConfig(reward="track", sway_weight=-5.0))
+  assert float(terms["r_vy"]) == pytest.approx(0.01, rel=1e-5)
+  assert float(total) == pytest.approx(float(base) - 0.05, abs=1e-6)
   with pytest.raises(ValueError, match="track_sigma"):
     EnvConfig(track_sigma=0.0)
 
