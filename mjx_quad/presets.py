@@ -18,7 +18,8 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       (140 and 166 s) (README, "Results"). CPU-sized, it also averages
       the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
       whose gait swings from eval to eval on the CPU), and trains the `track` reward with the
-      path error observed and no fault flags (a gait in about 6 min instead of 36 on 2 cores);
+      path error observed, no fault flags and a sway penalty (sway_weight -5): a gait in about
+      5 min instead of 36 on 2 cores;
       benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to set these numbers (speed
       weight x seeds, a bigger learner, the seed preset).
 """
@@ -42,11 +43,13 @@ FAST = {
 }
 
 # Without a GPU: CPU-sized robots and batches (the learning settings stay the preset's), and for
-# `fast` the path-tracking reward with the path error observed and no fault flags: `python train.py`
-# met the gait stop at 372 [370, 380] s over 3 CPU seeds, where the seed reward needed 2170 s for
-# seed 0, with seed-sim's max |dx| / |dy| 17 [13, 59] / 28 [21, 34] mm against 383 / 93 mm
+# `fast` the path-tracking reward with the path error observed, no fault flags and a sway penalty
+# (sway_weight -5: K5*v_y^2): `python train.py` met the gait stop at 307 [300, 371] s over 3 CPU
+# seeds (372 [370, 380] s without the sway term; the seed reward needed 2170 s for seed 0), with
+# seed-sim's max |dx| / |dy| 49 [14, 64] / 32 [25, 35] mm (17 [13, 59] / 28 [21, 34] without it:
+# within the spread). Paired in one population, the sway term met the gait first in 3 of 3 seeds
 # (README, "Results").
-CPU_ENV = {"fast": {"reward": "track", "observe_path": True, "observe_fault": False}}
+CPU_ENV = {"fast": {"reward": "track", "observe_path": True, "observe_fault": False, "sway_weight": -5.0}}
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,

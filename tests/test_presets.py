@@ -42,9 +42,10 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   assert (td3.tau, td3.gamma, td3.exploration, td3.sigma_min, td3.sigma_max) == (0.05, 0.97, "mixed", 0.05, 0.5)
   assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
   assert env.fault == "FR_knee:free@0..12"
-  # CPU-sized: the track reward with the path error observed and no fault flags (README, "Results")
-  assert (env.reward, env.observe_path, env.observe_fault) == (
-      ("seed", False, True) if has_gpu else ("track", True, False))
+  # CPU-sized: the track reward with the path error observed, no fault flags and the sway
+  # penalty (README, "Results")
+  assert (env.reward, env.observe_path, env.observe_fault, env.sway_weight) == (
+      ("seed", False, True, 0.0) if has_gpu else ("track", True, False, -5.0))
   assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
   assert td3.actor_avg == (0.0 if has_gpu else 0.001)  # averaging helped on the CPU, lagged on an H100
   assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
@@ -53,5 +54,6 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   env, td3, train = _configs(train_cli, ["--reward-weights", "1,-20,-50,25", "--tau", "0.01",
                                          "--num-envs", "64"], has_gpu)
   assert tuple(env.reward_weights) == (1.0, -20.0, -50.0, 25.0) and td3.tau == 0.01 and train.num_envs == 64
-  env = _configs(train_cli, ["--reward", "seed", "--observe-path", "0", "--observe-fault", "1"], has_gpu)[0]
-  assert (env.reward, env.observe_path, env.observe_fault) == ("seed", False, True)
+  env = _configs(train_cli, ["--reward", "seed", "--observe-path", "0", "--observe-fault", "1",
+                             "--sway-weight", "0"], has_gpu)[0]
+  assert (env.reward, env.observe_path, env.observe_fault, env.sway_weight) == ("seed", False, True, 0.0)

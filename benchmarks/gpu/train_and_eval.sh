@@ -14,7 +14,8 @@
 #      with S in the same call, learning in both precisions side by side (issue 11)
 #   T  the main job with --reward track (path tracking: the seed's COM-deviation figures), 3 seeds
 #   P  T with the path error observed and no fault flags (the CPU default's env), 3 seeds; PSWEEP
-#      (default "lateral_weight=-20", the fast preset's K2) sweeps it, e.g. "lateral_weight=-20,-200"
+#      (default "sway_weight=0,-5": without and with the CPU default's sway penalty, 6 learners)
+#      sweeps it, e.g. "lateral_weight=-20,-100"
 #   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
@@ -52,7 +53,7 @@ job() {
     S) echo --population 3 ;;
     L) echo --compute-dtype bfloat16 --population 3 ;;
     T) echo --reward track --population 3 ;;
-    P) echo --reward track --observe-path 1 --observe-fault 0 --sweep "${PSWEEP:-lateral_weight=-20}" --seeds 3 ;;
+    P) echo --reward track --observe-path 1 --observe-fault 0 --sweep "${PSWEEP:-sway_weight=0,-5}" --seeds 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
