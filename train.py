@@ -90,6 +90,7 @@ FLAGS = [
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
     ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
     ("--sway-weight", "env", "sway_weight", float, "--reward track: K5 of its sway term K5*v_y^2 (0 = off)"),
+    ("--offset-weight", "env", "offset_weight", float, "--reward track: K6 of its offset term K6*|y| (0 = off)"),
     ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),
     ("--nominal-height", "env", "nominal_height", float, "z_nom of r_Fs, m"),
     ("--fall-penalty", "env", "fall_penalty", float, "reward added on a fall (0 = seed reward exactly)"),
@@ -204,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
                  help="a population over hyperparameters: 'tau=0.005,0.05;gamma=0.97,0.99' (grid) or a "
                       "JSON file ({'grid': {...}, 'seeds': 3} or {'members': [{...}, ...]}); fields: "
                       "actor_lr critic_lr gamma tau target_noise target_noise_clip expl_sigma ou_theta "
-                      "sigma_min sigma_max fall_penalty speed_weight (K1) lateral_weight (K2) sway_weight (K5). "
+                      "sigma_min sigma_max fall_penalty speed_weight (K1) lateral_weight (K2) sway_weight (K5) offset_weight (K6). "
                       "Writes RUN/sweep.json and prints the ranking")
   p.add_argument("--seeds", type=_pos_int, default=1, metavar="N", help="seeds per --sweep configuration [1]")
   p.add_argument("--export-all", action="store_true",

@@ -60,6 +60,8 @@ class EnvConfig:
   track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
   sway_weight: K5 of the `track` reward's sway term K5*v_y^2 (v_y the torso's lateral speed,
     m/s; 0 = off, the default; negative penalises side-to-side sway).
+  offset_weight: K6 of the `track` reward's offset term K6*|y| (y the lateral offset from the
+    straight path, m; 0 = off, the default; unlike K2*y^2 its gradient stays K6 at small offsets).
   target_speed: desired forward speed v_target (m/s). 0.2 by default: under the
     seed reward a step earns K4*Ts/Tf = 0.0625 - (v_x - v_target)^2 - ..., so
     with v_target <= 0.25 m/s standing still is not worse than falling, and
@@ -108,6 +110,7 @@ class EnvConfig:
   robot: Optional[str] = None  # robot spec path; None = our robot (see above)
   track_sigma: float = 0.05
   sway_weight: float = 0.0
+  offset_weight: float = 0.0
   impl: str = "jax"  # MJX implementation: 'jax' | 'warp' (MuJoCo Warp, in MJX; needs warp-lang)
   warp_worlds: int = 16384  # impl 'warp': the most robots one vmapped batch may hold (contact buffers)
 

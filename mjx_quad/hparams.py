@@ -14,6 +14,7 @@ instead of in the static (hashable) config dataclasses:
   speed_weight                K1 of the seed / track reward's r_v (replaces reward_weights[0])
   lateral_weight              K2 of the seed / track reward's r_yo = y^2 (replaces reward_weights[1])
   sway_weight                 K5 of the track reward's r_vy = v_y^2 (replaces EnvConfig.sway_weight)
+  offset_weight               K6 of the track reward's r_ya = |y| (replaces EnvConfig.offset_weight)
 
 Shapes (widths, batch, updates per iteration, robots) and discrete choices
 (exploration kind, reward variant) stay in the configs: runs that differ in them
@@ -45,6 +46,7 @@ SOURCES = {
     "speed_weight": ("env", "reward_weights"),    # its index: REWARD_WEIGHTS
     "lateral_weight": ("env", "reward_weights"),
     "sway_weight": ("env", "sway_weight"),
+    "offset_weight": ("env", "offset_weight"),
 }
 # learner field -> its index in EnvConfig.reward_weights
 REWARD_WEIGHTS = {"speed_weight": 0, "lateral_weight": 1}
@@ -52,7 +54,7 @@ REWARD_WEIGHTS = {"speed_weight": 0, "lateral_weight": 1}
 # config's by adding (learner - config) * metric to each step's reward (a term that the reward
 # variant lacks, e.g. r_vy under 'seed', leaves the field without effect)
 REWARD_TERMS = {"fall_penalty": "fell", "speed_weight": "r_v", "lateral_weight": "r_yo",
-                "sway_weight": "r_vy"}
+                "sway_weight": "r_vy", "offset_weight": "r_ya"}
 NAMES = tuple(SOURCES)
 
 
@@ -72,6 +74,7 @@ class HParams:
   speed_weight: Any
   lateral_weight: Any
   sway_weight: Any
+  offset_weight: Any
 
 
 def _get(cfg, name: str, field: str) -> float:

@@ -18,6 +18,8 @@
         r_v keeps a gradient towards the speed when the robot is far off the path.
         Optional sway term (off by default): + K5*r_vy, r_vy = v_y^2 the torso's lateral
         (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
+        Optional offset term (off by default): + K6*r_ya, r_ya = |y|, K6 = EnvConfig.offset_weight:
+        a constant pull towards the line where K2*y^2 fades (at 10 mm K2*y^2 costs 0.002 a step).
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
@@ -86,13 +88,19 @@ def r_vy(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
   return jnp.square(x.v_y)
 
 
+def r_ya(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.abs(x.y)
+
+
 def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
   terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
   terms["r_track"] = r_track(x, cfg)
   terms["r_vy"] = r_vy(x, cfg)
+  terms["r_ya"] = r_ya(x, cfg)
   k1, k2, k3, k4 = cfg.reward_weights
   reward = (k1 * terms["r_v"] + k2 * terms["r_yo"] + k3 * terms["r_Fs"]
-            + k4 * terms["r_Km"] * terms["r_track"] + cfg.sway_weight * terms["r_vy"])
+            + k4 * terms["r_Km"] * terms["r_track"] + cfg.sway_weight * terms["r_vy"]
+            + cfg.offset_weight * terms["r_ya"])
   return reward, terms
 
 

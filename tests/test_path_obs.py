@@ -44,6 +44,9 @@ def test_path_error_is_x_minus_target_path_in_mjx_and_native(tmp_path):
     # the track reward's sway term reads the torso's lateral world velocity (free joint qvel[1])
     vy = np.asarray(state.pipeline_state.qvel[:, 1], np.float64)
     np.testing.assert_allclose(np.asarray(state.metrics["r_vy"]), vy ** 2, rtol=1e-5, atol=1e-12)
+    # and its offset term the torso's lateral world position (free joint qpos[1])
+    y = np.asarray(state.pipeline_state.qpos[:, 1], np.float64)
+    np.testing.assert_allclose(np.asarray(state.metrics["r_ya"]), np.abs(y), rtol=1e-5, atol=1e-12)
   assert np.all(np.asarray(state.obs[:, -1]) < -0.03)  # 0.15 s on a 0.3 m/s path: 45 mm behind it
 
   path = make_fixture_policy(str(tmp_path / "path_policy"), env_config=CFG)
