@@ -38,3 +38,9 @@ def test_every_script_prints_its_help():
   help_train = outs["train.py"]
   for flag in ("--curriculum", "--fault-balance", "--population", "--sweep", "--preset", "--stop-on", "--impl"):
     assert flag in help_train, flag
+  # --sweep's help lists the per-learner fields by hand (train.py --help imports no jax): every
+  # field of mjx_quad/hparams.py must be named there
+  from mjx_quad import hparams
+  sweep_help = " ".join(help_train.rsplit("--sweep SPEC", 1)[1].split("--seeds", 1)[0].split())
+  for name in hparams.NAMES:
+    assert f" {name} " in sweep_help, name

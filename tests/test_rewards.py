@@ -77,10 +77,10 @@ def test_track_by_hand():
   assert float(total) == pytest.approx(float(base) - 0.05, abs=1e-6)
   # the offset term, off by default, adds K6 * |y|: 10 mm off the line at K6 = -1 costs 0.01 on
   # either side (K2 * y^2 alone: 20 * 1e-4 = 0.002)
+  on_line, _ = rewards.track(x._replace(y=jnp.float32(0.0)), EnvConfig(reward="track"))
   for y in (0.01, -0.01):
     off = x._replace(y=jnp.float32(y))
     base, _ = rewards.track(off, EnvConfig(reward="track"))
-    on_line, _ = rewards.track(x._replace(y=jnp.float32(0.0)), EnvConfig(reward="track"))
     assert float(base) == pytest.approx(float(on_line) - 0.002, abs=1e-6)
     total, terms = rewards.track(off, EnvConfig(reward="track", offset_weight=-1.0))
     assert float(terms["r_ya"]) == pytest.approx(0.01, rel=1e-5)
