@@ -89,6 +89,8 @@ FLAGS = [
      "movement incentive paid on the reference path x = v_target*t; mjx_quad/rewards.py)"),
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
     ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
+    ("--lateral-sigma", "env", "lateral_sigma", float, "--reward track: width of the path kernel in y, m "
+     "(unset = the kernel sees x only)"),
     ("--sway-weight", "env", "sway_weight", float, "--reward track: K5 of its sway term K5*v_y^2 (0 = off)"),
     ("--offset-weight", "env", "offset_weight", float, "--reward track: K6 of its offset term K6*|y| (0 = off)"),
     ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),

@@ -58,6 +58,8 @@ class EnvConfig:
   reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward.
   track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
+  lateral_sigma: width (m) of that kernel in y, the lateral offset from the line:
+    exp(-((x - v_target*t)/track_sigma)^2 - (y/lateral_sigma)^2); None (the default) = x only.
   sway_weight: K5 of the `track` reward's sway term K5*v_y^2 (v_y the torso's lateral speed,
     m/s; 0 = off, the default; negative penalises side-to-side sway).
   offset_weight: K6 of the `track` reward's offset term K6*|y| (y the lateral offset from the
@@ -109,6 +111,7 @@ class EnvConfig:
   model_path: Optional[str] = None  # None = the packaged models/quadruped.xml
   robot: Optional[str] = None  # robot spec path; None = our robot (see above)
   track_sigma: float = 0.05
+  lateral_sigma: Optional[float] = None
   sway_weight: float = 0.0
   offset_weight: float = 0.0
   impl: str = "jax"  # MJX implementation: 'jax' | 'warp' (MuJoCo Warp, in MJX; needs warp-lang)
@@ -125,6 +128,8 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab' or 'track', got {self.reward!r}")
     if not self.track_sigma > 0:
       raise ValueError(f"EnvConfig.track_sigma must be > 0 (metres), got {self.track_sigma!r}")
+    if self.lateral_sigma is not None and not self.lateral_sigma > 0:
+      raise ValueError(f"EnvConfig.lateral_sigma must be > 0 (metres) or None, got {self.lateral_sigma!r}")
     if self.episode_steps <= 0:
       raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
     if self.control_dt <= 0:

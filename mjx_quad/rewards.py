@@ -14,7 +14,9 @@
          healthy one would be instead of only matching its speed on average:
           r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km*r_track
           r_track = exp(-((x - v_target*t) / track_sigma)^2), x the torso's forward
-          position (0 at reset), t the episode time.
+          position (0 at reset), t the episode time. With EnvConfig.lateral_sigma set, the
+          kernel holds y to the line as well: r_track = exp(-((x - v_target*t)/track_sigma)^2
+          - (y/lateral_sigma)^2) (None, the default: x only).
         r_v keeps a gradient towards the speed when the robot is far off the path.
         Optional sway term (off by default): + K5*r_vy, r_vy = v_y^2 the torso's lateral
         (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
@@ -81,7 +83,10 @@ def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Ar
 
 
 def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
-  return jnp.exp(-jnp.square((x.x - cfg.target_speed * x.t) / cfg.track_sigma))
+  exponent = jnp.square((x.x - cfg.target_speed * x.t) / cfg.track_sigma)
+  if cfg.lateral_sigma is not None:
+    exponent = exponent + jnp.square(x.y / cfg.lateral_sigma)
+  return jnp.exp(-exponent)
 
 
 def r_vy(x: RewardInputs, cfg: EnvConfig) -> jax.Array:

@@ -85,8 +85,19 @@ def test_track_by_hand():
     total, terms = rewards.track(off, EnvConfig(reward="track", offset_weight=-1.0))
     assert float(terms["r_ya"]) == pytest.approx(0.01, rel=1e-5)
     assert float(total) == pytest.approx(float(base) - 0.01, abs=1e-6)
+  # the kernel in y, off by default: 2 cm behind (5-cm kernel) and 1 cm off the line under a 1-cm
+  # lateral kernel pays exp(-0.16 - 1) = 0.313 of the incentive; without it y leaves r_track alone
+  off = x._replace(y=jnp.float32(0.01))
+  assert float(rewards.track(off, EnvConfig(reward="track"))[1]["r_track"]) == pytest.approx(
+      np.exp(-0.16), rel=1e-5)
+  total, terms = rewards.track(off, EnvConfig(reward="track", lateral_sigma=0.01))
+  assert float(terms["r_track"]) == pytest.approx(np.exp(-0.16 - 1.0), rel=1e-5)
+  base, _ = rewards.track(off, EnvConfig(reward="track"))
+  assert float(total) == pytest.approx(float(base) - 0.0625 * (np.exp(-0.16) - np.exp(-1.16)), abs=1e-6)
   with pytest.raises(ValueError, match="track_sigma"):
     EnvConfig(track_sigma=0.0)
+  with pytest.raises(ValueError, match="lateral_sigma.*-0.01"):
+    EnvConfig(lateral_sigma=-0.01)
 
 
 def test_matlab_by_hand():
