@@ -207,8 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
                  help="a population over hyperparameters: 'tau=0.005,0.05;gamma=0.97,0.99' (grid) or a "
                       "JSON file ({'grid': {...}, 'seeds': 3} or {'members': [{...}, ...]}); fields: "
                       "actor_lr critic_lr gamma tau target_noise target_noise_clip expl_sigma ou_theta "
-                      "sigma_min sigma_max fall_penalty speed_weight (K1) lateral_weight (K2) sway_weight (K5) offset_weight (K6). "
-                      "Writes RUN/sweep.json and prints the ranking")
+                      "sigma_min sigma_max fall_penalty speed_weight (K1) lateral_weight (K2) sway_weight (K5) offset_weight (K6) "
+                      "track_sigma lateral_sigma (the track kernel's widths, m; lateral_sigma 0 = x only). Writes RUN/sweep.json and prints the ranking")
   p.add_argument("--seeds", type=_pos_int, default=1, metavar="N", help="seeds per --sweep configuration [1]")
   p.add_argument("--export-all", action="store_true",
                  help="population: also export every learner's best policy to RUN/members/m<i>/policy")

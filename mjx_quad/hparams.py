@@ -15,6 +15,8 @@ instead of in the static (hashable) config dataclasses:
   lateral_weight              K2 of the seed / track reward's r_yo = y^2 (replaces reward_weights[1])
   sway_weight                 K5 of the track reward's r_vy = v_y^2 (replaces EnvConfig.sway_weight)
   offset_weight               K6 of the track reward's r_ya = |y| (replaces EnvConfig.offset_weight)
+  track_sigma, lateral_sigma  widths of the track reward's path kernel, m (replace EnvConfig's;
+                              lateral_sigma 0 = x only, EnvConfig.lateral_sigma None)
 
 Shapes (widths, batch, updates per iteration, robots) and discrete choices
 (exploration kind, reward variant) stay in the configs: runs that differ in them
@@ -23,11 +25,13 @@ are separate processes.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Dict, Mapping
 
 import flax.struct
 import jax.numpy as jnp
 
+from mjx_quad import rewards
 from mjx_quad.config import EnvConfig, TD3Config
 
 # field -> (config group, config field) it defaults from
@@ -47,6 +51,8 @@ SOURCES = {
     "lateral_weight": ("env", "reward_weights"),
     "sway_weight": ("env", "sway_weight"),
     "offset_weight": ("env", "offset_weight"),
+    "track_sigma": ("env", "track_sigma"),
+    "lateral_sigma": ("env", "lateral_sigma"),  # 0.0 <-> EnvConfig's None (x only)
 }
 # learner field -> its index in EnvConfig.reward_weights
 REWARD_WEIGHTS = {"speed_weight": 0, "lateral_weight": 1}
@@ -55,6 +61,9 @@ REWARD_WEIGHTS = {"speed_weight": 0, "lateral_weight": 1}
 # variant lacks, e.g. r_vy under 'seed', leaves the field without effect)
 REWARD_TERMS = {"fall_penalty": "fell", "speed_weight": "r_v", "lateral_weight": "r_yo",
                 "sway_weight": "r_vy", "offset_weight": "r_ya"}
+# learner fields of the track reward's path kernel, nonlinear in the reward: `learner_reward`
+# recomputes the kernel from the squared errors the env reports (metrics r_dx, r_yo)
+KERNEL = ("track_sigma", "lateral_sigma")
 NAMES = tuple(SOURCES)
 
 
@@ -75,12 +84,15 @@ class HParams:
   lateral_weight: Any
   sway_weight: Any
   offset_weight: Any
+  track_sigma: Any
+  lateral_sigma: Any
 
 
 def _get(cfg, name: str, field: str) -> float:
   if name in REWARD_WEIGHTS:
     return float(cfg.reward_weights[REWARD_WEIGHTS[name]])
-  return float(getattr(cfg, field))
+  v = getattr(cfg, field)
+  return 0.0 if v is None else float(v)
 
 
 def defaults(env: EnvConfig, td3: TD3Config) -> Dict[str, float]:
@@ -98,10 +110,14 @@ def validate(name: str, value: float) -> None:
     raise ValueError(f"tau must be in (0, 1], got {value!r}")
   if name == "gamma" and not 0.0 <= v < 1.0:
     raise ValueError(f"gamma must be in [0, 1), got {value!r}")
-  if name in ("actor_lr", "critic_lr", "sigma_min", "sigma_max") and not v > 0.0:
+  if name in ("actor_lr", "critic_lr", "sigma_min", "sigma_max", "track_sigma") and not v > 0.0:
     raise ValueError(f"{name} must be > 0, got {value!r}")
   if name in ("target_noise", "target_noise_clip", "expl_sigma", "ou_theta") and not v >= 0.0:
     raise ValueError(f"{name} must be >= 0, got {value!r}")
+  if name == "lateral_sigma" and not v >= 0.0:
+    raise ValueError(f"lateral_sigma must be >= 0 (0 = x only), got {value!r}")
+  if name in KERNEL and not math.isfinite(v):
+    raise ValueError(f"{name} must be finite, got {value!r}")
 
 
 def make(env: EnvConfig, td3: TD3Config, overrides: Mapping[str, float] = ()) -> HParams:
@@ -133,6 +149,8 @@ def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]
   """(EnvConfig, TD3Config) with `values` written into their fields (for export/records)."""
   env_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "env" and n in values
             and n not in REWARD_WEIGHTS}
+  if env_kw.get("lateral_sigma") == 0.0:
+    env_kw["lateral_sigma"] = None
   weights = list(env.reward_weights)
   for n, i in REWARD_WEIGHTS.items():
     if n in values:
@@ -141,3 +159,24 @@ def apply_to_configs(env: EnvConfig, td3: TD3Config, values: Mapping[str, float]
     env_kw["reward_weights"] = tuple(weights)
   td3_kw = {f: float(values[n]) for n, (g, f) in SOURCES.items() if g == "td3" and n in values}
   return dataclasses.replace(env, **env_kw), dataclasses.replace(td3, **td3_kw)
+
+
+def learner_reward(reward, metrics: Mapping[str, Any], hp: HParams, config_hp: Mapping[str, float],
+                   k4: float):
+  """The reward a learner with hyperparameters `hp` is paid for a step whose env (configured as
+  `config_hp`, `defaults`) paid `reward` and reported `metrics` (its reward terms, per robot).
+
+  Linear terms (REWARD_TERMS) move by (learner - config) * term. The track reward's movement
+  incentive K4*r_Km*r_track is paid anew with the learner's kernel widths (KERNEL), from the squared
+  path errors r_dx and r_yo; where the widths equal the config's the reward is left exactly as the
+  env paid it, and a robot whose physics went non-finite (its terms zeroed) gets no kernel change."""
+  for name, term in REWARD_TERMS.items():
+    if term in metrics:
+      reward = reward + (getattr(hp, name) - config_hp[name]) * metrics[term]
+  if "r_dx" in metrics:
+    paid = rewards.path_kernel(metrics["r_dx"], metrics["r_yo"], hp.track_sigma, hp.lateral_sigma)
+    delta = k4 * metrics["r_Km"] * (paid - metrics["r_track"])
+    same = (hp.track_sigma == config_hp["track_sigma"]) & (hp.lateral_sigma == config_hp["lateral_sigma"])
+    broken = metrics.get("nonfinite", jnp.zeros_like(reward)) > 0
+    reward = reward + jnp.where(same | broken, 0.0, delta)
+  return reward

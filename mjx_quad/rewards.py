@@ -16,7 +16,8 @@
           r_track = exp(-((x - v_target*t) / track_sigma)^2), x the torso's forward
           position (0 at reset), t the episode time. With EnvConfig.lateral_sigma set, the
           kernel holds y to the line as well: r_track = exp(-((x - v_target*t)/track_sigma)^2
-          - (y/lateral_sigma)^2) (None, the default: x only).
+          - (y/lateral_sigma)^2) (None, the default: x only). The terms carry the squared path
+          error r_dx = (x - v_target*t)^2, so a learner of a population may pay its own widths.
         r_v keeps a gradient towards the speed when the robot is far off the path.
         Optional sway term (off by default): + K5*r_vy, r_vy = v_y^2 the torso's lateral
         (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
@@ -82,11 +83,23 @@ def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Ar
   return sum(terms.values()), terms
 
 
-def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
-  exponent = jnp.square((x.x - cfg.target_speed * x.t) / cfg.track_sigma)
-  if cfg.lateral_sigma is not None:
-    exponent = exponent + jnp.square(x.y / cfg.lateral_sigma)
+def r_dx(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.x - cfg.target_speed * x.t)
+
+
+def path_kernel(r_dx2, r_yo2, track_sigma, lateral_sigma) -> jax.Array:
+  """exp(-r_dx/track_sigma^2 - r_yo/lateral_sigma^2) from the squared errors r_dx = (x - v_target*t)^2
+  and r_yo = y^2; lateral_sigma None, or 0 (a learner's "off", `mjx_quad.hparams`): x only. The widths
+  may be traced (a population's per-learner values)."""
+  exponent = r_dx2 / jnp.square(track_sigma)
+  if lateral_sigma is not None:
+    on = jnp.asarray(lateral_sigma) > 0
+    exponent = exponent + jnp.where(on, r_yo2 / jnp.square(jnp.where(on, lateral_sigma, 1.0)), 0.0)
   return jnp.exp(-exponent)
+
+
+def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return path_kernel(r_dx(x, cfg), r_yo(x, cfg), cfg.track_sigma, cfg.lateral_sigma)
 
 
 def r_vy(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -99,7 +112,8 @@ def r_ya(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
 
 def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
   terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
-  terms["r_track"] = r_track(x, cfg)
+  terms["r_dx"] = r_dx(x, cfg)
+  terms["r_track"] = path_kernel(terms["r_dx"], terms["r_yo"], cfg.track_sigma, cfg.lateral_sigma)
   terms["r_vy"] = r_vy(x, cfg)
   terms["r_ya"] = r_ya(x, cfg)
   k1, k2, k3, k4 = cfg.reward_weights

@@ -248,12 +248,10 @@ class Trainer:
     nxt = jax.vmap(self.env.step)(ts.env_state, action)
     done = nxt.done > 0
     trunc = nxt.info["truncation"]
-    # the learner's fall penalty and reward weights replace the env config's (equal unless a
-    # population varies them; each acts on its own term, where the reward variant has it)
-    reward = nxt.reward
-    for name, term in hparams.REWARD_TERMS.items():
-      if term in nxt.metrics:
-        reward = reward + (getattr(ts.hp, name) - self._config_hp[name]) * nxt.metrics[term]
+    # the learner's fall penalty, reward weights and kernel widths replace the env config's (equal
+    # unless a population varies them; each acts on its own term, where the reward variant has it)
+    reward = hparams.learner_reward(nxt.reward, nxt.metrics, ts.hp, self._config_hp,
+                                    self.env_config.reward_weights[3])
     trans = replay.Transition(obs=obs, action=action, reward=reward,
                               next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
                               truncated=trunc)

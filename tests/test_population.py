@@ -11,18 +11,21 @@ from __future__ import annotations
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import hparams, population, training
+from mjx_quad import hparams, population, rewards, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,
             warmup_steps=8, eval_episodes=1)
-ENV = EnvConfig(fault="FR_knee:free@0.1", episode_steps=6)
+# the track reward, so that the kernel widths (nonlinear in the reward) are covered as well
+ENV = EnvConfig(fault="FR_knee:free@0.1", episode_steps=6, reward="track")
 TD3 = TD3Config(policy_delay=1)
 MEMBERS = [training.Member(3), training.Member(7, (("fall_penalty", -5.0), ("speed_weight", 4.0),
-                                                  ("lateral_weight", -300.0), ("tau", 0.3)))]
+                                                  ("lateral_weight", -300.0), ("tau", 0.3),
+                                                  ("track_sigma", 0.01), ("lateral_sigma", 0.02)))]
 ITERS = 4
 
 
@@ -73,6 +76,42 @@ def test_parse_sweep_grid_seeds_and_errors(tmp_path):
       population.parse_sweep(bad)
   with pytest.raises(ValueError, match="--seeds must be >= 1"):
     population.parse_sweep("tau=0.1", seeds=0)
+
+
+def test_learner_reward_pays_the_learners_own_terms():
+  # a step of one robot 2 cm behind the reference path, 1 cm off the line, leaning sideways: what an
+  # env configured with the learner's values pays (rewards.track, checked by hand in test_rewards)
+  # must be what learner_reward makes of the default env's reward and terms
+  x = rewards.RewardInputs(v_x=jnp.float32(0.15), y=jnp.float32(0.01), z=jnp.float32(0.30),
+                           pitch=jnp.float32(0.0), prev_action=jnp.zeros(12), x=jnp.float32(0.38),
+                           t=jnp.float32(2.0), v_y=jnp.float32(0.1))
+  base = EnvConfig(reward="track")
+  paid, terms = rewards.track(x, base)
+  metrics = dict(terms, fell=jnp.float32(0.0), nonfinite=jnp.float32(0.0))
+  config_hp = hparams.defaults(base, TD3)
+  assert config_hp["lateral_sigma"] == 0.0 and config_hp["track_sigma"] == 0.05
+  for values in ({"track_sigma": 0.01}, {"lateral_sigma": 0.02}, {"track_sigma": 0.01, "lateral_sigma": 0.005},
+                 {"speed_weight": 3.0, "sway_weight": -5.0, "offset_weight": -1.0, "lateral_sigma": 0.01}):
+    env, _ = hparams.apply_to_configs(base, TD3, values)
+    want, _ = rewards.track(x, env)
+    got = hparams.learner_reward(paid, metrics, hparams.make(base, TD3, values), config_hp, base.reward_weights[3])
+    assert float(got) == pytest.approx(float(want), abs=1e-6), values
+    assert abs(float(want) - float(paid)) > 1e-3, values  # the case really moves the reward
+  # the kernel by hand: 1-cm kernel in x, 2 cm behind: the incentive 0.0625 * e^-4 instead of * e^-0.16
+  got = hparams.learner_reward(paid, metrics, hparams.make(base, TD3, {"track_sigma": 0.01}), config_hp, 25.0)
+  assert float(got - paid) == pytest.approx(0.0625 * (np.exp(-4.0) - np.exp(-0.16)), abs=1e-6)
+  # the config's own widths: the env's reward exactly; a robot gone non-finite: no kernel change
+  same = hparams.learner_reward(paid, metrics, hparams.make(base, TD3), config_hp, 25.0)
+  assert float(same) == float(paid)
+  broken = dict(metrics, nonfinite=jnp.float32(1.0), r_track=jnp.float32(0.0), r_dx=jnp.float32(0.0))
+  hp = hparams.make(base, TD3, {"track_sigma": 0.01})
+  assert float(hparams.learner_reward(paid, broken, hp, config_hp, 25.0)) == float(paid)
+  # lateral_sigma 0 is EnvConfig's None (x only); bad widths name themselves
+  assert hparams.apply_to_configs(EnvConfig(lateral_sigma=0.02), TD3, {"lateral_sigma": 0.0})[0].lateral_sigma is None
+  for bad, msg in (("track_sigma=0", "track_sigma must be > 0"), ("lateral_sigma=-0.01", "lateral_sigma must be >= 0"),
+                   ("track_sigma=inf", "track_sigma must be finite")):
+    with pytest.raises(ValueError, match=msg):
+      population.parse_sweep(bad)
 
 
 def test_reward_weight_fields_write_their_own_index():
