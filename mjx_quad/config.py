@@ -44,6 +44,11 @@ class FaultConfig:
                        f"got {self.max_joints!r}")
 
 
+# the narrowest path kernel width (m) accepted: a floor far above where sigma^2 underflows in float32
+# (sigma ~ 1e-19 m), where the kernel's r_dx / sigma^2 becomes 0/0 = NaN on the path
+MIN_KERNEL_WIDTH_M = 1e-4
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
   """The environment: control, episode, reward and fault scenario.
@@ -126,10 +131,12 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
     if self.reward not in ("seed", "matlab", "track"):
       raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab' or 'track', got {self.reward!r}")
-    if not self.track_sigma > 0:
-      raise ValueError(f"EnvConfig.track_sigma must be > 0 (metres), got {self.track_sigma!r}")
-    if self.lateral_sigma is not None and not self.lateral_sigma > 0:
-      raise ValueError(f"EnvConfig.lateral_sigma must be > 0 (metres) or None, got {self.lateral_sigma!r}")
+    if not MIN_KERNEL_WIDTH_M <= self.track_sigma < float("inf"):
+      raise ValueError(f"EnvConfig.track_sigma must be >= {MIN_KERNEL_WIDTH_M} m and finite, "
+                       f"got {self.track_sigma!r}")
+    if self.lateral_sigma is not None and not MIN_KERNEL_WIDTH_M <= self.lateral_sigma < float("inf"):
+      raise ValueError(f"EnvConfig.lateral_sigma must be >= {MIN_KERNEL_WIDTH_M} m and finite, or None, "
+                       f"got {self.lateral_sigma!r}")
     if self.episode_steps <= 0:
       raise ValueError(f"EnvConfig.episode_steps must be > 0, got {self.episode_steps!r}")
     if self.control_dt <= 0:

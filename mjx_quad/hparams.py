@@ -32,7 +32,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from mjx_quad import rewards
-from mjx_quad.config import EnvConfig, TD3Config
+from mjx_quad.config import MIN_KERNEL_WIDTH_M, EnvConfig, TD3Config
 
 # field -> (config group, config field) it defaults from
 SOURCES = {
@@ -112,6 +112,8 @@ def validate(name: str, value: float) -> None:
     raise ValueError(f"gamma must be in [0, 1), got {value!r}")
   if name in ("actor_lr", "critic_lr", "sigma_min", "sigma_max", "track_sigma") and not v > 0.0:
     raise ValueError(f"{name} must be > 0, got {value!r}")
+  if name in KERNEL and 0.0 < v < MIN_KERNEL_WIDTH_M:
+    raise ValueError(f"{name} must be >= {MIN_KERNEL_WIDTH_M} m, got {value!r}")
   if name in ("target_noise", "target_noise_clip", "expl_sigma", "ou_theta") and not v >= 0.0:
     raise ValueError(f"{name} must be >= 0, got {value!r}")
   if name == "lateral_sigma" and not v >= 0.0:
@@ -125,6 +127,10 @@ def make(env: EnvConfig, td3: TD3Config, overrides: Mapping[str, float] = ()) ->
   values = defaults(env, td3)
   for name, v in dict(overrides).items():
     validate(name, v)
+    term = "r_dx" if name in KERNEL else REWARD_TERMS.get(name, "fell")
+    if float(v) != values[name] and term != "fell" and term not in rewards.term_names(env):
+      raise ValueError(f"{name} = {v!r} has no effect under reward {env.reward!r} (it acts on the "
+                       f"term {term}, which that reward lacks; --reward track has it)")
     values[name] = float(v)
   if values["sigma_min"] > values["sigma_max"]:
     raise ValueError(f"sigma_min {values['sigma_min']} must be <= sigma_max {values['sigma_max']}")

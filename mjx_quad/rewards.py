@@ -141,3 +141,10 @@ def max_episode_return(cfg: EnvConfig) -> float:
 
 def compute(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
   return VARIANTS[cfg.reward](x, cfg)
+
+
+def term_names(cfg: EnvConfig) -> frozenset:
+  """The names of the terms `compute` reports under cfg's reward variant (traced, not run)."""
+  z = jnp.zeros(())
+  x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z)
+  return frozenset(jax.eval_shape(lambda: compute(x, cfg)[1]))

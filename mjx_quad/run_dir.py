@@ -106,10 +106,12 @@ def snapshot(trainer, ts, i: int) -> Dict[str, Any]:
 
 
 def export_learner(path: str, trainer, snap: Dict[str, Any], i: int, extra: Dict[str, Any]) -> None:
-  """Writes learner i's policy (a `snapshot`) as a policy directory."""
+  """Writes learner i's policy (a `snapshot`) as a policy directory; its env_config and td3_config
+  carry the learner's own hyperparameters (reward weights, kernel widths, learning rates, ...)."""
   values = {k: float(v) for k, v in hparams.as_dict(snap["hp"]).items()}
-  _, td3_cfg = hparams.apply_to_configs(trainer.env_config, trainer.td3_config, values)
+  env_cfg, td3_cfg = hparams.apply_to_configs(trainer.base_env.config, trainer.td3_config, values)
   export.save_policy(path, snap["actor_params"], env=trainer.base_env,
                      obs_stats=snap["obs_stats"] if trainer.train_config.normalize_obs else None,
                      train_config=trainer.train_config, td3_config=td3_cfg,
-                     extra=dict(extra, hparams=values, learner=i, seed=trainer.members[i].seed))
+                     extra=dict(extra, env_config=to_jsonable(env_cfg), hparams=values, learner=i,
+                                seed=trainer.members[i].seed))

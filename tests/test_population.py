@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import hparams, population, rewards, training
+from mjx_quad import hparams, population, rewards, run_dir, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,
@@ -39,7 +39,7 @@ def _single(member):
 
 
 @pytest.mark.slow
-def test_population_members_equal_single_runs():
+def test_population_members_equal_single_runs(tmp_path):
   trainer = training.Trainer(ENV, TD3, TrainConfig(**TINY), members=MEMBERS)
   ts = trainer.initial_state()
   for _ in range(ITERS):
@@ -59,6 +59,13 @@ def test_population_members_equal_single_runs():
   k1 = np.asarray(singles[1].agent.target_actor_params["params"]["Dense_0"]["kernel"])
   assert np.max(np.abs(k0 - k1)) > 1e-3
   assert float(trainer.member(ts, 1).hp.tau) == pytest.approx(0.3)
+  # learner 1's exported policy records its own values, in its hparams and in its configs
+  run_dir.export_learner(str(tmp_path / "m1"), trainer, run_dir.snapshot(trainer, ts, 1), 1, {})
+  meta = json.loads((tmp_path / "m1" / "policy.json").read_text())
+  assert meta["hparams"]["track_sigma"] == pytest.approx(0.01) and meta["learner"] == 1 and meta["seed"] == 7
+  env = meta["env_config"]
+  assert (env["track_sigma"], env["lateral_sigma"], env["fall_penalty"]) == pytest.approx((0.01, 0.02, -5.0))
+  assert env["reward_weights"][:2] == pytest.approx([4.0, -300.0]) and meta["td3_config"]["tau"] == pytest.approx(0.3)
 
 
 def test_parse_sweep_grid_seeds_and_errors(tmp_path):
@@ -109,9 +116,18 @@ def test_learner_reward_pays_the_learners_own_terms():
   # lateral_sigma 0 is EnvConfig's None (x only); bad widths name themselves
   assert hparams.apply_to_configs(EnvConfig(lateral_sigma=0.02), TD3, {"lateral_sigma": 0.0})[0].lateral_sigma is None
   for bad, msg in (("track_sigma=0", "track_sigma must be > 0"), ("lateral_sigma=-0.01", "lateral_sigma must be >= 0"),
-                   ("track_sigma=inf", "track_sigma must be finite")):
+                   ("track_sigma=inf", "track_sigma must be finite"), ("lateral_sigma=1e-30", "lateral_sigma must be >= 0.0001")):
     with pytest.raises(ValueError, match=msg):
       population.parse_sweep(bad)
+  # a field whose term the reward lacks would change nothing: refused (its config value is fine)
+  with pytest.raises(ValueError, match="lateral_sigma = 0.02 has no effect under reward 'seed'"):
+    hparams.make(EnvConfig(), TD3, {"lateral_sigma": 0.02})
+  with pytest.raises(ValueError, match="sway_weight = -5.0 has no effect under reward 'seed'"):
+    hparams.make(EnvConfig(), TD3, {"sway_weight": -5.0})
+  assert float(hparams.make(EnvConfig(), TD3, {"track_sigma": 0.05, "speed_weight": 3.0}).speed_weight) == 3.0
+  for kw in ({"track_sigma": 1e-30}, {"lateral_sigma": 1e-30}, {"lateral_sigma": float("inf")}):
+    with pytest.raises(ValueError, match=f"EnvConfig.{next(iter(kw))} must be >= 0.0001 m and finite"):
+      EnvConfig(**kw)
 
 
 def test_reward_weight_fields_write_their_own_index():
