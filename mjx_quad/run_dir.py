@@ -108,7 +108,8 @@ def snapshot(trainer, ts, i: int) -> Dict[str, Any]:
 def export_learner(path: str, trainer, snap: Dict[str, Any], i: int, extra: Dict[str, Any]) -> None:
   """Writes learner i's policy (a `snapshot`) as a policy directory; its env_config and td3_config
   carry the learner's own hyperparameters (reward weights, kernel widths, learning rates, ...)."""
-  values = {k: float(v) for k, v in hparams.as_dict(snap["hp"]).items()}
+  # each float32 value as its shortest decimal (0.01, not 0.009999999776)
+  values = {k: float(str(np.float32(v))) for k, v in hparams.as_dict(snap["hp"]).items()}
   env_cfg, td3_cfg = hparams.apply_to_configs(trainer.base_env.config, trainer.td3_config, values)
   export.save_policy(path, snap["actor_params"], env=trainer.base_env,
                      obs_stats=snap["obs_stats"] if trainer.train_config.normalize_obs else None,

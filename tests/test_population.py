@@ -62,7 +62,7 @@ def test_population_members_equal_single_runs(tmp_path):
   # learner 1's exported policy records its own values, in its hparams and in its configs
   run_dir.export_learner(str(tmp_path / "m1"), trainer, run_dir.snapshot(trainer, ts, 1), 1, {})
   meta = json.loads((tmp_path / "m1" / "policy.json").read_text())
-  assert meta["hparams"]["track_sigma"] == pytest.approx(0.01) and meta["learner"] == 1 and meta["seed"] == 7
+  assert meta["hparams"]["track_sigma"] == 0.01 and meta["learner"] == 1 and meta["seed"] == 7
   env = meta["env_config"]
   assert (env["track_sigma"], env["lateral_sigma"], env["fall_penalty"]) == pytest.approx((0.01, 0.02, -5.0))
   assert env["reward_weights"][:2] == pytest.approx([4.0, -300.0]) and meta["td3_config"]["tau"] == pytest.approx(0.3)
