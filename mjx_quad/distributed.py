@@ -4,7 +4,7 @@
     trainer = Trainer(env_cfg, td3_cfg, train_cfg, num_shards=mesh.size)
     shardings = shard(trainer, mesh)                     # trainer.init / .iteration now sharded
 
-Layout (`state_shardings`): the robots (`env_state`, `noise`, [N, ...]) and the replay
+Layout (`state_shardings`): the robots (`env_state`, `noise`, `learner_return`, [N, ...]) and the replay
 buffer ([S, capacity/S, ...], one ring per device) are split along their leading axis over
 the mesh axis 'd'; everything else (agent params, targets, Adam states, obs statistics, rng,
 counters, the recent-returns ring) is replicated. XLA's SPMD partitioner then runs each
@@ -31,7 +31,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 AXIS = "d"
 # TrainState fields split over the devices along their leading axis; the rest is replicated.
-SHARDED_FIELDS = ("env_state", "noise", "buffer")
+SHARDED_FIELDS = ("env_state", "noise", "learner_return", "buffer")
 
 
 # ----- process group ----------------------------------------------------------------------

@@ -72,14 +72,14 @@ def restore(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], say):
   ts = trainer.from_checkpoint_tree(ts, tree)
   if getattr(trainer, "state_shardings", None) is not None:  # restored leaves -> mesh placement
     ts = distributed.put(ts, trainer.state_shardings)
-  # fresh robots and noise for the resumed run, drawn from the restored RNG
+  # fresh robots, noise and running returns for the resumed run, drawn from the restored RNG
   it = int(np.max(jax.device_get(ts.iteration)))
   if trainer.population:
     keys = jax.vmap(lambda k: jax.random.fold_in(k, it))(ts.rng)
     fresh = trainer.init(keys, ts.hp)
   else:
     fresh = trainer.init(jax.random.fold_in(ts.rng, it))
-  ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise)
+  ts = ts.replace(env_state=fresh.env_state, noise=fresh.noise, learner_return=fresh.learner_return)
   if trainer.mixing and meta.get("fault_mix"):  # the fault mix where the saved run left it
     ts = trainer.set_fault_mix(ts, np.asarray(meta["fault_mix"]["weights"], np.float32),
                                np.asarray(meta["fault_mix"]["onset_scale"], np.float32))

@@ -58,6 +58,7 @@ class TrainState:
   episodes: jax.Array       # int32: finished episodes, all robots
   falls: jax.Array          # int32: of which ended by a fall
   nonfinite: jax.Array      # int32: robots reset after non-finite physics
+  learner_return: jax.Array # [N] running episode return of each robot, under this learner's reward
   recent_returns: jax.Array # [RECENT] returns of the last finished episodes (ring)
   recent_pos: jax.Array     # int32 ring write position
   recent_count: jax.Array   # int32 entries written (saturates at RECENT)
@@ -215,6 +216,7 @@ class Trainer:
         rng=k_rng,
         iteration=jnp.int32(0),
         episodes=jnp.int32(0), falls=jnp.int32(0), nonfinite=jnp.int32(0),
+        learner_return=jnp.zeros((tc.num_envs,), jnp.float32),
         recent_returns=jnp.zeros((RECENT,), jnp.float32),
         recent_pos=jnp.int32(0), recent_count=jnp.int32(0),
     )
@@ -255,8 +257,9 @@ class Trainer:
     trans = replay.Transition(obs=obs, action=action, reward=reward,
                               next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
                               truncated=trunc)
-    ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count,
-                                    nxt.info["done_return"], done)
+    # returns as this learner is paid them (the env's own episode return is the config's reward)
+    ep_return = ts.learner_return + reward
+    ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count, ep_return, done)
     obs_stats = normalizer.update(ts.obs_stats, obs) if tc.normalize_obs else ts.obs_stats
     # robots [N] -> [S, N/S]: shard s owns robots s*N/S ... (s+1)*N/S - 1 and ring s
     trans = jax.tree.map(lambda x: x.reshape((self.num_shards, -1) + x.shape[1:]), trans)
@@ -266,6 +269,7 @@ class Trainer:
         episodes=ts.episodes + jnp.sum(done).astype(jnp.int32),
         falls=ts.falls + jnp.sum(nxt.metrics["fell"]).astype(jnp.int32),
         nonfinite=ts.nonfinite + jnp.sum(nxt.metrics["nonfinite"]).astype(jnp.int32),
+        learner_return=jnp.where(done, 0.0, ep_return),
         recent_returns=ring, recent_pos=pos, recent_count=count)
     step_metrics = {f"reward/{k}": jnp.mean(v) for k, v in nxt.metrics.items()
                     if k not in ("fell", "nonfinite")}
@@ -315,7 +319,7 @@ class Trainer:
 
   # ----- checkpointable part -------------------------------------------------
   def checkpoint_tree(self, ts: TrainState) -> Dict[str, Any]:
-    """What a checkpoint holds. Env states and noise are re-drawn on resume."""
+    """What a checkpoint holds. Env states, noise and running returns are re-drawn on resume."""
     tree = {"agent": ts.agent, "hp": ts.hp, "obs_stats": ts.obs_stats, "rng": ts.rng,
             "counters": {"iteration": ts.iteration, "episodes": ts.episodes, "falls": ts.falls,
                          "nonfinite": ts.nonfinite, "recent_returns": ts.recent_returns,

@@ -54,6 +54,10 @@ def test_population_members_equal_single_runs(tmp_path):
         np.testing.assert_allclose(np.asarray(la, np.float64), np.asarray(lb, np.float64), rtol=2e-4, atol=2e-5,
                                    err_msg=f"learner {i}: {name}")
     np.testing.assert_array_equal(member.episodes, single.episodes)
+    # return(100) (the log, --stop-on return) is each learner's return under its own reward
+    assert int(member.recent_count) > 0
+    np.testing.assert_allclose(member.recent_returns, single.recent_returns, rtol=2e-4, atol=2e-4,
+                               err_msg=f"learner {i}: recent_returns")
   # the two learners really differ (their own seed, tau and fall penalty)
   k0 = np.asarray(singles[0].agent.target_actor_params["params"]["Dense_0"]["kernel"])
   k1 = np.asarray(singles[1].agent.target_actor_params["params"]["Dense_0"]["kernel"])
