@@ -4,9 +4,10 @@
 # SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
 # issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16"; not --seed).
 # Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
-# Results: $OUT/main/s<seed>/ (train.log, metrics.jsonl, result.json or with --population sweep.json,
-# final_eval.json, config.json, policy/) and $OUT/main/summary.txt (per seed and the median
-# [min, max]: benchmarks/gpu/summarize_main.py).
+# Results: $OUT/main.tgz holding main/s<seed>/ (train.log, metrics.jsonl, result.json or with
+# --population sweep.json, final_eval.json, config.json, policy/), re-packed after every seed (a call
+# returns at most 8 files, and one cut at its limit still returns the seeds done), and
+# $OUT/summary.txt (per seed and the median [min, max]: benchmarks/gpu/summarize_main.py).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out SEEDS="0 1" bash benchmarks/gpu/main_job.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
@@ -15,13 +16,16 @@ else
   export PYTHONUNBUFFERED=1; MAIN_TIME=${MAIN_TIME:-60}
   S="--num-envs 4 --batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1"
 fi
+W=/tmp/main_job; rm -rf $W; mkdir -p $OUT
 for seed in ${SEEDS:-0}; do
-  R=/tmp/R_main_s$seed; D=$OUT/main/s$seed; rm -rf $R; mkdir -p $D
+  R=/tmp/R_main_s$seed; D=$W/main/s$seed; rm -rf $R; mkdir -p $D
   timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S ${EXTRA:-} \
     --out $R > $D/train.log 2>&1
   echo "train.py rc $?" >> $D/train.log
   for f in metrics.jsonl result.json sweep.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
   cp -r $R/policy $D/ 2>/dev/null
   grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $D/train.log | tail -n 12
+  python benchmarks/gpu/summarize_main.py $W/main > $OUT/summary.txt 2>&1
+  tar czf $OUT/main.tgz -C $W main
 done
-python benchmarks/gpu/summarize_main.py $OUT/main | tee $OUT/main/summary.txt
+cat $OUT/summary.txt
