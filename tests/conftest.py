@@ -24,6 +24,13 @@ import tempfile
 _OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWN_CACHE:
   os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjx_quad_test_cache_")
+# XLA's CPU backend with its expensive optimisation passes off: the suite is compile bound (tiny
+# batches, few steps), and these flags cut its compile time (measured in the commit that added them);
+# the train.py / eval.py subprocesses inherit them. Set XLA_FLAGS with an
+# --xla_backend_optimization_level of your own to test under other settings.
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                             + " --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true").strip()
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
