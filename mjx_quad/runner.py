@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from typing import Any, Dict, Optional, Sequence, Union
 
@@ -26,6 +27,26 @@ import numpy as np
 from mjx_quad import checkpoint, distributed, fault_mix, gait_eval, population, run_log, stopping, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict
 from mjx_quad.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
+
+
+class _Compile(threading.Thread):
+  """fn(*args) in a daemon thread; `wait` joins it and re-raises what it raised."""
+
+  def __init__(self, fn, *args):
+    super().__init__(daemon=True)
+    self.fn, self.args, self.error = fn, args, None
+    self.start()
+
+  def run(self):
+    try:
+      self.fn(*self.args)
+    except BaseException as e:  # noqa: BLE001  (re-raised in the caller's thread by wait)
+      self.error = e
+
+  def wait(self):
+    self.join()
+    if self.error is not None:
+      raise self.error
 
 
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
@@ -130,7 +151,14 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     """An eval's {metric: [C] or [P, C]} on the host -> one {metric: [C]} per learner."""
     return [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
 
+  # the gait eval compiles in a thread beside the first iteration's compile, where an eval can come
+  # (one process: several would each compile, and must agree on when); the first eval waits for it
+  ahead = not multi_process and (not max_time_s or tc.eval_every_s < max_time_s)
+  warmup = [_Compile(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
+
   def evaluate(wall_s: float, env_steps: int):
+    while warmup:
+      warmup.pop().wait()
     per = per_learner(jax.device_get(trainer.run_evaluation(ts)))
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)
@@ -248,6 +276,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       say(f"  stopped: {stop_reason}; checkpoint {path}; policy {os.path.join(out_dir, POLICY_SUBDIR)}")
     finally:
       log.close()
+      for w in warmup:  # no eval came: let its compile end before the process may
+        w.join()
   wall_s = time.time() - t_start
   result = population.results(trainer, gait, configs, wall_s, stop_reason)
   if main_process:

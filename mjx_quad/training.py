@@ -146,6 +146,7 @@ class Trainer:
       self.iteration = jax.jit(self._iteration, donate_argnums=0)
       self.evaluate = jax.jit(self._evaluate)
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
+    self._evaluate_compiled = None  # compile_evaluation's executable, once it has run
 
   def initial_state(self) -> "TrainState":
     """The run's first state: one learner from PRNGKey(seed), or every member from its own."""
@@ -191,7 +192,20 @@ class Trainer:
     """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C]): the policy
     it exports (`td3.policy_params`), or with `online` the online actor."""
     params = ts.agent.actor_params if online else td3.policy_params(ts.agent)
-    return self.evaluate(params, ts.obs_stats, self.gait.inputs)
+    compiled = None if online else self._evaluate_compiled
+    return (compiled or self.evaluate)(params, ts.obs_stats, self.gait.inputs)
+
+  def evaluation_spec(self, ts: "TrainState"):
+    """Shapes, dtypes and shardings of the gait eval's state arguments: all `compile_evaluation`
+    needs, taken before `iteration` donates `ts`."""
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding),
+                        (td3.policy_params(ts.agent), ts.obs_stats))
+
+  def compile_evaluation(self, spec) -> None:
+    """Compiles the gait eval for `spec` ahead of its first call; `run_evaluation` then runs that
+    executable. It reads no state, so the runner calls it in a thread while the first iteration
+    compiles (on a GPU the eval's compile was 15 of the 18 s of the first eval)."""
+    self._evaluate_compiled = self.evaluate.lower(*spec, self.gait.inputs).compile()
 
   # ----- state ----------------------------------------------------------------
   def _example_transition(self) -> replay.Transition:

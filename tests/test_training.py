@@ -115,6 +115,25 @@ def test_export_matches_actor_and_loads_without_jax(tmp_path, tiny_trainer, trai
   assert r.returncode == 0 and "ok" in r.stdout, r.stderr
 
 
+@pytest.mark.slow
+def test_gait_eval_compiled_ahead_from_shapes_equals_the_jit(tiny_trainer, trained_state):
+  # the runner compiles the gait eval in a thread from the state's shapes, taken before the first
+  # iteration donates the state; the executable must give what the jitted eval gives
+  ts, _ = trained_state
+  state = jax.tree.map(jnp.array, ts)  # a copy: the iteration below donates it
+  spec = tiny_trainer.evaluation_spec(state)
+  state, _ = tiny_trainer.iteration(state)  # `spec` outlives the donated arrays
+  from mjx_quad.agent import td3
+  by_jit = jax.device_get(tiny_trainer.evaluate(td3.policy_params(state.agent), state.obs_stats,
+                                                tiny_trainer.gait.inputs))
+  tiny_trainer.compile_evaluation(spec)
+  assert tiny_trainer._evaluate_compiled is not None
+  ahead = jax.device_get(tiny_trainer.run_evaluation(state))
+  assert set(ahead) == set(by_jit) and "success" in ahead
+  for k in by_jit:
+    np.testing.assert_array_equal(ahead[k], by_jit[k], err_msg=k)
+
+
 def test_load_policy_rejects_bad_dirs(tmp_path):
   with pytest.raises(export.PolicyError, match="not found"):
     export.load_policy(str(tmp_path / "nope"))
