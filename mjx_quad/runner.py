@@ -15,6 +15,7 @@ is, with stop_on='gait', the best eval's (population: of the best learner, see
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import threading
@@ -151,14 +152,17 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     """An eval's {metric: [C] or [P, C]} on the host -> one {metric: [C]} per learner."""
     return [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
 
-  # the gait eval compiles in a thread beside the first iteration's compile, where an eval can come
-  # (one process: several would each compile, and must agree on when); the first eval waits for it
-  ahead = not multi_process and (not max_time_s or tc.eval_every_s < max_time_s)
+  # the gait eval compiles in a thread beside the first iteration's compile, in runs bounded by time
+  # alone that last past their first eval (a step budget may end a run before it: compiled lazily
+  # then; one process only: several would each compile, and must agree on when); the first eval
+  # waits for it
+  ahead = not multi_process and not budget and tc.eval_every_s < (max_time_s or math.inf)
   warmup = [_Compile(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
 
   def evaluate(wall_s: float, env_steps: int):
-    while warmup:
-      warmup.pop().wait()
+    if warmup:
+      warmup[0].wait()
+      warmup.clear()  # after the join: a Ctrl-C inside it leaves the thread to `finally`
     per = per_learner(jax.device_get(trainer.run_evaluation(ts)))
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)

@@ -191,14 +191,14 @@ class Trainer:
   def run_evaluation(self, ts: "TrainState", online: bool = False) -> Dict[str, jax.Array]:
     """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C]): the policy
     it exports (`td3.policy_params`), or with `online` the online actor."""
-    params = ts.agent.actor_params if online else td3.policy_params(ts.agent)
-    compiled = None if online else self._evaluate_compiled
-    return (compiled or self.evaluate)(params, ts.obs_stats, self.gait.inputs)
+    params = ts.agent.actor_params if online else td3.policy_params(ts.agent)  # the same tree
+    return (self._evaluate_compiled or self.evaluate)(params, ts.obs_stats, self.gait.inputs)
 
   def evaluation_spec(self, ts: "TrainState"):
     """Shapes, dtypes and shardings of the gait eval's state arguments: all `compile_evaluation`
     needs, taken before `iteration` donates `ts`."""
-    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding),
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding,
+                                                       weak_type=getattr(x, "weak_type", False)),
                         (td3.policy_params(ts.agent), ts.obs_stats))
 
   def compile_evaluation(self, spec) -> None:

@@ -24,11 +24,11 @@ import tempfile
 _OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWN_CACHE:
   os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="mjx_quad_test_cache_")
-# XLA's CPU backend with its expensive optimisation passes off: the suite is compile bound (tiny
-# batches, few steps), and these flags cut its compile time (measured in the commit that added them);
-# the train.py / eval.py subprocesses inherit them. Set XLA_FLAGS with an
-# --xla_backend_optimization_level of your own to test under other settings.
-if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+# XLA with its expensive optimisation passes off (the suite runs on the CPU and is compile bound:
+# tiny batches, few steps; 1300 s -> 962 s on 2 cores); the train.py / eval.py subprocesses inherit
+# them. An XLA_FLAGS that sets either flag itself is left as it is.
+_flags = os.environ.get("XLA_FLAGS", "")
+if "--xla_backend_optimization_level" not in _flags and "--xla_llvm_disable_expensive_passes" not in _flags:
   os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                              + " --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true").strip()
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")

@@ -326,6 +326,21 @@ def test_step_budget_stops_and_saves(tmp_path, use_trainer):
   assert checkpoint.latest_step(os.path.join(out, run_dir.CKPT_SUBDIR)) == 5
 
 
+def test_time_bounded_run_compiles_the_gait_eval_ahead(tmp_path, use_trainer):
+  # no step budget, a time cap: the runner compiles the gait eval in a thread beside the first
+  # iteration, and the eval right after that iteration runs the executable it built
+  proxy = use_trainer()
+  proxy._t._evaluate_compiled = None
+  out = str(tmp_path / "run")
+  tc = dataclasses.replace(TRAIN_CFG, total_steps=0, max_episodes=0, stop_on="none", eval_every_s=1e-9)
+  s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=1e-3)
+  assert s["stop_reason"].startswith("max time"), s["stop_reason"]
+  assert proxy._t._evaluate_compiled is not None, "the gait eval was not compiled ahead"
+  evals = [r for r in _records(out) if r.get("eval")]
+  assert len(evals) == 1 and s["iterations"] == 1
+  assert 0.0 <= evals[0]["learners"][0]["min_success"] <= 1.0
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_saves_checkpoint_and_policy(tmp_path, use_trainer, sig):
   leaked = []

@@ -26,6 +26,6 @@ for seed in ${SEEDS:-0}; do
   cp -r $R/policy $D/ 2>/dev/null
   grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $D/train.log | tail -n 12
   python benchmarks/gpu/summarize_main.py $W/main > $OUT/summary.txt 2>&1
-  tar czf $OUT/main.tgz -C $W main
+  tar czf $OUT/main.tgz.part -C $W main && mv $OUT/main.tgz.part $OUT/main.tgz  # a cut call keeps the last whole one
 done
 cat $OUT/summary.txt
