@@ -29,8 +29,7 @@ if _OWN_CACHE:
 # them. An XLA_FLAGS that sets either flag itself is left as it is.
 _flags = os.environ.get("XLA_FLAGS", "")
 if "--xla_backend_optimization_level" not in _flags and "--xla_llvm_disable_expensive_passes" not in _flags:
-  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                             + " --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true").strip()
+  os.environ["XLA_FLAGS"] = (_flags + " --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true").strip()
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
