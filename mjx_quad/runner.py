@@ -62,7 +62,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   members: a population (training.Member per learner), vmapped in one jit on one device;
   export_all: also export every learner's best policy to RUN/members/m<i>/policy.
   """
-  t_start = time.time()
+  t_start = time.perf_counter()
   tc = train_config
   max_time_s = tc.max_time_s if max_time_s is None else max_time_s
   main_process = distributed.is_main_process()
@@ -105,7 +105,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
          f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
 
-  t0 = time.time()
+  t0 = time.perf_counter()
   if multi_process and trainer.mixing:
     raise ValueError("--fault-balance / --curriculum run in one process (the fault mix is set from the host)")
   if multi_process:  # a global (replicated) key, the same on every process
@@ -115,7 +115,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   if resume:
     ts, _ = restore(trainer, ts, ckpt_dir, configs, say)
   jax.block_until_ready(ts)
-  init_s = time.time() - t0
+  init_s = time.perf_counter() - t0
 
   log = run_log.RunLog(out_dir, enabled=main_process)
   gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive)
@@ -135,7 +135,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     it = iteration_now()
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
-            "wall_s": time.time() - t_start, "buffer_shards": trainer.num_shards}
+            "wall_s": time.perf_counter() - t_start, "buffer_shards": trainer.num_shards}
     if trainer.mixing:
       w, sc = trainer.fault_mix_of(ts)
       meta["fault_mix"] = {"weights": w.tolist(), "onset_scale": sc.tolist()}
@@ -215,20 +215,20 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   compile_s = None
   it = iteration_now()
   last_log_t = last_eval_t = last_log_it = None
-  last_ckpt_t = time.time()
+  last_ckpt_t = time.perf_counter()
   last_rec: Dict[str, Any] = {}
   try:
     while True:
-      t_it = time.time()
+      t_it = time.perf_counter()
       ts, m = trainer.iteration(ts)
       it += 1
       if compile_s is None:
         jax.block_until_ready(m)
-        compile_s = time.time() - t_it
+        compile_s = time.perf_counter() - t_it
         say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s")
-        last_log_t = last_eval_t = time.time()
+        last_log_t = last_eval_t = time.perf_counter()
         last_log_it = it
-      now = time.time()
+      now = time.perf_counter()
       env_steps = it * steps_per_iter
       done_budget = bool(budget) and env_steps >= budget
       timed_out = max_time_s is not None and now - t_start >= max_time_s
@@ -240,12 +240,12 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       intr = list(interrupted) or (["signal on another process"] if flags["interrupted"] else [])
       if flags["eval"]:
         evaluate(now - t_start, env_steps)
-        last_eval_t = time.time()
+        last_eval_t = time.perf_counter()
         if tc.stop_on == "gait" and gait.all_reached:
           stop_reason = "gait reached" + (" by every learner" if trainer.population else "")
       if flags["log"] or done_budget or flags["timed_out"] or intr or stop_reason:
         m = jax.device_get(m)
-        now = time.time()
+        now = time.perf_counter()
         rate = (it - last_log_it) * steps_per_iter / max(now - last_log_t, 1e-9)
         rec = run_log.host_record(m)
         rec.update(iteration=it, env_steps=env_steps, env_steps_per_s=rate, wall_s=now - t_start,
@@ -267,7 +267,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         break
       if flags["ckpt"]:
         save("periodic")
-        last_ckpt_t = time.time()
+        last_ckpt_t = time.perf_counter()
   except KeyboardInterrupt:
     stop_reason = "interrupted (Ctrl-C)"
   finally:
@@ -282,7 +282,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       log.close()
       for w in warmup:  # no eval came: let its compile end before the process may
         w.join()
-  wall_s = time.time() - t_start
+  wall_s = time.perf_counter() - t_start
   result = population.results(trainer, gait, configs, wall_s, stop_reason)
   if main_process:
     atomic_json(os.path.join(out_dir, "sweep.json" if trainer.population else "result.json"), result)
