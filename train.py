@@ -174,6 +174,9 @@ FLAGS = [
     ("--fault-balance", "train", "fault_balance", float, "'random' faults: balanced sampling B in [0, 1]: "
      "a share B of the faulty robots drawn in proportion to each condition's failure rate in the "
      "latest gait eval (mjx_quad/fault_mix.py; 0 = off)"),
+    ("--eval-compile-ahead", "train", "eval_compile_ahead", str, "auto | on | off: compile the gait eval in a "
+     "thread beside the first iteration (runs bounded by time alone; auto: on except on a CPU backend, "
+     "where it delayed the first eval by 22-30 s on 2 cores)"),
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]

@@ -224,6 +224,10 @@ class TrainConfig:
   max_time_s: wall-clock cap of the run in seconds (None = none).
   fault_balance: balanced sampling of a 'random' fault run, B in [0, 1] (fault_mix.py; 0 = off).
   curriculum: a 'random' fault run's fault share and onset range grow with the eval success.
+  eval_compile_ahead: 'auto' | 'on' | 'off': compile the gait eval in a thread beside the first
+    iteration's compile (runs bounded by time alone; see runner.py). 'auto' = on except on the CPU
+    backend, where the two compiles share the cores and the first eval came 22-30 s later than
+    compiled lazily (2-core CPU, CPU default, 2 A/B pairs).
   A run also stops at the step budget (total_steps, else max_episodes x 400;
   both 0 = no step budget).
   """
@@ -250,8 +254,11 @@ class TrainConfig:
   max_time_s: Optional[float] = None
   fault_balance: float = 0.0
   curriculum: bool = False
+  eval_compile_ahead: str = "auto"
 
   def __post_init__(self):
+    if self.eval_compile_ahead not in ("auto", "on", "off"):
+      raise ValueError(f"TrainConfig.eval_compile_ahead must be 'auto', 'on' or 'off', got {self.eval_compile_ahead!r}")
     if not 0.0 <= self.fault_balance <= 1.0:
       raise ValueError(f"TrainConfig.fault_balance must be in [0, 1], got {self.fault_balance!r}")
     if self.stop_on not in ("gait", "return", "none"):

@@ -155,8 +155,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   # the gait eval compiles in a thread beside the first iteration's compile, in runs bounded by time
   # alone that last past their first eval (a step budget may end a run before it: compiled lazily
   # then; one process only: several would each compile, and must agree on when); the first eval
-  # waits for it
-  ahead = not multi_process and not budget and tc.eval_every_s < (max_time_s or math.inf)
+  # waits for it. On the CPU backend ('auto') it is compiled lazily: there the two compiles share the
+  # cores, and the first eval came 22-30 s later than lazily (TrainConfig.eval_compile_ahead)
+  ahead = not multi_process and not budget and tc.eval_every_s < (max_time_s or math.inf) and (
+      tc.eval_compile_ahead == "on" or (tc.eval_compile_ahead == "auto" and jax.default_backend() != "cpu"))
   warmup = [_Compile(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
 
   def evaluate(wall_s: float, env_steps: int):

@@ -332,13 +332,23 @@ def test_time_bounded_run_compiles_the_gait_eval_ahead(tmp_path, use_trainer):
   proxy = use_trainer()
   proxy._t._evaluate_compiled = None
   out = str(tmp_path / "run")
-  tc = dataclasses.replace(TRAIN_CFG, total_steps=0, max_episodes=0, stop_on="none", eval_every_s=1e-9)
+  tc = dataclasses.replace(TRAIN_CFG, total_steps=0, max_episodes=0, stop_on="none", eval_every_s=1e-9,
+                           eval_compile_ahead="on")
   s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=1e-3)
   assert s["stop_reason"].startswith("max time"), s["stop_reason"]
   assert proxy._t._evaluate_compiled is not None, "the gait eval was not compiled ahead"
   evals = [r for r in _records(out) if r.get("eval")]
   assert len(evals) == 1 and s["iterations"] == 1
   assert 0.0 <= evals[0]["learners"][0]["min_success"] <= 1.0
+
+  # 'auto' (the default) on this CPU backend: the same run compiles its eval lazily, and it still runs
+  proxy._t._evaluate_compiled = None
+  out2 = str(tmp_path / "run_auto")
+  s = runner.run(ENV_CFG, TD3_CFG, dataclasses.replace(tc, eval_compile_ahead="auto"), out2, quiet=True,
+                 max_time_s=1e-3)
+  assert proxy._t._evaluate_compiled is None, "'auto' compiled the gait eval ahead on the CPU backend"
+  evals = [r for r in _records(out2) if r.get("eval")]
+  assert len(evals) == 1 and s["iterations"] == 1
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])

@@ -225,6 +225,14 @@ def test_train_cli_rejects_bad_input():
     assert needle in r.stderr.strip().splitlines()[-1], (args, r.stderr[-500:])
 
 
+def test_eval_compile_ahead_takes_auto_on_off():
+  assert TrainConfig().eval_compile_ahead == "auto"
+  for ok in ("auto", "on", "off"):
+    TrainConfig(eval_compile_ahead=ok)
+  with pytest.raises(ValueError, match="eval_compile_ahead .*'sometimes'"):
+    TrainConfig(eval_compile_ahead="sometimes")
+
+
 def test_onnx_export_matches_numpy_policy(tmp_path):
   ort = pytest.importorskip("onnxruntime")
   from mjx_quad import normalizer
