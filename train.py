@@ -231,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
   return p
 
 
+TRACK_ONLY = ("track_sigma", "lateral_sigma", "sway_weight", "offset_weight")  # --reward track's terms
+
+
 def configs_from_args(args, has_gpu: bool):
   """Dataclass defaults < the preset (CPU-sized without a GPU) < explicit flags."""
   values = {"env": {}, "td3": {}, "train": {}, "fault": {}}
@@ -243,6 +246,15 @@ def configs_from_args(args, has_gpu: bool):
         v = bool(v)
       values[group][field] = v
   env_kw = values["env"]
+  if env_kw.get("reward", EnvConfig.reward) != "track":
+    # the track reward's own terms: a typed value that would act is an error (it would be ignored),
+    # a preset's (the CPU `fast` sway term) is dropped with the reward it was set for
+    for field in TRACK_ONLY:
+      typed, default = getattr(args, field), getattr(EnvConfig, field)
+      if typed is not None and typed != default:
+        raise ValueError(f"--{field.replace('_', '-')} {typed!r} has no effect under reward "
+                         f"{env_kw.get('reward', EnvConfig.reward)!r} (it shapes --reward track only)")
+      env_kw.pop(field, None)
   if values["fault"]:
     env_kw["fault_sampler"] = FaultConfig(**values["fault"])
   return EnvConfig(**env_kw), TD3Config(**values["td3"]), TrainConfig(**values["train"]), values

@@ -57,3 +57,26 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   env = _configs(train_cli, ["--reward", "seed", "--observe-path", "0", "--observe-fault", "1",
                              "--sway-weight", "0"], has_gpu)[0]
   assert (env.reward, env.observe_path, env.observe_fault, env.sway_weight) == ("seed", False, True, 0.0)
+
+
+@pytest.mark.parametrize("has_gpu", [True, False])
+def test_track_reward_flags_under_another_reward_are_an_error(train_cli, has_gpu):
+  # a 2026-12-21 GPU call passed --track-sigma 0.01 --lateral-sigma 0.02 to the GPU default (the
+  # seed reward) and got the default back: such a flag must name itself instead of being ignored
+  for argv, flag in ((["--reward", "seed", "--track-sigma", "0.01"], "--track-sigma 0.01"),
+                     (["--reward", "matlab", "--lateral-sigma", "0.02"], "--lateral-sigma 0.02"),
+                     (["--reward", "seed", "--sway-weight", "-5"], "--sway-weight -5.0"),
+                     (["--reward", "seed", "--offset-weight", "-3"], "--offset-weight -3.0")):
+    with pytest.raises(ValueError, match=f"^{flag} has no effect under reward '(seed|matlab)'"):
+      _configs(train_cli, argv, has_gpu)
+  if has_gpu:  # the GPU default is the seed reward
+    with pytest.raises(ValueError, match="--track-sigma 0.01 has no effect under reward 'seed'"):
+      _configs(train_cli, ["--track-sigma", "0.01"], has_gpu)
+  else:  # the CPU default is the track reward: the flag acts
+    assert _configs(train_cli, ["--track-sigma", "0.01"], has_gpu)[0].track_sigma == 0.01
+  # values that are off are accepted, and a preset's track-only term goes with its reward
+  env = _configs(train_cli, ["--reward", "seed", "--sway-weight", "0", "--track-sigma", "0.05"], has_gpu)[0]
+  assert (env.reward, env.sway_weight, env.track_sigma, env.lateral_sigma) == ("seed", 0.0, 0.05, None)
+  assert _configs(train_cli, ["--reward", "seed"], has_gpu)[0].sway_weight == 0.0
+  env = _configs(train_cli, ["--reward", "track", "--lateral-sigma", "0.02", "--sway-weight", "-5"], has_gpu)[0]
+  assert (env.lateral_sigma, env.sway_weight) == (0.02, -5.0)
