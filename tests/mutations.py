@@ -286,6 +286,9 @@ MUTATIONS: List[Mutation] = [
     Mutation("bench_json_only_at_the_end", "benchmarks/run.py",
              "    self.rows.append(r)\n    self.save(complete=False)", "    self.rows.append(r)",
              ("tests/test_benchmarks.py::test_json_keeps_every_row_so_far",)),
+    Mutation("track_flags_ignored_under_the_seed_reward", "train.py",
+             "      if typed is not None and typed != default:", "      if False:",
+             ("tests/test_presets.py::test_track_reward_flags_under_another_reward_are_an_error",)),
 ]
 
 
