@@ -43,7 +43,9 @@ def main(argv=None):
   rows = [r for r in everything if not r.get("eval")]
   evals = [r for r in everything if r.get("eval")]
   t = [r["cum_wall_s"] / 60 for r in rows]
-  fig, axes = plt.subplots(3 if evals else 2, 1, figsize=(7, 8.5 if evals else 6), sharex=True)
+  com = bool(evals) and all(r["learners"][0].get("com_dx_mm") is not None for r in evals[-1:])
+  panels = 2 + bool(evals) + com
+  fig, axes = plt.subplots(panels, 1, figsize=(7, 2.9 * panels), sharex=True)
   ax1, ax2 = axes[0], axes[1]
   def series(key):  # [T] for one learner, [T, P] for a population (one line per learner)
     return np.asarray([np.asarray(r[key], np.float64) for r in rows])
@@ -87,6 +89,18 @@ def main(argv=None):
     ax3.set_ylabel("gait eval success (%)")
     ax3.legend(fontsize=8)
     ax3.grid(alpha=0.3)
+  if com:  # the gait eval's COM deviation from the healthy robot (the seed's figures: 8 / 5 mm)
+    ax4 = axes[3]
+    for i in range(n):
+      for key, style, axis in (("com_dx_mm", "o-", "x"), ("com_dy_mm", "s--", "y")):
+        ax4.plot(te, [r["learners"][i].get(key) or np.nan for r in evals], style, ms=3, lw=0.8,
+                 label=f"|d{axis}|" if n == 1 else f"learner {i}: |d{axis}|")
+    ax4.axhline(8, color="k", ls=":", lw=1, label="seed: 8 mm (x)")
+    ax4.axhline(5, color="k", ls="-.", lw=1, label="seed: 5 mm (y)")
+    ax4.set_yscale("log")
+    ax4.set_ylabel("eval COM deviation\nfrom healthy (mm)")
+    ax4.legend(fontsize=7, ncol=2)
+    ax4.grid(alpha=0.3, which="both")
   axes[-1].set_xlabel("wall-clock (min), start-up and compile included")
   fig.tight_layout()
   fig.savefig(a.out, dpi=110)

@@ -289,6 +289,9 @@ MUTATIONS: List[Mutation] = [
     Mutation("track_flags_ignored_under_the_seed_reward", "train.py",
              "      if typed is not None and typed != default:", "      if False:",
              ("tests/test_presets.py::test_track_reward_flags_under_another_reward_are_an_error",)),
+    Mutation("learning_curve_plots_dx_as_dy", "benchmarks/learning_curve.py",
+             '("com_dy_mm", "s--", "y")', '("com_dx_mm", "s--", "y")',
+             ("tests/test_ship_policy.py::test_learning_curve_of_a_population_has_one_line_per_learner",)),
 ]
 
 

@@ -76,3 +76,12 @@ def test_learning_curve_of_a_population_has_one_line_per_learner(tmp_path, monke
   assert falls == [[1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]  # per learner, in percent (not a list repeated)
   assert [lab for *_, lab in lines if lab and "worst case" in lab] == ["learner 0: worst case", "learner 1: worst case"]
   assert (tmp_path / "c.png").stat().st_size > 1000
+  assert not [lab for *_, lab in lines if lab and "|dx|" in lab]  # no COM in these evals: no COM panel
+  # evals that carry the COM deviation get a panel of it, per learner and axis, in mm
+  rows[-1]["learners"] = [{"min_success": 0.5, "com_dx_mm": 12.0, "com_dy_mm": 4.0},
+                          {"min_success": 1.0, "com_dx_mm": 3.0, "com_dy_mm": 7.5}]
+  path.write_text("\n".join(json.dumps(r) for r in rows))
+  lines.clear()
+  learning_curve.main([str(path), "--out", str(tmp_path / "c.png")])
+  com = {lab: y for _, y, lab in lines if lab and "|d" in lab}
+  assert com == {"learner 0: |dx|": [12.0], "learner 0: |dy|": [4.0], "learner 1: |dx|": [3.0], "learner 1: |dy|": [7.5]}
