@@ -15,8 +15,8 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       speed weight (K1 = 5: the gait eval's +-20 % speed band is what its failures miss, and
       -(v - v_target)^2 is weak inside it). On an H100 (6 learners in one jit) the online actor met
       the gait stop (>= 95 % twice) in 3 of 3 seeds by 140 s with K1 = 5, in 2 of 3 with K1 = 1
-      (140 and 166 s); alone, `python train.py` (2048 robots) met it in 102 [98, 105] s over 3
-      seeds on an H200, compile included (README, "Results"). CPU-sized, it also averages
+      (140 and 166 s); alone, `python train.py` (2048 robots) met it in 68.6 [65.6, 91.7] s over 6
+      runs (3 seeds x 2) on an H200, compile included (README, "Results"). CPU-sized, it also averages
       the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
       whose gait swings from eval to eval on the CPU), and trains the `track` reward with the
       path error observed, no fault flags and a sway penalty (sway_weight -5): a gait in about
