@@ -414,19 +414,20 @@ def test_mjx_matches_native_policy_rollout(eval_lp, compare_runs, b):
 @pytest.mark.slow
 def test_mjx_rollout_actions_are_the_numpy_policy_on_documented_obs(eval_lp, compare_runs):
   """Every MJX action = numpy Policy(obs built natively from the MJX state), to 1e-5: the jnp actor,
-  the obs builder and the fault flags agree with policy.json."""
+  the obs builder, the fault flags and the path error (a policy that observes it, as the shipped
+  fr_knee_free does) agree with policy.json."""
   nr = ev.NativeRobot(eval_lp)
   m = compare_runs["mjx"]
   fdict = ev.fault_dicts(compare_runs["fault"])
 
   class _D:  # what the obs builder reads of an MjData
-    def __init__(self, qpos, qvel):
-      self.qpos, self.qvel = qpos.astype(np.float64), qvel.astype(np.float64)
+    def __init__(self, qpos, qvel, time):
+      self.qpos, self.qvel, self.time = qpos.astype(np.float64), qvel.astype(np.float64), time
 
   for b in range(len(COMPARE_SPECS)):
     prev = np.zeros(12, np.float32)
     for k in range(COMPARE_STEPS):
-      o = nr.obs(_D(m["qpos"][b, k], m["qvel"][b, k]), prev, *nr.active(fdict[b], k * DT))
+      o = nr.obs(_D(m["qpos"][b, k], m["qvel"][b, k], k * DT), prev, *nr.active(fdict[b], k * DT))
       np.testing.assert_allclose(m["action"][b, k], eval_lp.policy(o), atol=1e-5, err_msg=f"{b} {k}")
       prev = m["action"][b, k]
 
