@@ -14,7 +14,10 @@ track reward with the path error observed and no fault flags; measured
 on the CPU and in one H100 sweep, its GPU sweep is
 benchmarks/gpu/train_and_eval.sh); 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
 tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
-20,000 episodes). Explicit flags override the preset; the [default: ...] values shown below
+20,000 episodes); 'precise' is 'fast' with the track reward tuned for the seed's COM figures
+(1-cm / 2-cm path kernel, sway term -5, path error observed, no fault flags), trained on past the
+gait to --max-time (330 s on a GPU) keeping the walking policy closest to the healthy path.
+Explicit flags override the preset; the [default: ...] values shown below
 are the dataclass defaults under the preset. Without a GPU the preset shrinks to a CPU-sized run.
 
 A run stops (--stop-on gait, the default) when the deterministic policy walks: success
@@ -202,7 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(flag, dest=field, type=typ, default=None, metavar=field.upper(),
                    help=f"{help_} [default: {shown}]")
   p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),
-                 help="training recipe: fast (FastTD3-style, the default) | seed (the paper's Table 1) "
+                 help="training recipe: fast (FastTD3-style, the default) | seed (the paper's Table 1) | "
+                      "precise (fast + the track reward tuned for the seed's COM figures) "
                       f"[default: {presets.DEFAULT}]")
   p.add_argument("--population", type=_pos_int, default=None, metavar="P",
                  help="train P learners (seeds --seed .. --seed+P-1) in one jit on one device")

@@ -1,4 +1,5 @@
-"""Named training recipes: `--preset seed` (the paper's Table 1) and `--preset fast` (the default).
+"""Named training recipes: `--preset seed` (the paper's Table 1), `--preset fast` (the default) and
+`--preset precise` (the seed's COM figures).
 
 A preset is a set of config overrides on top of the dataclass defaults; explicit
 command-line flags override the preset. Each preset has a GPU form and, for a
@@ -23,6 +24,15 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       5 min instead of 36 on 2 cores;
       benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to set these numbers (speed
       weight x seeds, a bigger learner, the seed preset).
+precise  `fast` with the `track` reward tuned for the seed's COM figures (<= 8 mm in x, <= 5 mm in
+      y from the healthy robot's path, seed-sim): a path kernel 1 cm wide in x and 2 cm in y, the
+      sway term K5 = -5, the path error observed and no fault flags, and trained past the gait
+      (gait_consecutive 1000: the run goes on to max_time_s, exporting its best eval, of those
+      that walk the one closest to the healthy path). On an H200 (job P of
+      benchmarks/gpu/train_and_eval.sh: 3 seeds of it in one 6-learner population, 330 s) every
+      seed walked by 104-127 s and the exported policies' seed-sim max |dx| / |dy| was
+      3.8 [2.8, 5.7] / 3.4 [3.1, 5.7] mm; not yet timed alone on a card. CPU-sized (1500 s cap)
+      the same settings gave 19.5 [7.7, 22.1] / 10.4 [6.5, 16.1] mm over 3 seeds (README, "Results").
 """
 from __future__ import annotations
 
@@ -61,7 +71,16 @@ CPU = {
 # it lagged the online actor by 25-50 s of a 140 s time to gait (README, "Results").
 CPU_TD3 = {"fast": {"critic_hidden": (256, 256), "actor_avg": 0.001}}
 
-PRESETS = {"seed": SEED, "fast": FAST}
+PRECISE = {
+    "env": dict(FAST["env"], reward="track", observe_path=True, observe_fault=False, track_sigma=0.01,
+                lateral_sigma=0.02, sway_weight=-5.0),
+    "td3": dict(FAST["td3"]),
+    "train": dict(FAST["train"], gait_consecutive=1000, max_time_s=330.0),
+}
+CPU["precise"] = dict(CPU["fast"], max_time_s=1500.0)
+CPU_TD3["precise"] = dict(CPU_TD3["fast"])
+
+PRESETS = {"seed": SEED, "fast": FAST, "precise": PRECISE}
 DEFAULT = "fast"
 
 

@@ -292,6 +292,9 @@ MUTATIONS: List[Mutation] = [
     Mutation("learning_curve_plots_dx_as_dy", "benchmarks/learning_curve.py",
              '("com_dy_mm", "s--", "y")', '("com_dx_mm", "s--", "y")',
              ("tests/test_ship_policy.py::test_learning_curve_of_a_population_has_one_line_per_learner",)),
+    Mutation("precise_preset_stops_at_the_gait", "mjx_quad/presets.py",
+             'dict(FAST["train"], gait_consecutive=1000,', 'dict(FAST["train"], gait_consecutive=2,',
+             ("tests/test_presets.py::test_precise_preset_is_fast_with_the_measured_track_recipe",)),
 ]
 
 

@@ -80,3 +80,25 @@ def test_track_reward_flags_under_another_reward_are_an_error(train_cli, has_gpu
   assert _configs(train_cli, ["--reward", "seed"], has_gpu)[0].sway_weight == 0.0
   env = _configs(train_cli, ["--reward", "track", "--lateral-sigma", "0.02", "--sway-weight", "-5"], has_gpu)[0]
   assert (env.lateral_sigma, env.sway_weight) == (0.02, -5.0)
+
+
+@pytest.mark.parametrize("has_gpu", [True, False])
+def test_precise_preset_is_fast_with_the_measured_track_recipe(train_cli, has_gpu):
+  # the job-P recipe that met the seed's 8 / 5 mm on an H200 (README, "Results"): the track reward
+  # with a 1-cm x / 2-cm y kernel, K5 = -5, the path error observed, no fault flags, trained on
+  # past the gait to the cap (330 s on a GPU, 1500 s CPU-sized, as measured)
+  env, td3, train = _configs(train_cli, ["--preset", "precise"], has_gpu)
+  fenv, ftd3, ftrain = _configs(train_cli, ["--preset", "fast"], has_gpu)
+  assert (env.reward, env.track_sigma, env.lateral_sigma, env.sway_weight) == ("track", 0.01, 0.02, -5.0)
+  assert (env.observe_path, env.observe_fault) == (True, False)
+  assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
+  assert env.fault == "FR_knee:free@0..12"
+  assert td3 == ftd3  # the learner is fast's
+  assert train.gait_consecutive == 1000 and train.stop_on == "gait"
+  assert train.max_time_s == (330.0 if has_gpu else 1500.0)
+  assert (train.num_envs, train.batch_size, train.updates_per_iter) == (
+      ftrain.num_envs, ftrain.batch_size, ftrain.updates_per_iter)
+  # flags still win, and the fast preset is untouched by it
+  env, _, train = _configs(train_cli, ["--preset", "precise", "--sway-weight", "0", "--max-time", "60"], has_gpu)
+  assert env.sway_weight == 0.0 and train.max_time_s == 60.0
+  assert (fenv.track_sigma, fenv.lateral_sigma, ftrain.gait_consecutive) == (0.05, None, 2)
