@@ -8,7 +8,9 @@ joined end to end, so the x axis is the cumulative wall-clock time of all traini
 panel: each eval's worst-case success rate (for a population: one line per learner) and, for one
 learner, the success rate of each eval case; with policy averaging (--actor-avg) also the online
 actor's worst case in the same evals (dashed); for a matrix eval (more than 3 cases) also each
-learner's mean success over the cases.
+learner's mean success over the cases. Evals that carry the COM deviation from the healthy robot
+(com_dx_mm / com_dy_mm, as the gait eval logs them) get a fourth panel: |dx| and |dy| per learner,
+log scale, with the seed paper's 8 / 5 mm marked.
 """
 import argparse
 import json
