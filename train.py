@@ -235,9 +235,6 @@ def build_parser() -> argparse.ArgumentParser:
   return p
 
 
-TRACK_ONLY = ("track_sigma", "lateral_sigma", "sway_weight", "offset_weight")  # --reward track's terms
-
-
 def configs_from_args(args, has_gpu: bool):
   """Dataclass defaults < the preset (CPU-sized without a GPU) < explicit flags."""
   values = {"env": {}, "td3": {}, "train": {}, "fault": {}}
@@ -250,18 +247,28 @@ def configs_from_args(args, has_gpu: bool):
         v = bool(v)
       values[group][field] = v
   env_kw = values["env"]
-  if env_kw.get("reward", EnvConfig.reward) != "track":
-    # the track reward's own terms: a typed value that would act is an error (it would be ignored),
-    # a preset's (the CPU `fast` sway term) is dropped with the reward it was set for
-    for field in TRACK_ONLY:
-      typed, default = getattr(args, field), getattr(EnvConfig, field)
-      if typed is not None and typed != default:
-        raise ValueError(f"--{field.replace('_', '-')} {typed!r} has no effect under reward "
-                         f"{env_kw.get('reward', EnvConfig.reward)!r} (it shapes --reward track only)")
-      env_kw.pop(field, None)
   if values["fault"]:
     env_kw["fault_sampler"] = FaultConfig(**values["fault"])
-  return EnvConfig(**env_kw), TD3Config(**values["td3"]), TrainConfig(**values["train"]), values
+  env = _without_inert_terms(args, EnvConfig(**env_kw))
+  return env, TD3Config(**values["td3"]), TrainConfig(**values["train"]), values
+
+
+def _without_inert_terms(args, env: EnvConfig) -> EnvConfig:
+  """Reward fields whose term env's reward lacks (hparams.inert_term: the track reward's kernel,
+  sway and offset terms under 'seed'): a typed value that would act is an error (it would be
+  ignored); a preset's (the CPU `fast` sway term) is reset with the reward it was set for."""
+  from mjx_quad import hparams
+  inert = {}
+  for field in (n for n, (group, f) in hparams.SOURCES.items() if group == "env" and f == n):
+    term = hparams.inert_term(field, env)
+    if term is None:
+      continue
+    typed, default = getattr(args, field), getattr(EnvConfig, field)
+    if typed is not None and typed != default:
+      raise ValueError(f"--{field.replace('_', '-')} {typed!r} has no effect under reward {env.reward!r} "
+                       f"(it acts on the term {term}, which that reward lacks; --reward track has it)")
+    inert[field] = default
+  return dataclasses.replace(env, **inert)
 
 
 def main(argv=None) -> int:

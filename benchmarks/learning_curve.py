@@ -45,7 +45,7 @@ def main(argv=None):
   rows = [r for r in everything if not r.get("eval")]
   evals = [r for r in everything if r.get("eval")]
   t = [r["cum_wall_s"] / 60 for r in rows]
-  com = bool(evals) and all(r["learners"][0].get("com_dx_mm") is not None for r in evals[-1:])
+  com = bool(evals) and evals[-1]["learners"][0].get("com_dx_mm") is not None
   panels = 2 + bool(evals) + com
   fig, axes = plt.subplots(panels, 1, figsize=(7, 2.9 * panels), sharex=True)
   ax1, ax2 = axes[0], axes[1]

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, Mapping, Optional
 
 import flax.struct
 import jax.numpy as jnp
@@ -122,13 +122,22 @@ def validate(name: str, value: float) -> None:
     raise ValueError(f"{name} must be finite, got {value!r}")
 
 
+def inert_term(name: str, env: EnvConfig) -> Optional[str]:
+  """The reward term field `name` acts on, if env's reward variant lacks it (so the field has no
+  effect there); None when it acts (or is no reward field)."""
+  if name not in KERNEL and name not in REWARD_TERMS:
+    return None
+  term = "r_dx" if name in KERNEL else REWARD_TERMS[name]
+  return None if term == "fell" or term in rewards.term_names(env) else term
+
+
 def make(env: EnvConfig, td3: TD3Config, overrides: Mapping[str, float] = ()) -> HParams:
   """One learner's HParams: the configs' values, with `overrides` (validated) on top."""
   values = defaults(env, td3)
   for name, v in dict(overrides).items():
     validate(name, v)
-    term = "r_dx" if name in KERNEL else REWARD_TERMS.get(name, "fell")
-    if float(v) != values[name] and term != "fell" and term not in rewards.term_names(env):
+    term = inert_term(name, env)
+    if float(v) != values[name] and term is not None:
       raise ValueError(f"{name} = {v!r} has no effect under reward {env.reward!r} (it acts on the "
                        f"term {term}, which that reward lacks; --reward track has it)")
     values[name] = float(v)

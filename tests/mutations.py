@@ -287,7 +287,7 @@ MUTATIONS: List[Mutation] = [
              "    self.rows.append(r)\n    self.save(complete=False)", "    self.rows.append(r)",
              ("tests/test_benchmarks.py::test_json_keeps_every_row_so_far",)),
     Mutation("track_flags_ignored_under_the_seed_reward", "train.py",
-             "      if typed is not None and typed != default:", "      if False:",
+             "    if typed is not None and typed != default:", "    if False:",
              ("tests/test_presets.py::test_track_reward_flags_under_another_reward_are_an_error",)),
     Mutation("learning_curve_plots_dx_as_dy", "benchmarks/learning_curve.py",
              '("com_dy_mm", "s--", "y")', '("com_dx_mm", "s--", "y")',
