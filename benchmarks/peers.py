@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import types
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import jax
@@ -92,6 +93,13 @@ class Curve:
     say(f"    {self.method:9s} t={t:7.1f}s steps={p['env_steps']:>11,d} eval_return={p['eval_return']:8.3f} "
         f"gait={p.get('gait_success', float('nan')):4.0%} at {p.get('gait_speed', float('nan')):.3f} m/s")
 
+  @classmethod
+  def from_row(cls, row: Dict[str, Any]) -> "Curve":
+    """The curve a peer row was summarised from (rows before epoch_sps was kept: its median rate)."""
+    sps = row.get("epoch_sps") or [row["env_steps_per_s"]] * (1 if row.get("sps_includes_compile") else 2)
+    return cls(method=row["method"], num_envs=row["num_envs"], points=list(row["curve"]), epoch_sps=list(sps),
+               stop=row.get("stop", ""), config=dict(row.get("config", {})))
+
   def summary(self, levels: Dict[str, float], gait: gait_eval.GaitEval) -> Dict[str, Any]:
     rets = [p["eval_return"] for p in self.points]
     # the first epoch's rate includes compilation: report the later ones where there are any
@@ -103,7 +111,7 @@ class Curve:
            "final_return": rets[-1] if rets else float("nan"),
            "env_steps": self.points[-1]["env_steps"] if self.points else 0,
            "wall_s": self.points[-1]["t"] if self.points else float("nan"),
-           "stop": self.stop, "curve": self.points, "config": self.config}
+           "stop": self.stop, "curve": self.points, "epoch_sps": self.epoch_sps, "config": self.config}
     for name, level in levels.items():
       out[f"time_to_{name}_s"] = next((p["t"] for p in self.points if p["eval_return"] >= level), None)
     out.update(peer_gait.summary(self.points, gait))
@@ -299,6 +307,28 @@ def compare(curves: List[Curve], target: float, gait: gait_eval.GaitEval) -> Lis
     r["common_return"] = levels.get("common")
     r["start_return"] = c.points[0]["eval_return"] if c.points else None
   return rows
+
+
+def merge(rows: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
+  """Peer rows of several runs (e.g. ours + SAC in one device call, PPO in the next, same machine)
+  compared again as one run: per robot count, the 'common' level and every time_to_* recomputed
+  by `compare` from the stored curves. Each method once per robot count."""
+  out = []
+  for n in sorted({r["num_envs"] for r in rows}):
+    group = [r for r in rows if r["num_envs"] == n]
+    methods = [r["method"] for r in group]
+    if len(set(methods)) != len(methods):
+      raise ValueError(f"peers at {n} robots: a method appears twice ({sorted(methods)})")
+    targets = {r["target_return"] for r in group}
+    cases = {tuple(r["gait_cases"]) for r in group}
+    if len(targets) != 1 or len(cases) != 1 or len({r["gait_episodes"] for r in group}) != 1:
+      raise ValueError(f"peers at {n} robots were not judged alike: target returns {sorted(targets)}, "
+                       f"gait cases {sorted(cases)}")
+    gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=group[0]["gait_episodes"])
+    merged = compare([Curve.from_row(r) for r in group], targets.pop(), gait)
+    stale = lambda k: k.startswith("time_to_") or k.endswith("_return")  # compare's outputs, set anew
+    out += [dict({k: v for k, v in r.items() if not stale(k)}, **m) for r, m in zip(group, merged)]
+  return out
 
 
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,

@@ -277,3 +277,40 @@ def test_json_keeps_every_row_so_far(tmp_path):
   bench.save(complete=True)
   assert json.loads(out.read_text())["meta"]["complete"] is True
   assert not (tmp_path / "b.json.tmp").exists()
+
+
+def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
+  """ours + SAC in one call, PPO in the next: the merged table's 'common' level is the lowest best of
+  all three (not of each call's own pair), and each time_to_common_s is read off that level."""
+  import json
+  from benchmarks import merge_peers, peers
+  class G:
+    cases, episodes = ["FR_knee:free", "none"], 16
+  def curve(method, pts):
+    c = peers.Curve(method, 2048)
+    c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
+    c.epoch_sps = [1.0, 3.0, 5.0]
+    return c
+  meta = {"device": "NVIDIA H100", "command": "run.py", "started": "t", "git_commit": "abc", "complete": True}
+  a = {"meta": meta, "rows": [{"row": "env", "num_envs": 2048}] + peers.compare(
+      [curve("ours", [(10.0, -30.0), (20.0, 9.0), (30.0, 24.0)]), curve("sac", [(15.0, -40.0), (90.0, 12.0)])], 15.0, G)}
+  b = {"meta": dict(meta, started="t2"), "rows": peers.compare([curve("ppo", [(12.0, -50.0), (60.0, 2.0), (99.0, 8.0)])], 15.0, G)}
+  assert [r["time_to_common_s"] for r in a["rows"][1:]] == [30.0, 90.0]  # each call alone: common 12
+  for name, run in (("a", a), ("b", b)):
+    (tmp_path / f"{name}.json").write_text(json.dumps(run))
+  assert merge_peers.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--json", str(tmp_path / "m.json")]) == 0
+  m = json.loads((tmp_path / "m.json").read_text())
+  got = {r["method"]: r for r in m["rows"] if r["row"] == "peer"}
+  assert {r["common_return"] for r in got.values()} == {8.0}
+  assert {k: r["time_to_common_s"] for k, r in got.items()} == {"ours": 20.0, "sac": 90.0, "ppo": 99.0}
+  assert got["ppo"]["env_steps_per_s"] == 4.0 and got["sac"]["time_to_target_s"] is None  # median of later epochs
+  assert [r["row"] for r in m["rows"]].count("env") == 1 and len(m["meta"]["merged_from"]) == 2
+  # PPO's first eval above SAC's best: no common level in the merged table, none left from a call's own
+  late = {"meta": meta, "rows": peers.compare([curve("ppo", [(12.0, 13.0), (60.0, 14.0)])], 15.0, G)}
+  m = merge_peers.merge_runs([a, late])
+  assert all(r["common_return"] is None and "time_to_common_s" not in r for r in m["rows"] if r["row"] == "peer")
+  assert [r["best_return"] for r in m["rows"] if r["row"] == "peer"] == [24.0, 12.0, 14.0]
+  with pytest.raises(ValueError, match="different devices"):
+    merge_peers.merge_runs([a, dict(b, meta=dict(meta, device="NVIDIA H200"))])
+  with pytest.raises(ValueError, match="appears twice"):
+    merge_peers.merge_runs([a, a])

@@ -2,14 +2,18 @@
 # GPU in parts, over consecutive calls that keep the machine warm (it is given back 30 s after a
 # call ends): ignored paths already on the machine stay between calls unless a carried path blocks
 # them, so each part rides in its own folder .warp1, .warp2, ...
+# What travels is a slim repack, not the wheel: the wheel's files less what a GPU run never loads
+# (warp/bin/warp-clang.so, the LLVM that only compiles CPU kernels: warp runs without it, its CPU
+# device then launches nothing; warp/examples, warp/tests), as tar.xz: 84 MB instead of 149 MB,
+# 3 parts instead of 6 at today's tree size.
 #   here, once:   bash benchmarks/gpu/warp_parts.sh split   # sizes the parts to what fits today
 #                 (64 MiB - the working tree - 2 MiB; the first part also leaves room for .whl)
 #                 and prints the calls, e.g.
 #   call 1:       run(command="<work>", carry=[".whl", ".warp1"])
 #   call k:       run(command="<work>", carry=[".warpk"])        for k = 2 .. N
 #   last call:    run(command="bash benchmarks/gpu/warp_parts.sh join && <benchmark>", carry=[".warpN"])
-# `join` checks that every part is there and the sha256 of the joined wheel against .warp1/MANIFEST,
-# and installs it into /tmp/site (as common.sh does for .whl); then e.g.
+# `join` checks that every part is there and the sha256 of the joined archive against .warp1/MANIFEST,
+# and unpacks it into /tmp/site (where common.sh installs .whl); then e.g.
 #   source benchmarks/gpu/common.sh && python benchmarks/run.py --suite throughput --impl warp ...
 # `have` lists the parts found (here, or on the machine).
 set -eu
@@ -20,6 +24,14 @@ case "${1:-}" in
     [ -n "$W" ] || python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
       --implementation cp --platform manylinux_2_28_x86_64 -d /tmp/warpwheels warp-lang==1.19.0
     W=$(ls /tmp/warpwheels/warp_lang-1.19.0-*.whl)
+    A=/tmp/warpwheels/$(basename "$W" .whl).slim.tar.xz
+    if [ ! -f "$A" ] || [ "$A" -ot "$W" ]; then
+      rm -rf /tmp/warpslim && mkdir -p /tmp/warpslim
+      python3 -c "import sys, zipfile; zipfile.ZipFile(sys.argv[1]).extractall(sys.argv[2])" "$W" /tmp/warpslim
+      rm -rf /tmp/warpslim/warp/bin/warp-clang.so /tmp/warpslim/warp/examples /tmp/warpslim/warp/tests
+      (cd /tmp/warpslim && tar -cf - --sort=name --owner=0 --group=0 --mtime=@0 . | xz -T2 -9 > "$A.tmp") && mv "$A.tmp" "$A"
+    fi
+    W=$A
     tree=$(git ls-files -co --exclude-standard -z | xargs -0 du -cb | tail -1 | cut -f1)
     whl=$(du -cb .whl/*.whl 2>/dev/null | tail -1 | cut -f1 || echo 0)
     cap=$((64 * MIB - tree - 2 * MIB))  # one part alone in a call
@@ -36,7 +48,7 @@ case "${1:-}" in
     done
     printf '%s\n%s\n%s\n' "$(basename "$W")" "$(sha256sum "$W" | cut -d' ' -f1)" "$n" > .warp1/MANIFEST
     for k in $(seq 1 $n); do grep -qx "/.warp$k/" .git/info/exclude || echo "/.warp$k/" >> .git/info/exclude; done
-    echo "warp-lang wheel $size bytes in $n parts (tree $tree bytes, .whl $whl bytes, at most $cap bytes a call):"
+    echo "warp-lang (slim tar.xz) $size bytes in $n parts (tree $tree bytes, .whl $whl bytes, at most $cap bytes a call):"
     du -b .warp[0-9]*/part* | sed 's/^/  /'
     echo "call 1: carry [\".whl\", \".warp1\"]"
     for k in $(seq 2 $n); do echo "call $k: carry [\".warp$k\"]"; done
@@ -44,18 +56,19 @@ case "${1:-}" in
   have)
     ls -la .warp[0-9]* 2>/dev/null || echo "no parts here yet";;
   join)
-    [ -f .warp1/MANIFEST ] || { echo "warp wheel parts: no .warp1/MANIFEST"; exit 1; }
+    [ -f .warp1/MANIFEST ] || { echo "warp parts: no .warp1/MANIFEST"; exit 1; }
     name=$(sed -n 1p .warp1/MANIFEST); sum=$(sed -n 2p .warp1/MANIFEST); n=$(sed -n 3p .warp1/MANIFEST)
     parts=""
     for k in $(seq 1 $n); do
       p=.warp$k/part$((k - 1))
-      [ -f $p ] || { echo "warp wheel parts: $p is missing (carry .warp$k in a call on this machine)"; exit 1; }
+      [ -f $p ] || { echo "warp parts: $p is missing (carry .warp$k in a call on this machine)"; exit 1; }
       parts="$parts $p"
     done
     cat $parts > /tmp/$name
-    [ "$(sha256sum /tmp/$name | cut -d' ' -f1)" = "$sum" ] || { echo "warp wheel parts: checksum mismatch"; exit 1; }
+    [ "$(sha256sum /tmp/$name | cut -d' ' -f1)" = "$sum" ] || { echo "warp parts: checksum mismatch"; exit 1; }
     [ -n "${WARP_JOIN_ONLY:-}" ] && { echo "joined /tmp/$name"; exit 0; }
-    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site /tmp/$name
-    echo "warp-lang installed into /tmp/site";;
+    mkdir -p /tmp/site
+    python3 -c "import sys, tarfile; tarfile.open(sys.argv[1], 'r:xz').extractall(sys.argv[2], filter='data')" /tmp/$name /tmp/site
+    echo "warp-lang unpacked into /tmp/site";;
   *) echo "usage: bash benchmarks/gpu/warp_parts.sh split|have|join"; exit 2;;
 esac

@@ -1,0 +1,71 @@
+#!/usr/bin/env python
+"""One peers table from several `benchmarks/run.py --suite peers` JSONs of the same machine.
+
+Three methods at >= 180 s each do not fit one 10-minute device call, so the suite runs as
+`--peer-methods ours sac` in one call and `--peer-methods ppo` in the next, on the same warm
+machine; this joins them and compares them again as one run (the 'common' return level and
+every time_to_* recomputed from the stored curves by `peers.compare`):
+
+  python benchmarks/merge_peers.py a.json b.json --json peers.json   # then plot_peers.py peers.json
+
+Refuses runs from different devices, or one method twice at the same robot count.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+
+
+def merge_runs(runs):
+  """{"meta", "rows", "errors"} of run.py JSONs -> one such dict: the first run's meta with
+  `merged_from` (each run's command, start, commit), every non-peer row, the peer rows merged."""
+  from benchmarks import peers
+  if not runs:
+    raise ValueError("no runs to merge")
+  devices = sorted({r["meta"].get("device", "?") for r in runs})
+  if len(devices) != 1:
+    raise ValueError(f"the runs come from different devices ({devices}): their times do not compare")
+  rows = [row for r in runs for row in r["rows"]]
+  peer_rows = [row for row in rows if row["row"] == "peer"]
+  if not peer_rows:
+    raise ValueError("none of the runs has a peer row")
+  meta = dict(runs[0]["meta"], merged_from=[{k: r["meta"].get(k) for k in ("command", "started", "git_commit")}
+                                            for r in runs],
+              complete=all(r["meta"].get("complete", False) for r in runs))
+  return {"meta": meta, "rows": [row for row in rows if row["row"] != "peer"] + peers.merge(peer_rows),
+          "errors": [e for r in runs for e in r.get("errors", [])]}
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("runs", nargs="+", help="run.py --json files")
+  p.add_argument("--json", required=True, help="write the merged result here")
+  a = p.parse_args(argv)
+  runs = []
+  for path in a.runs:
+    with open(path) as f:
+      runs.append(json.load(f))
+  try:
+    merged = merge_runs(runs)
+  except ValueError as e:
+    p.error(str(e))
+  tmp = a.json + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(merged, f, indent=1)
+  os.replace(tmp, a.json)
+  from benchmarks.run import row_line
+  for row in merged["rows"]:
+    if row["row"] == "peer":
+      print(row_line(row))
+  print(f"wrote {a.json}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
