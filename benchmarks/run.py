@@ -271,9 +271,12 @@ class Bench:
       env_r = self.find("env", n)
       train_r = self.find("training", n, updates_per_iter=opts.updates_per_iter)
       if not self.args.smoke:
-        # the step budget handed to Brax comes from these rates (the time budget stops the run)
-        env_r = env_r or self.attempt(f"env N={n}", rows.env, n, opts)
-        train_r = train_r or self.attempt(f"training N={n}", rows.training, n, opts)
+        # the step budget handed to Brax comes from these rates (the time budget stops the run):
+        # PPO's from the env row, SAC's from the training row, each measured only when it runs
+        if "ppo" in self.args.peer_methods:
+          env_r = env_r or self.attempt(f"env N={n}", rows.env, n, opts)
+        if "sac" in self.args.peer_methods:
+          train_r = train_r or self.attempt(f"training N={n}", rows.training, n, opts)
       est_env = env_r["env_steps_per_s"] if env_r else 1e3
       est_train = train_r["env_steps_per_s"] if train_r else 1e3
       self.attempt(f"peers N={n}", peers.run_all, n, self.args.peer_budget, est_env, est_train,
