@@ -4,7 +4,7 @@
 Three methods at >= 180 s each do not fit one 10-minute device call, so the suite runs as
 `--peer-methods ours sac` in one call and `--peer-methods ppo` in the next, on the same warm
 machine; this joins them and compares them again as one run (the 'common' return level and
-every time_to_* recomputed from the stored curves by `peers.compare`):
+every time_to_* recomputed from the stored curves by `peer_curves.compare`):
 
   python benchmarks/merge_peers.py a.json b.json --json peers.json   # then plot_peers.py peers.json
 
@@ -25,7 +25,7 @@ if ROOT not in sys.path:
 def merge_runs(runs):
   """{"meta", "rows", "errors"} of run.py JSONs -> one such dict: the first run's meta with
   `merged_from` (each run's command, start, commit), every non-peer row, the peer rows merged."""
-  from benchmarks import peers
+  from benchmarks import peer_curves
   if not runs:
     raise ValueError("no runs to merge")
   devices = sorted({r["meta"].get("device", "?") for r in runs})
@@ -38,7 +38,7 @@ def merge_runs(runs):
   meta = dict(runs[0]["meta"], merged_from=[{k: r["meta"].get(k) for k in ("command", "started", "git_commit")}
                                             for r in runs],
               complete=all(r["meta"].get("complete", False) for r in runs))
-  return {"meta": meta, "rows": [row for row in rows if row["row"] != "peer"] + peers.merge(peer_rows),
+  return {"meta": meta, "rows": [row for row in rows if row["row"] != "peer"] + peer_curves.merge(peer_rows),
           "errors": [e for r in runs for e in r.get("errors", [])]}
 
 

@@ -174,21 +174,21 @@ def test_peer_time_to_gait_and_ours_recipe():
 
 
 def test_peer_common_return_lies_above_every_start():
-  from benchmarks import peers
+  from benchmarks import peer_curves
   class G:
     cases, episodes = ["FR_knee:free", "none"], 16
   def curve(method, pts):
-    c = peers.Curve(method, 2048)
+    c = peer_curves.Curve(method, 2048)
     c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
     return c
   # the H200 run's returns: SAC's best (-64) is below ours' untrained -22, so no common level
   h200 = [curve("ours", [(39.3, -22.2), (82.5, -1.1), (104.6, 24.3)]), curve("sac", [(53.9, -215.0), (140.4, -64.0)]),
           curve("ppo", [(44.2, -221.4), (129.9, 4.0)])]
-  rows = peers.compare(h200, 15.0, G)
+  rows = peer_curves.compare(h200, 15.0, G)
   assert [r["common_return"] for r in rows] == [None] * 3 and [r["start_return"] for r in rows] == [-22.2, -215.0, -221.4]
   assert "time_to_common_s" not in rows[0] and [r["time_to_target_s"] for r in rows] == [104.6, None, None]
   # every best above every start: the common level is the lowest best, each method's first eval reaching it
-  rows = peers.compare([curve("ours", [(10.0, -30.0), (20.0, 5.0), (30.0, 24.0)]),
+  rows = peer_curves.compare([curve("ours", [(10.0, -30.0), (20.0, 5.0), (30.0, 24.0)]),
                         curve("sac", [(15.0, -40.0), (50.0, -5.0), (90.0, 8.0)])], 15.0, G)
   assert [r["common_return"] for r in rows] == [8.0, 8.0] and [r["time_to_common_s"] for r in rows] == [30.0, 90.0]
 
@@ -283,18 +283,18 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   """ours + SAC in one call, PPO in the next: the merged table's 'common' level is the lowest best of
   all three (not of each call's own pair), and each time_to_common_s is read off that level."""
   import json
-  from benchmarks import merge_peers, peers
+  from benchmarks import merge_peers, peer_curves
   class G:
     cases, episodes = ["FR_knee:free", "none"], 16
   def curve(method, pts):
-    c = peers.Curve(method, 2048)
+    c = peer_curves.Curve(method, 2048)
     c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
     c.epoch_sps = [1.0, 3.0, 5.0]
     return c
   meta = {"device": "NVIDIA H100", "command": "run.py", "started": "t", "git_commit": "abc", "complete": True}
-  a = {"meta": meta, "rows": [{"row": "env", "num_envs": 2048}] + peers.compare(
+  a = {"meta": meta, "rows": [{"row": "env", "num_envs": 2048}] + peer_curves.compare(
       [curve("ours", [(10.0, -30.0), (20.0, 9.0), (30.0, 24.0)]), curve("sac", [(15.0, -40.0), (90.0, 12.0)])], 15.0, G)}
-  b = {"meta": dict(meta, started="t2"), "rows": peers.compare([curve("ppo", [(12.0, -50.0), (60.0, 2.0), (99.0, 8.0)])], 15.0, G)}
+  b = {"meta": dict(meta, started="t2"), "rows": peer_curves.compare([curve("ppo", [(12.0, -50.0), (60.0, 2.0), (99.0, 8.0)])], 15.0, G)}
   assert [r["time_to_common_s"] for r in a["rows"][1:]] == [30.0, 90.0]  # each call alone: common 12
   for name, run in (("a", a), ("b", b)):
     (tmp_path / f"{name}.json").write_text(json.dumps(run))
@@ -306,7 +306,7 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   assert got["ppo"]["env_steps_per_s"] == 4.0 and got["sac"]["time_to_target_s"] is None  # median of later epochs
   assert [r["row"] for r in m["rows"]].count("env") == 1 and len(m["meta"]["merged_from"]) == 2
   # PPO's first eval above SAC's best: no common level in the merged table, none left from a call's own
-  late = {"meta": meta, "rows": peers.compare([curve("ppo", [(12.0, 13.0), (60.0, 14.0)])], 15.0, G)}
+  late = {"meta": meta, "rows": peer_curves.compare([curve("ppo", [(12.0, 13.0), (60.0, 14.0)])], 15.0, G)}
   m = merge_peers.merge_runs([a, late])
   assert all(r["common_return"] is None and "time_to_common_s" not in r for r in m["rows"] if r["row"] == "peer")
   assert [r["best_return"] for r in m["rows"] if r["row"] == "peer"] == [24.0, 12.0, 14.0]
