@@ -8,7 +8,8 @@ every time_to_* recomputed from the stored curves by `peer_curves.compare`):
 
   python benchmarks/merge_peers.py a.json b.json --json peers.json   # then plot_peers.py peers.json
 
-Refuses runs from different devices, or one method twice at the same robot count.
+Refuses runs of different devices, machines (host), sizes (--smoke), options or peer budgets,
+and one method twice at the same robot count.
 """
 from __future__ import annotations
 
@@ -28,9 +29,11 @@ def merge_runs(runs):
   from benchmarks import peer_curves
   if not runs:
     raise ValueError("no runs to merge")
-  devices = sorted({r["meta"].get("device", "?") for r in runs})
-  if len(devices) != 1:
-    raise ValueError(f"the runs come from different devices ({devices}): their times do not compare")
+  for key, what in (("device", "devices"), ("host", "machines"), ("smoke", "sizes (--smoke)"),
+                    ("options", "env/benchmark options")):
+    seen = sorted({json.dumps(r["meta"].get(key), sort_keys=True) for r in runs})
+    if len(seen) != 1:
+      raise ValueError(f"the runs come from different {what} ({', '.join(seen)}): their times do not compare")
   rows = [row for r in runs for row in r["rows"]]
   peer_rows = [row for row in rows if row["row"] == "peer"]
   if not peer_rows:
@@ -55,6 +58,8 @@ def main(argv=None) -> int:
     merged = merge_runs(runs)
   except ValueError as e:
     p.error(str(e))
+  except KeyError as e:
+    p.error(f"a row lacks the field {e} (not a run.py --suite peers JSON?)")
   tmp = a.json + ".tmp"
   with open(tmp, "w") as f:
     json.dump(merged, f, indent=1)

@@ -91,11 +91,17 @@ def merge(rows: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
       raise ValueError(f"peers at {n} robots: a method appears twice ({sorted(methods)})")
     targets = {r["target_return"] for r in group}
     cases = {tuple(r["gait_cases"]) for r in group}
-    if len(targets) != 1 or len(cases) != 1 or len({r["gait_episodes"] for r in group}) != 1:
+    episodes = {r["gait_episodes"] for r in group}
+    if len(targets) != 1 or len(cases) != 1 or len(episodes) != 1:
       raise ValueError(f"peers at {n} robots were not judged alike: target returns {sorted(targets)}, "
-                       f"gait cases {sorted(cases)}")
+                       f"gait cases {sorted(cases)}, gait episodes {sorted(episodes)}")
+    budgets = {r.get("budget_s") for r in group}
+    if len(budgets) != 1:
+      raise ValueError(f"peers at {n} robots had different budgets ({sorted(budgets, key=str)} s)")
     gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=group[0]["gait_episodes"])
     merged = compare([Curve.from_row(r) for r in group], targets.pop(), gait)
     stale = lambda k: k.startswith("time_to_") or k.endswith("_return")  # compare's outputs, set anew
+    for m in merged:
+      m.pop("epoch_sps")  # the row's own (from_row may have made one up from its median)
     out += [dict({k: v for k, v in r.items() if not stale(k)}, **m) for r, m in zip(group, merged)]
   return out

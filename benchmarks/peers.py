@@ -259,4 +259,4 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
       est = est_train_sps if method == "sac" else est_env_sps
       curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, say=say))
   target = DEFAULT_TARGET_RETURN[env_config.reward]
-  return compare(curves, target, gait)
+  return [dict(r, budget_s=budget_s) for r in compare(curves, target, gait)]

@@ -310,7 +310,16 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   m = merge_peers.merge_runs([a, late])
   assert all(r["common_return"] is None and "time_to_common_s" not in r for r in m["rows"] if r["row"] == "peer")
   assert [r["best_return"] for r in m["rows"] if r["row"] == "peer"] == [24.0, 12.0, 14.0]
-  with pytest.raises(ValueError, match="different devices"):
-    merge_peers.merge_runs([a, dict(b, meta=dict(meta, device="NVIDIA H200"))])
+  # a row of an older JSON (no epoch_sps): its rate and compile flag kept, no epoch_sps made up
+  old = {k: v for k, v in b["rows"][0].items() if k != "epoch_sps"}
+  m = merge_peers.merge_runs([a, dict(b, rows=[dict(old, env_steps_per_s=7.0, sps_includes_compile=False)])])
+  ppo = [r for r in m["rows"] if r.get("method") == "ppo"][0]
+  assert (ppo["env_steps_per_s"], ppo["sps_includes_compile"], "epoch_sps" in ppo) == (7.0, False, False)
+  for key, value, what in (("device", "NVIDIA H200", "devices"), ("host", "other", "machines"),
+                           ("smoke", True, "sizes")):
+    with pytest.raises(ValueError, match=f"different {what}"):
+      merge_peers.merge_runs([a, dict(b, meta=dict(meta, **{key: value}))])
+  with pytest.raises(ValueError, match="different budgets"):
+    merge_peers.merge_runs([a, dict(b, rows=[dict(b["rows"][0], budget_s=120.0)])])
   with pytest.raises(ValueError, match="appears twice"):
     merge_peers.merge_runs([a, a])

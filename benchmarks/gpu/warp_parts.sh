@@ -2,10 +2,12 @@
 # GPU in parts, over consecutive calls that keep the machine warm (it is given back 30 s after a
 # call ends): ignored paths already on the machine stay between calls unless a carried path blocks
 # them, so each part rides in its own folder .warp1, .warp2, ...
-# What travels is a slim repack, not the wheel: the wheel's files less what a GPU run never loads
-# (warp/bin/warp-clang.so, the LLVM that only compiles CPU kernels: warp runs without it, its CPU
-# device then launches nothing; warp/examples, warp/tests), as tar.xz: 84 MB instead of 149 MB,
-# 3 parts instead of 6 at today's tree size.
+# What travels is a slim repack, not the wheel: the wheel's files less warp/bin/warp-clang.so (the
+# LLVM that compiles CPU kernels), warp/examples and warp/tests, as tar.xz: 79.5 MB instead of
+# 149 MB, 3 parts (after an empty first one that rides with .whl) instead of 6 at today's tree size.
+# Without warp-clang `import warp` works and CUDA kernels compile (NVRTC is in warp.so), but Warp
+# has no CPU device: on the GPU machine only GPU rows can use --impl warp (not `--suite cpu`, not
+# tests/test_warp.py, which run Warp on the CPU).
 #   here, once:   bash benchmarks/gpu/warp_parts.sh split   # sizes the parts to what fits today
 #                 (64 MiB - the working tree - 2 MiB; the first part also leaves room for .whl)
 #                 and prints the calls, e.g.
@@ -25,11 +27,20 @@ case "${1:-}" in
       --implementation cp --platform manylinux_2_28_x86_64 -d /tmp/warpwheels warp-lang==1.19.0
     W=$(ls /tmp/warpwheels/warp_lang-1.19.0-*.whl)
     A=/tmp/warpwheels/$(basename "$W" .whl).slim.tar.xz
-    if [ ! -f "$A" ] || [ "$A" -ot "$W" ]; then
-      rm -rf /tmp/warpslim && mkdir -p /tmp/warpslim
-      python3 -c "import sys, zipfile; zipfile.ZipFile(sys.argv[1]).extractall(sys.argv[2])" "$W" /tmp/warpslim
-      rm -rf /tmp/warpslim/warp/bin/warp-clang.so /tmp/warpslim/warp/examples /tmp/warpslim/warp/tests
-      (cd /tmp/warpslim && tar -cf - --sort=name --owner=0 --group=0 --mtime=@0 . | xz -T2 -9 > "$A.tmp") && mv "$A.tmp" "$A"
+    if [ ! -f "$A" ] || [ "$A" -ot "$W" ] || [ "$A" -ot "$0" ]; then  # a new wheel or a new recipe
+      python3 - "$W" "$A.tmp" <<'PY'
+import io, sys, tarfile, zipfile
+DROP = ("warp/bin/warp-clang.so", "warp/examples/", "warp/tests/")
+with zipfile.ZipFile(sys.argv[1]) as z, tarfile.open(sys.argv[2], "w:xz", preset=9) as t:
+  for info in sorted(z.infolist(), key=lambda i: i.filename):
+    if info.is_dir() or info.filename.startswith(DROP):
+      continue
+    data = z.read(info)
+    member = tarfile.TarInfo(info.filename)
+    member.size, member.mode = len(data), 0o644
+    t.addfile(member, io.BytesIO(data))
+PY
+      mv "$A.tmp" "$A"
     fi
     W=$A
     tree=$(git ls-files -co --exclude-standard -z | xargs -0 du -cb | tail -1 | cut -f1)
@@ -38,6 +49,7 @@ case "${1:-}" in
     first=$((cap - whl))                 # the part that rides with .whl in call 1
     [ $cap -gt $((4 * MIB)) ] || { echo "the working tree ($tree bytes) leaves no room for a part"; exit 1; }
     [ $first -gt 0 ] || first=0
+    [ $((tree + whl)) -le $((64 * MIB - MIB)) ] || { echo "the working tree ($tree bytes) and .whl ($whl bytes) leave call 1 under 1 MiB of room"; exit 1; }
     size=$(stat -c %s "$W")
     rm -rf .warp[0-9]* /tmp/warpsplit && mkdir -p /tmp/warpsplit
     head -c $first "$W" > /tmp/warpsplit/part0
