@@ -3,7 +3,7 @@
 # call ends): ignored paths already on the machine stay between calls unless a carried path blocks
 # them, so each part rides in its own folder .warp1, .warp2, ...
 # What travels is a slim repack, not the wheel: the wheel's files less warp/bin/warp-clang.so (the
-# LLVM that compiles CPU kernels), warp/examples and warp/tests, as tar.xz: 79.5 MB instead of
+# LLVM that compiles CPU kernels), warp/examples and warp/tests, as tar.xz: 78.7 MB instead of
 # 149 MB, 3 parts (after an empty first one that rides with .whl) instead of 6 at today's tree size.
 # Without warp-clang `import warp` works and CUDA kernels compile (NVRTC is in warp.so), but Warp
 # has no CPU device: on the GPU machine only GPU rows can use --impl warp (not `--suite cpu`, not
