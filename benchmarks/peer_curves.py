@@ -34,10 +34,10 @@ class Curve:
 
   @classmethod
   def from_row(cls, row: Dict[str, Any]) -> "Curve":
-    """The curve a peer row was summarised from (rows before epoch_sps was kept: its median rate)."""
-    sps = row.get("epoch_sps") or [row["env_steps_per_s"]] * (1 if row.get("sps_includes_compile") else 2)
-    return cls(method=row["method"], num_envs=row["num_envs"], points=list(row["curve"]), epoch_sps=list(sps),
-               stop=row.get("stop", ""), config=dict(row.get("config", {})))
+    """The curve a peer row was summarised from (epoch_sps empty for rows from before it was kept)."""
+    return cls(method=row["method"], num_envs=row["num_envs"], points=list(row["curve"]),
+               epoch_sps=list(row.get("epoch_sps", [])), stop=row.get("stop", ""),
+               config=dict(row.get("config", {})))
 
   def summary(self, levels: Dict[str, float], gait: gait_eval.GaitEval) -> Dict[str, Any]:
     rets = [p["eval_return"] for p in self.points]
@@ -100,8 +100,8 @@ def merge(rows: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
       raise ValueError(f"peers at {n} robots had different budgets ({sorted(budgets, key=str)} s)")
     gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=group[0]["gait_episodes"])
     merged = compare([Curve.from_row(r) for r in group], targets.pop(), gait)
-    stale = lambda k: k.startswith("time_to_") or k.endswith("_return")  # compare's outputs, set anew
-    for m in merged:
-      m.pop("epoch_sps")  # the row's own (from_row may have made one up from its median)
-    out += [dict({k: v for k, v in r.items() if not stale(k)}, **m) for r, m in zip(group, merged)]
+    # the levels' outputs come anew from the merged comparison; everything else (rates, curve) is the row's own
+    level = lambda k: k.startswith("time_to_") or k.endswith("_return")
+    out += [dict({k: v for k, v in r.items() if not level(k)}, **{k: v for k, v in m.items() if level(k)})
+            for r, m in zip(group, merged)]
   return out

@@ -277,8 +277,8 @@ MUTATIONS: List[Mutation] = [
              'if bests and min(bests) > max(starts):', "if bests:",
              ("tests/test_benchmarks.py::test_peer_common_return_lies_above_every_start",)),
     Mutation("merged_peers_keep_a_calls_own_times", "benchmarks/peer_curves.py",
-             "out += [dict({k: v for k, v in r.items() if not stale(k)}, **m) for r, m in zip(group, merged)]",
-             "out += [dict(r, **m) for r, m in zip(group, merged)]",
+             "out += [dict({k: v for k, v in r.items() if not level(k)}, **{k: v for k, v in m.items() if level(k)})",
+             "out += [dict(r, **{k: v for k, v in m.items() if level(k)})",
              ("tests/test_benchmarks.py::test_merge_peers_compares_runs_of_two_calls_as_one",)),
     # ---------------------------------------------------------------- detector weights, benchmark JSON
     Mutation("policy_detector_weights_ignored", "mjx_quad/detect.py",
