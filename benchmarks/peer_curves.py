@@ -98,7 +98,7 @@ def merge(rows: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
     budgets = {r.get("budget_s") for r in group}
     if len(budgets) != 1:
       raise ValueError(f"peers at {n} robots had different budgets ({sorted(budgets, key=str)} s)")
-    gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=group[0]["gait_episodes"])
+    gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=episodes.pop())
     merged = compare([Curve.from_row(r) for r in group], targets.pop(), gait)
     # the levels' outputs come anew from the merged comparison; everything else (rates, curve) is the row's own
     level = lambda k: k.startswith("time_to_") or k.endswith("_return")
