@@ -47,7 +47,7 @@ def peak(device_kind: str, dtype: str):
   return None
 
 
-def row(batch: int, width: int, dtype: str, repeats: int, min_repeat_s: float):
+def row(batch: int, width: int, dtype: str, repeats: int, min_repeat_s: float, unroll_delay: bool = True):
   import jax
   import jax.numpy as jnp
   from benchmarks import timing
@@ -69,7 +69,7 @@ def row(batch: int, width: int, dtype: str, repeats: int, min_repeat_s: float):
   def step(carry):
     s, key = carry
     key, sub = jax.random.split(key)
-    s, _ = td3.updates_scan(s, batches, sub, nets, cfg)
+    s, _ = td3.updates_scan(s, batches, sub, nets, cfg, unroll_delay=unroll_delay)
     return s, key
 
   m = timing.measure(jax.jit(step), (state, jax.random.PRNGKey(1)), repeats=repeats, min_repeat_s=min_repeat_s)
@@ -78,6 +78,7 @@ def row(batch: int, width: int, dtype: str, repeats: int, min_repeat_s: float):
   flops = update_flops(batch, width, cfg.policy_delay) * ups
   pk = peak(kind, dtype)
   return {"row": "learner", "device": kind, "batch": batch, "width": width, "dtype": dtype,
+          "delay": "unrolled" if unroll_delay else "cond",
           "updates_per_s": ups, "samples_per_s": ups * batch, "tflops": flops / 1e12,
           "share_of_peak": flops / pk if pk else None, "compile_s": m.compile_s, "call_s": m.call_s}
 
@@ -87,6 +88,8 @@ def main(argv=None) -> int:
   p.add_argument("--batch", nargs="+", type=int, default=[8192, 32768, 65536])
   p.add_argument("--width", nargs="+", type=int, default=[256, 512, 1024])
   p.add_argument("--dtype", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"])
+  p.add_argument("--delay", nargs="+", default=["unrolled"], choices=["unrolled", "cond"],
+                 help="the delayed actor step as unrolled blocks (td3.updates_scan's default) or lax.cond")
   p.add_argument("--repeats", type=int, default=5)
   p.add_argument("--min-repeat-s", type=float, default=0.3)
   p.add_argument("--json", default=None)
@@ -95,15 +98,16 @@ def main(argv=None) -> int:
   if args.smoke:
     args.batch, args.width, args.repeats, args.min_repeat_s = [64], [16], 2, 0.01
   rows = []
-  print(f"{'batch':>7} {'width':>6} {'dtype':>9} {'updates/s':>10} {'samples/s':>13} {'TFLOP/s':>8} {'of peak':>8}")
+  print(f"{'batch':>7} {'width':>6} {'dtype':>9} {'delay':>8} {'updates/s':>10} {'samples/s':>13} {'TFLOP/s':>8} {'of peak':>8}")
   for b in args.batch:
     for w in args.width:
       for dt in args.dtype:
-        r = row(b, w, dt, args.repeats, args.min_repeat_s)
-        rows.append(r)
-        share = "-" if r["share_of_peak"] is None else f"{r['share_of_peak']:.1%}"
-        print(f"{b:>7} {w:>6} {dt:>9} {r['updates_per_s']:>10,.0f} {r['samples_per_s']:>13,.0f} "
-              f"{r['tflops']:>8.1f} {share:>8}", flush=True)
+        for dl in args.delay:
+          r = row(b, w, dt, args.repeats, args.min_repeat_s, dl == "unrolled")
+          rows.append(r)
+          share = "-" if r["share_of_peak"] is None else f"{r['share_of_peak']:.1%}"
+          print(f"{b:>7} {w:>6} {dt:>9} {dl:>8} {r['updates_per_s']:>10,.0f} {r['samples_per_s']:>13,.0f} "
+                f"{r['tflops']:>8.1f} {share:>8}", flush=True)
   if args.json:
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, "w") as f:

@@ -291,6 +291,45 @@ def test_updates_scan_equals_sequential_updates_and_averages():
   assert all(v.shape == () and v.dtype == jnp.float32 for v in m_scan.values())
 
 
+def test_updates_scan_without_cond_is_the_cond_path_over_calls_sizes_delays_and_a_vmap():
+  """The unrolled blocks (G a multiple of policy_delay) take the same updates as the cond path
+  (`unroll_delay=False`), over two consecutive calls; G = 3 with d = 2 falls back to `update`
+  (actor step on #2 only); under vmap over two learners each member is its own run."""
+  scan = jax.jit(td3.updates_scan, static_argnames=("nets", "cfg", "unroll_delay"))
+  for cfg, g in ((CFG, 4), (dataclasses.replace(CFG, policy_delay=3, actor_avg=0.5), 6),
+                 (dataclasses.replace(CFG, policy_delay=1), 2), (CFG, 3)):
+    nets, s0 = setup(cfg)
+    blocks = [jax.tree.map(lambda *x: jnp.stack(x), *[make_batch(10 * c + i) for i in range(g)]) for c in (0, 1)]
+    runs = {}
+    for unroll in (True, False):
+      s, ms = s0, []
+      for c, blk in enumerate(blocks):
+        s, m = scan(s, blk, jax.random.key(c), nets=nets, cfg=cfg, unroll_delay=unroll)
+        ms.append(m)
+      runs[unroll] = (s, ms)
+    (s_u, m_u), (s_c, m_c) = runs[True], runs[False]
+    assert int(s_u.num_updates) == 2 * g
+    assert tree_allclose(s_u, s_c, rtol=1e-5, atol=1e-6), (cfg.policy_delay, g)
+    for a, b in zip(m_u, m_c):
+      assert a.keys() == b.keys() and list(a) == list(b)
+      for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6, err_msg=k)
+    want_share = {(2, 4): 0.5, (3, 6): 1 / 3, (1, 2): 1.0, (2, 3): 1 / 3}[(cfg.policy_delay, g)]
+    np.testing.assert_allclose(m_u[0]["actor_updated"], want_share)
+    assert not tree_allclose(s_u.actor_params, s0.actor_params)
+  # vmap over two learners (different batches): member i equals its own single run.
+  nets, s0 = setup(CFG)
+  blk = [jax.tree.map(lambda *x: jnp.stack(x), *[make_batch(20 * j + i) for i in range(4)]) for j in (0, 1)]
+  both = jax.tree.map(lambda *x: jnp.stack(x), *blk)
+  states = jax.tree.map(lambda x: jnp.stack([x, x]), s0)
+  keys = jax.random.split(jax.random.key(5), 2)
+  sv, mv = jax.jit(jax.vmap(lambda s, b, k: td3.updates_scan(s, b, k, nets, CFG)))(states, both, keys)
+  for j in (0, 1):
+    sj, mj = scan(s0, blk[j], keys[j], nets=nets, cfg=CFG, unroll_delay=False)
+    assert tree_allclose(jax.tree.map(lambda x: x[j], sv), sj, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mv["actor_loss"][j], mj["actor_loss"], rtol=1e-5)
+
+
 def test_make_networks_learning_rates_clipping_and_policy_delay_one():
   # policy_delay 1: the actor steps on every update. Adam's first step moves every
   # last-layer bias by its learning rate (|g| >> Adam's eps), clipped or not.

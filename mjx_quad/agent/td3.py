@@ -147,6 +147,44 @@ def soft_update(target: Params, online: Params, tau: float) -> Params:
   return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
 
 
+def _critic_step(state: TD3State, batch: Transition, key: jax.Array, nets: Networks, cfg: TD3Config,
+                 hp) -> tuple[TD3State, dict[str, jax.Array]]:
+  """The critic half of `update`: one Adam step on the twin critics, `num_updates` + 1."""
+  y = target_q(nets, state.target_actor_params, state.target_critic_params, batch, key, cfg, hp)
+  (c_loss, aux), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params, nets, y, batch)
+  critic_params, critic_opt_state = _step(nets.critic_opt, c_grads, state.critic_opt_state,
+                                          state.critic_params, hp.critic_lr)
+  state = state.replace(critic_params=critic_params, critic_opt_state=critic_opt_state,
+                        num_updates=state.num_updates + 1)
+  return state, {"critic_loss": c_loss, "target_q_mean": jnp.mean(y),
+                 "critic_grad_norm": optax.tree.norm(c_grads), **aux}
+
+
+def _actor_step(state: TD3State, obs: jax.Array, nets: Networks, cfg: TD3Config,
+                hp) -> tuple[TD3State, tuple[jax.Array, jax.Array]]:
+  """The delayed half of `update`: one actor step on -Q_1 of the current critic, then both
+  targets (and the average) move. Returns the state and (actor loss, actor grad norm)."""
+  a_loss, a_grads = jax.value_and_grad(actor_loss)(state.actor_params, nets, state.critic_params, obs)
+  actor_params, actor_opt_state = _step(nets.actor_opt, a_grads, state.actor_opt_state, state.actor_params,
+                                        hp.actor_lr)
+  avg = state.avg_actor_params
+  if avg is not None:
+    avg = soft_update(avg, actor_params, cfg.actor_avg)
+  state = state.replace(actor_params=actor_params, actor_opt_state=actor_opt_state,
+                        target_actor_params=soft_update(state.target_actor_params, actor_params, hp.tau),
+                        target_critic_params=soft_update(state.target_critic_params, state.critic_params, hp.tau),
+                        avg_actor_params=avg)
+  return state, (a_loss, optax.tree.norm(a_grads))
+
+
+def _metrics(critic_m, a_loss, a_norm, did) -> dict[str, jax.Array]:
+  c = dict(critic_m)
+  m = {"critic_loss": c.pop("critic_loss"), "actor_loss": a_loss, "actor_updated": did,
+       "target_q_mean": c.pop("target_q_mean"), "critic_grad_norm": c.pop("critic_grad_norm"),
+       "actor_grad_norm": a_norm, **c}  # the order the logs show
+  return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), m)
+
+
 def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
            cfg: TD3Config, hp=None) -> tuple[TD3State, dict[str, jax.Array]]:
   """One critic step; on every `policy_delay`-th call also an actor step and target updates.
@@ -155,69 +193,64 @@ def update(state: TD3State, batch: Transition, key: jax.Array, nets: Networks,
   `actor_loss`/`actor_grad_norm` are 0 and `actor_updated` is 0 on critic-only steps.
   """
   hp = hparams.resolve(cfg, hp)
-  y = target_q(nets, state.target_actor_params, state.target_critic_params, batch, key, cfg, hp)
-  (c_loss, aux), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic_params, nets, y, batch)
-  critic_params, critic_opt_state = _step(nets.critic_opt, c_grads, state.critic_opt_state,
-                                          state.critic_params, hp.critic_lr)
-  num_updates = state.num_updates + 1
+  state, critic_m = _critic_step(state, batch, key, nets, cfg, hp)
+  zero = jnp.float32(0.0)
 
-  def actor_step(operand):
-    actor_params, actor_opt_state, target_actor, target_critic, avg_actor = operand
-    a_loss, a_grads = jax.value_and_grad(actor_loss)(actor_params, nets, critic_params, batch.obs)
-    actor_params, actor_opt_state = _step(nets.actor_opt, a_grads, actor_opt_state, actor_params,
-                                          hp.actor_lr)
-    target_actor = soft_update(target_actor, actor_params, hp.tau)
-    target_critic = soft_update(target_critic, critic_params, hp.tau)
-    if avg_actor is not None:
-      avg_actor = soft_update(avg_actor, actor_params, cfg.actor_avg)
-    out = (actor_params, actor_opt_state, target_actor, target_critic, avg_actor)
-    return out, (a_loss, optax.tree.norm(a_grads), jnp.float32(1.0))
+  # Only the fields the actor step writes go through the cond (the critic's stay outside).
+  def actor(parts):
+    s, (a_loss, a_norm) = _actor_step(state.replace(**parts), batch.obs, nets, cfg, hp)
+    return {k: getattr(s, k) for k in parts}, (a_loss, a_norm, jnp.float32(1.0))
 
-  def skip(operand):
-    return operand, (jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0))
+  def skip(parts):
+    return parts, (zero, zero, zero)
 
-  operand = (state.actor_params, state.actor_opt_state, state.target_actor_params, state.target_critic_params,
-             state.avg_actor_params)
-  (actor_params, actor_opt_state, target_actor, target_critic, avg_actor), (a_loss, a_norm, did) = jax.lax.cond(
-      num_updates % cfg.policy_delay == 0, actor_step, skip, operand)
-
-  new_state = TD3State(
-      actor_params=actor_params,
-      critic_params=critic_params,
-      target_actor_params=target_actor,
-      target_critic_params=target_critic,
-      actor_opt_state=actor_opt_state,
-      critic_opt_state=critic_opt_state,
-      num_updates=num_updates,
-      avg_actor_params=avg_actor,
-  )
-  metrics = {
-      "critic_loss": c_loss,
-      "actor_loss": a_loss,
-      "actor_updated": did,
-      "target_q_mean": jnp.mean(y),
-      "critic_grad_norm": optax.tree.norm(c_grads),
-      "actor_grad_norm": a_norm,
-      **aux,
-  }
-  return new_state, jax.tree.map(lambda m: jnp.asarray(m, jnp.float32), metrics)
+  parts = {k: getattr(state, k) for k in ("actor_params", "actor_opt_state", "target_actor_params",
+                                          "target_critic_params", "avg_actor_params")}
+  parts, (a_loss, a_norm, did) = jax.lax.cond(state.num_updates % cfg.policy_delay == 0, actor, skip, parts)
+  return state.replace(**parts), _metrics(critic_m, a_loss, a_norm, did)
 
 
 def updates_scan(state: TD3State, batches: Transition, key: jax.Array, nets: Networks,
-                 cfg: TD3Config, hp=None) -> tuple[TD3State, dict[str, jax.Array]]:
+                 cfg: TD3Config, hp=None, unroll_delay: bool = True) -> tuple[TD3State, dict[str, jax.Array]]:
   """`update` over the leading axis G of `batches` ([G, B, ...]) with `lax.scan`.
 
   Metrics are means over the G updates; actor metrics are means over the actor
   steps among them (0 if none); `actor_updated` is the share of actor steps.
+
+  With `unroll_delay` and G a multiple of d = `policy_delay`, the scan runs over G/d blocks
+  of d critic steps followed by one actor step, written out without `lax.cond`: the same
+  updates as `update`'s whenever `state.num_updates` is a multiple of d on entry (the
+  trainer's blocks of G from 0 are), and under a population's `vmap`, where a batched
+  `cond` becomes a `select` that computes the actor step on every update, only G/d actor
+  steps are computed. Otherwise (or with `unroll_delay=False`) each step is `update`.
   """
   num = jax.tree.leaves(batches)[0].shape[0]
   keys = jax.random.split(key, num)
+  d = cfg.policy_delay
+  if unroll_delay and num % d == 0:
+    hp_r = hparams.resolve(cfg, hp)
 
-  def body(s, xs):
-    batch, k = xs
-    return update(s, batch, k, nets, cfg, hp)
+    def block(s, xs):
+      blk, ks = xs
+      ms = []
+      for i in range(d):
+        s, m = _critic_step(s, jax.tree.map(lambda x: x[i], blk), ks[i], nets, cfg, hp_r)
+        ms.append(m)
+      s, (a_loss, a_norm) = _actor_step(s, blk.obs[d - 1], nets, cfg, hp_r)
+      zero, one = jnp.float32(0.0), jnp.float32(1.0)
+      ms = [_metrics(m, *((a_loss, a_norm, one) if i == d - 1 else (zero, zero, zero)))
+            for i, m in enumerate(ms)]
+      return s, jax.tree.map(lambda *v: jnp.stack(v), *ms)
 
-  state, m = jax.lax.scan(body, state, (batches, keys))
+    split = lambda x: x.reshape((num // d, d) + x.shape[1:])
+    state, m = jax.lax.scan(block, state, (jax.tree.map(split, batches), split(keys)))
+    m = jax.tree.map(lambda v: v.reshape((num,) + v.shape[2:]), m)
+  else:
+    def body(s, xs):
+      batch, k = xs
+      return update(s, batch, k, nets, cfg, hp)
+
+    state, m = jax.lax.scan(body, state, (batches, keys))
   actor_steps = jnp.sum(m["actor_updated"])
   out = {}
   for name, v in m.items():
