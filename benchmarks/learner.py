@@ -4,6 +4,7 @@
   python benchmarks/learner.py --json out/learner.json                  # GPU grid
   python benchmarks/learner.py --batch 32768 --width 1024 --dtype bfloat16
   python benchmarks/learner.py --smoke                                  # tiny, CPU
+  python benchmarks/learner.py --delay unrolled cond                    # both actor-step forms
 
 For each batch B x hidden width W (actor and both critics W x W) x compute dtype (float32 /
 bfloat16 matmuls; parameters and Adam states stay float32), one jitted call runs G = 8
