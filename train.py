@@ -8,15 +8,15 @@
   python train.py --resume runs/random                   # continue from the latest checkpoint
 
 Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is a FastTD3-style recipe (large
-batches, many updates per step, fast target updates, per-robot noise scales, the seed reward with
-speed weight K1 = 5 and a fall penalty; CPU-sized, an averaged actor as the policy and the
-track reward with the path error observed and no fault flags; measured
-on the CPU and in one H100 sweep, its GPU sweep is
-benchmarks/gpu/train_and_eval.sh); 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
+batches, many updates per step, fast target updates, per-robot noise scales, a fall penalty) on
+the track reward (the seed reward's terms, speed weight K1 = 5, the movement incentive paid on
+the path x = v_target*t, sway term -5) with the path error observed and no fault flags; on a GPU
+with a 1-cm / 2-cm path kernel (an H200 met the gait in 70 s, 6 / 5 mm from the healthy path),
+CPU-sized with a 5-cm kernel in x and an averaged actor as the policy; its GPU sweeps are
+benchmarks/gpu/train_and_eval.sh; 'seed' is the paper's Table 1 exactly (actor lr 4e-4, critic lr 2e-3,
 tau 0.001, target-noise clip 0.5, OU noise, 400 steps per 10 s episode, 25 N*m, +-45 deg,
-20,000 episodes); 'precise' is 'fast' with the track reward tuned for the seed's COM figures
-(1-cm / 2-cm path kernel, sway term -5, path error observed, no fault flags), trained on past the
-gait to --max-time (330 s on a GPU) keeping the walking policy closest to the healthy path.
+20,000 episodes, the seed reward); 'precise' is 'fast' trained on past the gait to --max-time
+(330 s on a GPU) keeping the walking policy closest to the healthy path.
 Explicit flags override the preset; the [default: ...] values shown below
 are the dataclass defaults under the preset. Without a GPU the preset shrinks to a CPU-sized run.
 

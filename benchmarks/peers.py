@@ -5,7 +5,8 @@ evaluations included (the clock starts before the trainer is built, as a user wo
 `train()`). Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/presets.py`):
 its GPU form when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env
 overrides (K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the
-common env's fault) make OUR training env; its run-length fields (max_time_s, max_episodes,
+common env's fault; its observation fields give way to the common env's, and its track reward
+with them where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training env; its run-length fields (max_time_s, max_episodes,
 total_steps, eval_every_s, eval_episodes) are dropped: the budget and the evaluations below govern.
 The curve's config records ours' recipe. Brax SAC and PPO train on the common env (the seed
 scenario unless told otherwise).
@@ -112,6 +113,10 @@ def ppo_kwargs(n: int, episode_steps: int, smoke: bool) -> Dict[str, Any]:
 NOT_HERE = ("num_envs", "max_time_s", "max_episodes", "total_steps", "eval_every_s", "eval_episodes")
 # the preset's env fields that change the observation: every method is judged on the common env's
 OBS_FIELDS = ("observe_fault", "observe_path", "history")
+# the track reward pays the path x = v_target*t, which a policy follows only if it sees the path
+# error: where the common env hides it, ours trains the preset's learner on the seed reward (with
+# the preset's K, fall penalty and faults), as the GPU default did before it took the track reward
+TRACK_FIELDS = ("reward", "track_sigma", "lateral_sigma", "sway_weight", "offset_weight")
 
 
 def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,
@@ -124,9 +129,11 @@ def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = Fal
   train.update(num_envs=n, seed=seed)
   if smoke:
     train.update(batch_size=16, buffer_size=4096, warmup_steps=0)
-  env = {k: v for k, v in o["env"].items() if k not in OBS_FIELDS}
+  drop_env = OBS_FIELDS + (TRACK_FIELDS if o["env"].get("reward") == "track" and not env_config.observe_path
+                           else ())
+  env = {k: v for k, v in o["env"].items() if k not in drop_env}
   dropped = {k: v for k, v in o["train"].items() if k in NOT_HERE}
-  dropped.update({k: v for k, v in o["env"].items() if k in OBS_FIELDS})
+  dropped.update({k: v for k, v in o["env"].items() if k in drop_env})
   recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": env,
             "td3": o["td3"], "train": train, "dropped": dropped}
   return (dataclasses.replace(env_config, **env), TD3Config(**o["td3"]), TrainConfig(**train), recipe)

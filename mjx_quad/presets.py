@@ -12,27 +12,26 @@ seed  Table 1 of the paper exactly: actor lr 4e-4, critic lr 2e-3, tau 0.001,
       (gamma 0.99, widths 256x256, batch, updates per step) is ours.
 fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-robot
       exploration scales, a wider critic, 32 samples per collected transition, a fall
-      penalty, faults with onsets spread over the episode, and the seed reward with a 5x
-      speed weight (K1 = 5: the gait eval's +-20 % speed band is what its failures miss, and
-      -(v - v_target)^2 is weak inside it). On an H100 (6 learners in one jit) the online actor met
-      the gait stop (>= 95 % twice) in 3 of 3 seeds by 140 s with K1 = 5, in 2 of 3 with K1 = 1
-      (140 and 166 s); alone, `python train.py` (2048 robots) met it in 68.6 [65.6, 91.7] s over 6
-      runs (3 seeds x 2) on an H200, compile included (README, "Results"). CPU-sized, it also averages
-      the policy (actor_avg 0.001: the policy evaluated and exported is an EMA of the actor,
-      whose gait swings from eval to eval on the CPU), and trains the `track` reward with the
-      path error observed, no fault flags and a sway penalty (sway_weight -5): a gait in about
-      5 min instead of 36 on 2 cores;
-      benchmarks/gpu/train_and_eval.sh is the GPU sweep that is to set these numbers (speed
-      weight x seeds, a bigger learner, the seed preset).
-precise  `fast` with the `track` reward tuned for the seed's COM figures (<= 8 mm in x, <= 5 mm in
-      y from the healthy robot's path, seed-sim): a path kernel 1 cm wide in x and 2 cm in y, the
-      sway term K5 = -5, the path error observed and no fault flags, and trained past the gait
-      (gait_consecutive 1000: the run goes on to max_time_s, exporting its best eval, of those
-      that walk the one closest to the healthy path). On an H200 (job P of
-      benchmarks/gpu/train_and_eval.sh: 3 seeds of it in one 6-learner population, 330 s) every
-      seed walked by 104-127 s and the exported policies' seed-sim max |dx| / |dy| was
-      3.8 [2.8, 5.7] / 3.4 [3.1, 5.7] mm; not yet timed alone on a card. CPU-sized (1500 s cap)
-      the same settings gave 19.5 [7.7, 22.1] / 10.4 [6.5, 16.1] mm over 3 seeds (README, "Results").
+      penalty, faults with onsets spread over the episode, and the `track` reward (the seed
+      reward's terms with the movement incentive paid on the reference path x = v_target*t,
+      a 5x speed weight K1 = 5, the sway term K5 = -5) with the path error observed and no
+      fault flags. On a GPU its path kernel is 1 cm wide in x and 2 cm in y: alone on an H200
+      (`python train.py`, 2048 robots, 3 seeds, 2026-12-22) it met the gait stop (>= 95 % twice)
+      in 69.7 [69.0, 71.5] s after launch, compile included, with seed-sim max |dx| / |dy|
+      5.8 [5.2, 9.0] / 5.3 [4.8, 7.6] mm from the healthy path; the seed reward it replaced
+      (K1 = 5, fault flags observed) met it in 68.6 [65.6, 91.7] s over 6 runs at 45 [32, 109] /
+      19 [15, 26] mm (README, "Results"). CPU-sized, the kernel is 5 cm in x alone and the policy
+      evaluated and exported is an EMA of the actor (actor_avg 0.001: the online actor's gait
+      swings from eval to eval on the CPU): a gait in about 5 min instead of 36 on 2 cores;
+      benchmarks/gpu/train_and_eval.sh holds the GPU sweeps behind these numbers.
+precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
+      the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
+      (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
+      On an H200 (job P of benchmarks/gpu/train_and_eval.sh: 3 seeds of it in one 6-learner
+      population, 330 s) every seed walked by 104-127 s and the exported policies' seed-sim max
+      |dx| / |dy| was 3.8 [2.8, 5.7] / 3.4 [3.1, 5.7] mm. CPU-sized (1500 s cap, and there the
+      1-cm / 2-cm kernel too) the same settings gave 19.5 [7.7, 22.1] / 10.4 [6.5, 16.1] mm over 3
+      seeds (README, "Results").
 """
 from __future__ import annotations
 
@@ -45,8 +44,14 @@ SEED = {
     "train": {"max_episodes": 20_000, "total_steps": 0},
 }
 
+# The `track` reward as the default trains it: the path error observed, no fault flags, the sway term.
+TRACK = {"reward": "track", "observe_path": True, "observe_fault": False, "sway_weight": -5.0}
+# On a GPU with the 1-cm / 2-cm path kernel: alone on an H200, 3 seeds, the gait stop at 69.7 [69.0,
+# 71.5] s (the seed reward: 68.6 [65.6, 91.7] s over 6 runs), seed-sim max |dx| / |dy| 5.8 [5.2, 9.0]
+# / 5.3 [4.8, 7.6] mm (the seed reward: 45 [32, 109] / 19 [15, 26] mm; README, "Results").
 FAST = {
-    "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12", "reward_weights": (5.0, -20.0, -50.0, 25.0)},
+    "env": {"fall_penalty": -10.0, "fault": "FR_knee:free@0..12", "reward_weights": (5.0, -20.0, -50.0, 25.0),
+            **TRACK, "track_sigma": 0.01, "lateral_sigma": 0.02},
     "td3": {"tau": 0.05, "gamma": 0.97, "exploration": "mixed", "sigma_min": 0.05, "sigma_max": 0.5,
             "critic_hidden": (512, 512), "actor_hidden": (256, 256)},
     "train": {"updates_per_iter": 32, "batch_size": 16384, "max_episodes": 0, "total_steps": 0,
@@ -60,7 +65,9 @@ FAST = {
 # seed-sim's max |dx| / |dy| 49 [14, 64] / 32 [25, 35] mm (17 [13, 59] / 28 [21, 34] without it:
 # within the spread). Paired in one population, the sway term met the gait first in 3 of 3 seeds
 # (README, "Results").
-CPU_ENV = {"fast": {"reward": "track", "observe_path": True, "observe_fault": False, "sway_weight": -5.0}}
+# CPU-sized, the kernel stays the dataclass default's 5 cm in x alone (the narrow one is unmeasured
+# in a CPU run that stops at the gait; `precise` keeps it).
+CPU_ENV = {"fast": {**TRACK, "track_sigma": 0.05, "lateral_sigma": None}}
 CPU = {
     "seed": {"num_envs": 32, "batch_size": 256, "buffer_size": 200_000, "warmup_steps": 5_000},
     "fast": {"num_envs": 32, "batch_size": 512, "updates_per_iter": 8, "buffer_size": 200_000,
@@ -72,8 +79,7 @@ CPU = {
 CPU_TD3 = {"fast": {"critic_hidden": (256, 256), "actor_avg": 0.001}}
 
 PRECISE = {
-    "env": dict(FAST["env"], reward="track", observe_path=True, observe_fault=False, track_sigma=0.01,
-                lateral_sigma=0.02, sway_weight=-5.0),
+    "env": dict(FAST["env"]),
     "td3": dict(FAST["td3"]),
     "train": dict(FAST["train"], gait_consecutive=1000, max_time_s=330.0),
 }

@@ -6,6 +6,7 @@ in the temp dir) and ~6-8 min cold on 2 CPU cores: almost all of it is MJX/XLA c
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -166,10 +167,17 @@ def test_peer_time_to_gait_and_ours_recipe():
     assert td3_cfg.tau == o["td3"]["tau"] and td3_cfg.critic_hidden == o["td3"]["critic_hidden"]
     assert tc.num_envs == 64 and tc.seed == 3 and tc.batch_size == o["train"]["batch_size"]
     assert tc.max_time_s is None and rec["form"] == ("gpu" if has_gpu else "cpu")
-    assert set(rec["dropped"]) <= set(peers.NOT_HERE + peers.OBS_FIELDS) and "max_time_s" in rec["dropped"]
-    # one observation for every method: the CPU preset's path error / hidden flags stay out
+    assert set(rec["dropped"]) <= set(peers.NOT_HERE + peers.OBS_FIELDS + peers.TRACK_FIELDS)
+    assert "max_time_s" in rec["dropped"]
+    # one observation for every method: the preset's path error / hidden flags stay out, and with
+    # the path error its track reward (the seed reward's K and fall penalty stay)
     assert (env.observe_fault, env.observe_path, env.history) == (True, False, 0)
-    assert env.reward == o["env"].get("reward", "seed")
+    assert o["env"]["reward"] == "track" and rec["dropped"]["reward"] == "track"
+    assert (env.reward, env.sway_weight, env.track_sigma, env.lateral_sigma) == ("seed", 0.0, 0.05, None)
+    # a common env that observes the path error keeps the preset's track reward
+    env_p = peers.ours_configs(dataclasses.replace(common, observe_path=True, observe_fault=False), 64,
+                               has_gpu=has_gpu)[0]
+    assert (env_p.reward, env_p.sway_weight) == ("track", -5.0) and env_p.observe_path
   assert peers.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
 
 

@@ -42,10 +42,11 @@ def test_fast_preset_is_the_default_and_flags_win(train_cli, has_gpu):
   assert (td3.tau, td3.gamma, td3.exploration, td3.sigma_min, td3.sigma_max) == (0.05, 0.97, "mixed", 0.05, 0.5)
   assert tuple(env.reward_weights) == (5.0, -20.0, -50.0, 25.0) and env.fall_penalty == -10.0
   assert env.fault == "FR_knee:free@0..12"
-  # CPU-sized: the track reward with the path error observed, no fault flags and the sway
-  # penalty (README, "Results")
-  assert (env.reward, env.observe_path, env.observe_fault, env.sway_weight) == (
-      ("seed", False, True, 0.0) if has_gpu else ("track", True, False, -5.0))
+  # the track reward with the path error observed, no fault flags and the sway penalty; its path
+  # kernel 1 cm x 2 cm on a GPU (met the gait as fast as the seed reward, 8x / 4x closer to the
+  # healthy path), 5 cm in x alone CPU-sized (README, "Results")
+  assert (env.reward, env.observe_path, env.observe_fault, env.sway_weight) == ("track", True, False, -5.0)
+  assert (env.track_sigma, env.lateral_sigma) == ((0.01, 0.02) if has_gpu else (0.05, None))
   assert td3.actor_hidden == (256, 256) and td3.critic_hidden == ((512, 512) if has_gpu else (256, 256))
   assert td3.actor_avg == (0.0 if has_gpu else 0.001)  # averaging helped on the CPU, lagged on an H100
   assert (train.num_envs, train.batch_size, train.updates_per_iter, train.max_time_s) == (
@@ -69,11 +70,8 @@ def test_track_reward_flags_under_another_reward_are_an_error(train_cli, has_gpu
                      (["--reward", "seed", "--offset-weight", "-3"], "--offset-weight -3.0")):
     with pytest.raises(ValueError, match=f"^{flag} has no effect under reward '(seed|matlab)'"):
       _configs(train_cli, argv, has_gpu)
-  if has_gpu:  # the GPU default is the seed reward
-    with pytest.raises(ValueError, match="--track-sigma 0.01 has no effect under reward 'seed'"):
-      _configs(train_cli, ["--track-sigma", "0.01"], has_gpu)
-  else:  # the CPU default is the track reward: the flag acts
-    assert _configs(train_cli, ["--track-sigma", "0.01"], has_gpu)[0].track_sigma == 0.01
+  # the default is the track reward: the flag acts
+  assert _configs(train_cli, ["--track-sigma", "0.03"], has_gpu)[0].track_sigma == 0.03
   # values that are off are accepted, and a preset's track-only term goes with its reward
   env = _configs(train_cli, ["--reward", "seed", "--sway-weight", "0", "--track-sigma", "0.05"], has_gpu)[0]
   assert (env.reward, env.sway_weight, env.track_sigma, env.lateral_sigma) == ("seed", 0.0, 0.05, None)
@@ -101,4 +99,8 @@ def test_precise_preset_is_fast_with_the_measured_track_recipe(train_cli, has_gp
   # flags still win, and the fast preset is untouched by it
   env, _, train = _configs(train_cli, ["--preset", "precise", "--sway-weight", "0", "--max-time", "60"], has_gpu)
   assert env.sway_weight == 0.0 and train.max_time_s == 60.0
-  assert (fenv.track_sigma, fenv.lateral_sigma, ftrain.gait_consecutive) == (0.05, None, 2)
+  # on a GPU precise is fast trained past the gait; CPU-sized, fast keeps the 5-cm x kernel
+  assert (fenv.track_sigma, fenv.lateral_sigma, ftrain.gait_consecutive) == (
+      (0.01, 0.02, 2) if has_gpu else (0.05, None, 2))
+  if has_gpu:
+    assert _configs(train_cli, ["--preset", "precise"], has_gpu)[0] == fenv
