@@ -12,11 +12,15 @@
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
 #   L  the main job with bfloat16 matmuls (--compute-dtype bfloat16; params stay float32), 3 seeds:
 #      with S in the same call, learning in both precisions side by side (issue 11)
-#   T  the main job with --reward track (path tracking: the seed's COM-deviation figures), 3 seeds
-#   P  T with the path error observed and no fault flags (the CPU default's env), 3 seeds; PSWEEP
-#      (default "sway_weight=0,-5": without and with the CPU default's sway penalty, 6 learners)
-#      sweeps it, e.g. "lateral_weight=-20,-100"
-#   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds
+#   (since 2026-12-22 the default recipe on a GPU trains the track reward with a 1-cm / 2-cm path
+#   kernel, the sway term, the path error observed and no fault flags; A B S L P G train it)
+#   T  the track reward with fault flags, the path error hidden, a 5-cm kernel in x and no sway
+#      term, as job T was first run (then on top of the seed-reward default; the preset's 2-cm y
+#      kernel now stays, as the command line cannot unset it), 3 seeds
+#   P  the default's env (job P's, measured before it became the default), PSWEEP (default
+#      "sway_weight=0,-5": without and with the sway penalty, 6 learners) x 3 seeds
+#   U  one policy for every single-joint fault, fault flags observed, onsets in [0, 5] s, 3 seeds,
+#      on the seed reward with K1 = 5 (the GPU default when U-W were measured: `uni`)
 #   V  U with balanced sampling (--fault-balance 0.5) and the curriculum (--curriculum 1), 3 seeds
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
 #   W  U with fault flags AND the history H = 4 (is the history why H learned faster than U?), 3 seeds
@@ -44,7 +48,7 @@ fi
 [ "${BENCH:-0}" = 1 ] && [ "$K" = 1 ] && T=$((T - ${BENCH_TIME:-150}))  # one call holds both
 common="--num-envs $N --max-time $T --eval-every 20 --log-every 30 --checkpoint-every 1e9 --export-all --final-eval 0 ${EXTRA:-}"
 big() { [ "$K" = 1 ] && echo "$@"; }
-uni="--fault random --random-onset 0,5"
+uni="--fault random --random-onset 0,5 --reward seed --observe-path 0 --observe-fault 1"
 job() {
   case $1 in
     A) echo --sweep "${SWEEP:-speed_weight=1,5}" --seeds 3 --actor-avg ${AVG:-0.001} ;;
@@ -52,8 +56,8 @@ job() {
     C) echo --preset seed $(big --updates-per-iter 16) --population 3 ;;
     S) echo --population 3 ;;
     L) echo --compute-dtype bfloat16 --population 3 ;;
-    T) echo --reward track --population 3 ;;
-    P) echo --reward track --observe-path 1 --observe-fault 0 --sweep "${PSWEEP:-sway_weight=0,-5}" --seeds 3 ;;
+    T) echo --reward track --observe-path 0 --observe-fault 1 --track-sigma 0.05 --sway-weight 0 --population 3 ;;
+    P) echo --sweep "${PSWEEP:-sway_weight=0,-5}" --seeds 3 ;;
     U) echo $uni $(big --eval-episodes 4) --population 3 ;;
     V) echo $uni --fault-balance 0.5 --curriculum 1 $(big --eval-episodes 4) --population 3 ;;
     H) echo $uni --observe-fault 0 --history 4 $(big --eval-episodes 4) --population 3 ;;
