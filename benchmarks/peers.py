@@ -6,8 +6,9 @@ evaluations included (the clock starts before the trainer is built, as a user wo
 its GPU form when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env
 overrides (K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the
 common env's fault; its observation fields give way to the common env's, and its track reward
-with them where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training env; its run-length fields (max_time_s, max_episodes,
-total_steps, eval_every_s, eval_episodes) are dropped: the budget and the evaluations below govern.
+with them where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training
+env; its run-length fields (max_time_s, max_episodes, total_steps, eval_every_s, eval_episodes)
+are dropped: the budget and the evaluations below govern.
 The curve's config records ours' recipe. Brax SAC and PPO train on the common env (the seed
 scenario unless told otherwise).
 
