@@ -254,15 +254,13 @@ def configs_from_args(args, has_gpu: bool):
 
 
 def _without_inert_terms(args, env: EnvConfig) -> EnvConfig:
-  """Reward fields whose term env's reward lacks (hparams.inert_term: the track reward's kernel,
-  sway and offset terms under 'seed'): a typed value that would act is an error (it would be
-  ignored); a preset's (the CPU `fast` sway term) is reset with the reward it was set for."""
+  """Reward fields whose term env's reward lacks (hparams.inert_env_fields: the track reward's
+  kernel, sway and offset terms under 'seed'): a typed value that would act is an error (it would
+  be ignored); a preset's (`fast`'s track kernel and sway term) is reset with the reward it was
+  set for."""
   from mjx_quad import hparams
   inert = {}
-  for field in (n for n, (group, f) in hparams.SOURCES.items() if group == "env" and f == n):
-    term = hparams.inert_term(field, env)
-    if term is None:
-      continue
+  for field, term in hparams.inert_env_fields(env).items():
     typed, default = getattr(args, field), getattr(EnvConfig, field)
     if typed is not None and typed != default:
       raise ValueError(f"--{field.replace('_', '-')} {typed!r} has no effect under reward {env.reward!r} "

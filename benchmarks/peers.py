@@ -54,7 +54,7 @@ from brax.envs.base import Wrapper
 
 from benchmarks import brax_compat, peer_gait
 from benchmarks.peer_curves import Curve, compare
-from mjx_quad import gait_eval, presets
+from mjx_quad import gait_eval, hparams, presets
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.env import QuadrupedEnv
@@ -117,7 +117,7 @@ OBS_FIELDS = ("observe_fault", "observe_path", "history")
 # the track reward pays the path x = v_target*t, which a policy follows only if it sees the path
 # error: where the common env hides it, ours trains the preset's learner on the seed reward (with
 # the preset's K, fall penalty and faults), as the GPU default did before it took the track reward
-TRACK_FIELDS = ("reward", "track_sigma", "lateral_sigma", "sway_weight", "offset_weight")
+TRACK_FIELDS = ("reward",) + tuple(hparams.inert_env_fields(EnvConfig(reward="seed")))
 
 
 def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,

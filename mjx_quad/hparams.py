@@ -131,6 +131,17 @@ def inert_term(name: str, env: EnvConfig) -> Optional[str]:
   return None if term == "fell" or term in rewards.term_names(env) else term
 
 
+def inert_env_fields(env: EnvConfig) -> Dict[str, str]:
+  """{EnvConfig field: the reward term it acts on} for the fields of this module that env's reward
+  lacks (under 'seed': the track reward's kernel widths, sway and offset terms)."""
+  out = {}
+  for name, (group, field) in SOURCES.items():
+    term = inert_term(name, env) if group == "env" and field == name else None
+    if term is not None:
+      out[name] = term
+  return out
+
+
 def make(env: EnvConfig, td3: TD3Config, overrides: Mapping[str, float] = ()) -> HParams:
   """One learner's HParams: the configs' values, with `overrides` (validated) on top."""
   values = defaults(env, td3)
