@@ -1,7 +1,9 @@
 # Bring warp-lang (149 MB wheel; one device call carries at most 64 MiB with the working tree) to the
 # GPU in parts, over consecutive calls that keep the machine warm (it is given back 30 s after a
-# call ends): ignored paths already on the machine stay between calls unless a carried path blocks
-# them, so each part rides in its own folder .warp1, .warp2, ...
+# call ends). A carried path does NOT stay in the repo copy for the next call (measured 2026-12-22:
+# .whl and .warp1 carried in call 1 were gone in call 4), but /tmp does (common.sh's /tmp/site
+# stayed): so each call copies the part it carries to /tmp/warpparts (`stash`; common.sh does it),
+# and `join` gathers the parts from there.
 # What travels is a slim repack, not the wheel: the wheel's files less warp/bin/warp-clang.so (the
 # LLVM that compiles CPU kernels), warp/examples and warp/tests, as tar.xz: 78.7 MB instead of
 # 149 MB, 3 parts (after an empty first one that rides with .whl) instead of 6 at today's tree size.
@@ -11,13 +13,14 @@
 #   here, once:   bash benchmarks/gpu/warp_parts.sh split   # sizes the parts to what fits today
 #                 (64 MiB - the working tree - 2 MiB; the first part also leaves room for .whl)
 #                 and prints the calls, e.g.
-#   call 1:       run(command="<work>", carry=[".whl", ".warp1"])
-#   call k:       run(command="<work>", carry=[".warpk"])        for k = 2 .. N
-#   last call:    run(command="bash benchmarks/gpu/warp_parts.sh join && <benchmark>", carry=[".warpN"])
-# `join` checks that every part is there and the sha256 of the joined archive against .warp1/MANIFEST,
-# and unpacks it into /tmp/site (where common.sh installs .whl); then e.g.
-#   source benchmarks/gpu/common.sh && python benchmarks/run.py --suite throughput --impl warp ...
-# `have` lists the parts found (here, or on the machine).
+#   call 1:       run(command="source benchmarks/gpu/common.sh; <work>", carry=[".whl", ".warp1"])
+#   call k:       run(command="source benchmarks/gpu/common.sh; <work>", carry=[".warpk"])   k = 2 .. N
+#   last call:    run(command="source benchmarks/gpu/common.sh && bash benchmarks/gpu/warp_parts.sh join && <benchmark>", carry=[".warpN"])
+# (a call that does not source common.sh runs `bash benchmarks/gpu/warp_parts.sh stash` first.)
+# `join` checks that every part is there and the sha256 of the joined archive against the MANIFEST
+# of .warp1, and unpacks it into /tmp/site (where common.sh installs .whl); then e.g.
+#   python benchmarks/run.py --suite throughput --impl warp ...
+# `have` lists the parts found (here and in /tmp/warpparts).
 set -eu
 MIB=1048576
 case "${1:-}" in
@@ -49,7 +52,7 @@ PY
     first=$((cap - whl))                 # the part that rides with .whl in call 1
     [ $cap -gt $((4 * MIB)) ] || { echo "the working tree ($tree bytes) leaves no room for a part"; exit 1; }
     [ $first -gt 0 ] || first=0
-    [ $((tree + whl)) -le $((64 * MIB - MIB)) ] || { echo "the working tree ($tree bytes) and .whl ($whl bytes) leave call 1 under 1 MiB of room"; exit 1; }
+    [ $((tree + whl)) -le $((64 * MIB - MIB / 2)) ] || { echo "the working tree ($tree bytes) and .whl ($whl bytes) leave call 1 under 0.5 MiB of room"; exit 1; }
     size=$(stat -c %s "$W")
     rm -rf .warp[0-9]* /tmp/warpsplit && mkdir -p /tmp/warpsplit
     head -c $first "$W" > /tmp/warpsplit/part0
@@ -60,20 +63,30 @@ PY
     done
     printf '%s\n%s\n%s\n' "$(basename "$W")" "$(sha256sum "$W" | cut -d' ' -f1)" "$n" > .warp1/MANIFEST
     for k in $(seq 1 $n); do grep -qx "/.warp$k/" .git/info/exclude || echo "/.warp$k/" >> .git/info/exclude; done
-    echo "warp-lang (slim tar.xz) $size bytes in $n parts (tree $tree bytes, .whl $whl bytes, at most $cap bytes a call):"
+    echo "warp-lang (slim tar.xz) $size bytes in $n parts (tree $tree bytes, .whl $whl bytes, at most $cap bytes a call; call 1 leaves $((64 * MIB - tree - whl)) bytes of room):"
     du -b .warp[0-9]*/part* | sed 's/^/  /'
+    echo "each call sources benchmarks/gpu/common.sh (it stashes the part carried in /tmp/warpparts)"
     echo "call 1: carry [\".whl\", \".warp1\"]"
     for k in $(seq 2 $n); do echo "call $k: carry [\".warp$k\"]"; done
     echo "call $n also: bash benchmarks/gpu/warp_parts.sh join";;
+  stash)  # copy the parts this call carries to /tmp/warpparts, where the next call finds them
+    S=${WARP_STASH:-/tmp/warpparts}
+    for d in .warp[0-9]*; do
+      [ -d "$d" ] || continue
+      mkdir -p "$S/$d" && cp -p "$d"/* "$S/$d"/ && echo "warp parts: stashed $d in $S"
+    done;;
   have)
-    ls -la .warp[0-9]* 2>/dev/null || echo "no parts here yet";;
+    ls -la .warp[0-9]* ${WARP_STASH:-/tmp/warpparts}/.warp[0-9]* 2>/dev/null || echo "no parts here yet";;
   join)
-    [ -f .warp1/MANIFEST ] || { echo "warp parts: no .warp1/MANIFEST"; exit 1; }
-    name=$(sed -n 1p .warp1/MANIFEST); sum=$(sed -n 2p .warp1/MANIFEST); n=$(sed -n 3p .warp1/MANIFEST)
+    S=${WARP_STASH:-/tmp/warpparts}
+    find_part() { for r in . "$S"; do [ -f "$r/$1" ] && { echo "$r/$1"; return 0; }; done; return 0; }
+    m=$(find_part .warp1/MANIFEST)
+    [ -n "$m" ] || { echo "warp parts: no .warp1/MANIFEST here or in $S (carry .warp1 in a call on this machine)"; exit 1; }
+    name=$(sed -n 1p $m); sum=$(sed -n 2p $m); n=$(sed -n 3p $m)
     parts=""
     for k in $(seq 1 $n); do
-      p=.warp$k/part$((k - 1))
-      [ -f $p ] || { echo "warp parts: $p is missing (carry .warp$k in a call on this machine)"; exit 1; }
+      p=$(find_part .warp$k/part$((k - 1)))
+      [ -n "$p" ] || { echo "warp parts: .warp$k/part$((k - 1)) is missing here and in $S (carry .warp$k in a call on this machine)"; exit 1; }
       parts="$parts $p"
     done
     cat $parts > /tmp/$name
@@ -82,5 +95,5 @@ PY
     mkdir -p /tmp/site
     python3 -c "import sys, tarfile; tarfile.open(sys.argv[1], 'r:xz').extractall(sys.argv[2], filter='data')" /tmp/$name /tmp/site
     echo "warp-lang unpacked into /tmp/site";;
-  *) echo "usage: bash benchmarks/gpu/warp_parts.sh split|have|join"; exit 2;;
+  *) echo "usage: bash benchmarks/gpu/warp_parts.sh split|stash|have|join"; exit 2;;
 esac
