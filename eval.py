@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--robot", default=None, metavar="SPEC",
                  help="robot spec to evaluate on [default: the policy's own, from policy.json]; a policy "
                       "is refused (one-line error) on a different robot or on robot files changed since export")
+  p.add_argument("--compile-cache", default=None, metavar="DIR|none",
+                 help="persistent XLA compilation cache, as train.py's (a later eval loads its compiled "
+                 "rollout) [$JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjx_quad/jax]")
   p.add_argument("--quiet", action="store_true", help="no table")
   return p
 
@@ -98,8 +101,12 @@ def _err(msg: str) -> int:
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
   from mjx_quad import evaluation as ev
-  from mjx_quad import faults, plots
+  from mjx_quad import compile_cache, faults, plots
   say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+  try:
+    compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
+  except ValueError as e:
+    return _err(str(e))
 
   # ----- validate everything cheap before any compilation ----------------------------------
   if args.scenario is not None and args.fault is not None:

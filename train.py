@@ -231,6 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
                  help="data-parallel training over 'all' devices or the first N (robots, replay buffer "
                  "and minibatch split evenly: --num-envs, --buffer-size and --batch-size must divide by "
                  "N); allowed with --resume [default: 1]")
+  p.add_argument("--compile-cache", default=None, metavar="DIR|none",
+                 help="persistent XLA compilation cache: a later run of the same configuration loads "
+                 "its compiled functions instead of compiling them again; 'none' = off "
+                 "[$JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjx_quad/jax]")
   p.add_argument("--quiet", action="store_true", help="no progress lines")
   return p
 
@@ -274,9 +278,10 @@ def main(argv=None) -> int:
   from mjx_quad import distributed
   distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
-  from mjx_quad import checkpoint, faults, run_dir, runner
+  from mjx_quad import checkpoint, compile_cache, faults, run_dir, runner
   has_gpu = jax.default_backend() == "gpu"
   try:
+    compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
     if args.resume:
       env_cfg, td3_cfg, train_cfg = run_dir.load_run_configs(args.resume)
       budget = {f: getattr(args, f) for f in RESUMABLE if getattr(args, f) is not None}

@@ -77,10 +77,12 @@ class QuadrupedEnv(brax_base.Env):
     mujoco.mj_forward(self.mj_model, d)
     sizes = {}
     if impl == "warp":
-      # the solver's iteration cap is our choice (world.py), not an overflow to report
+      # the solver's and its line search's iteration caps are our choice (world.py), not overflows
+      # to report (MJX-JAX stops there silently); a GPU kernel's printf also serialises its
+      # threads. Buffer overflows (contacts, constraint rows) still warn
       from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
       o = self.mjx_model.opt
-      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
+      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
       self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
       # contact buffers are shared by all robots of a vmapped batch (naconmax counts every
       # world's): room for each robot's whole fixed contact set of MJX-JAX, for up to

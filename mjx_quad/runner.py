@@ -25,7 +25,8 @@ from typing import Any, Dict, Optional, Sequence, Union
 import jax
 import numpy as np
 
-from mjx_quad import checkpoint, distributed, fault_mix, gait_eval, population, run_log, stopping, training
+from mjx_quad import (checkpoint, compile_cache, distributed, fault_mix, gait_eval, population, run_log,
+                      stopping, training)
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict
 from mjx_quad.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
 
@@ -227,7 +228,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       if compile_s is None:
         jax.block_until_ready(m)
         compile_s = time.perf_counter() - t_it
-        say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s")
+        cache = compile_cache.current()
+        say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s; "
+            + (f"compile cache {cache}" if cache else "compile cache off"))
         last_log_t = last_eval_t = time.perf_counter()
         last_log_it = it
       now = time.perf_counter()

@@ -37,6 +37,10 @@ def test_warp_env_matches_jax_env(capfd):
   out = {}
   for impl in ("jax", "warp"):
     env = QuadrupedEnv(EnvConfig(fault="FR_knee:locked@0.1", impl=impl, warp_worlds=4))
+    if impl == "warp":  # the solver caps are ours and stay quiet; buffer overflows still warn
+      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType as O
+      w = int(env.mjx_model.opt._impl.warn_overflow)
+      assert not w & (O.ITERATIONS | O.LS_ITERATIONS) and w & O.NARROWPHASE and w & O.NEFC
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
     step = jax.jit(jax.vmap(env.step))
     q, obs = [], []

@@ -3,6 +3,9 @@
 # policy), capped at MAIN_TIME s (default 200) so that the call keeps room for what follows.
 # SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
 # issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16"; not --seed).
+# CACHE=fresh (default): each seed compiles from an empty compilation cache, as a user's first run
+# on a bare machine; CACHE=shared: one cache for all seeds (the seeds after the first load it, as
+# a user's later runs do).
 # Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
 # Results: $OUT/main.tgz holding main/s<seed>/ (train.log, metrics.jsonl, result.json or with
 # --population sweep.json, final_eval.json, config.json, policy/), re-packed after every seed (a call
@@ -19,8 +22,9 @@ fi
 W=/tmp/main_job; rm -rf $W; mkdir -p $OUT
 for seed in ${SEEDS:-0}; do
   R=/tmp/R_main_s$seed; D=$W/main/s$seed; rm -rf $R; mkdir -p $D
-  timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S ${EXTRA:-} \
-    --out $R > $D/train.log 2>&1
+  C=$W/cache; [ "${CACHE:-fresh}" = shared ] || C=$W/cache_s$seed
+  timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S \
+    --compile-cache $C ${EXTRA:-} --out $R > $D/train.log 2>&1
   echo "train.py rc $?" >> $D/train.log
   for f in metrics.jsonl result.json sweep.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
   cp -r $R/policy $D/ 2>/dev/null

@@ -1,0 +1,75 @@
+"""The persistent XLA compilation cache of the command-line tools (`train.py --compile-cache`).
+
+A run compiles its training iteration and gait eval (tens of seconds: most of a GPU main job's
+first minute); with the cache a later run of the same configuration loads them from disk instead.
+JAX keys every entry by the computation, the jax/jaxlib versions, the backend and its flags, so
+one directory serves several configurations, versions and devices without mixing them up.
+
+Where: `--compile-cache DIR`; `none` turns it off; by default $JAX_COMPILATION_CACHE_DIR when set,
+else $XDG_CACHE_HOME/mjx_quad/jax (~/.cache/mjx_quad/jax). A default directory that cannot be
+written leaves the cache off with a one-line note; a named one is an error.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import Optional
+
+OFF = "none"
+ENV_VAR = "JAX_COMPILATION_CACHE_DIR"
+
+
+def default_dir() -> str:
+  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+  return os.path.join(base, "mjx_quad", "jax")
+
+
+def resolve(arg: Optional[str]) -> Optional[str]:
+  """The directory `--compile-cache arg` names (None: off); arg None = the default."""
+  if arg is None:
+    return os.path.abspath(os.environ.get(ENV_VAR) or default_dir())
+  if arg.strip().lower() == OFF:
+    return None
+  if not arg.strip():
+    raise ValueError("--compile-cache '': give a directory or 'none'")
+  return os.path.abspath(os.path.expanduser(arg))
+
+
+def _check_writable(path: str) -> None:
+  if os.path.exists(path) and not os.path.isdir(path):
+    raise OSError(f"{path!r} exists and is not a directory")
+  os.makedirs(path, exist_ok=True)
+  fd, probe = tempfile.mkstemp(dir=path, prefix=".probe_")
+  os.close(fd)
+  os.remove(probe)
+
+
+def enable(arg: Optional[str], say=print) -> Optional[str]:
+  """Points jax at the cache `arg` names (call before the first compilation); returns the
+  directory, or None when off. Raises ValueError for a named directory that cannot be written."""
+  import jax
+  path = resolve(arg)
+  if path is not None:
+    try:
+      _check_writable(path)
+    except OSError as e:
+      if arg is not None:
+        raise ValueError(f"--compile-cache {arg!r}: cannot write there ({e}); name another "
+                         "directory or 'none'") from None
+      say(f"note: compile cache off: the default {path!r} cannot be written ({e}); "
+          "see --compile-cache")
+      path = None
+  if path is None:
+    jax.config.update("jax_enable_compilation_cache", False)
+    return None
+  jax.config.update("jax_enable_compilation_cache", True)
+  jax.config.update("jax_compilation_cache_dir", path)
+  return path
+
+
+def current() -> Optional[str]:
+  """The cache directory jax uses now (None: off), for a run's header."""
+  import jax
+  if not jax.config.jax_enable_compilation_cache:
+    return None
+  return jax.config.jax_compilation_cache_dir
