@@ -61,8 +61,9 @@ def eval_line(wall_s: float, summaries, cases) -> str:
   """One line per eval: each learner's worst-case success (and per case for one learner)."""
   if len(summaries) == 1:
     s = summaries[0]
-    per = " ".join(f"{c}: {s[c + '/success']:.0%} v {s[c + '/speed']:+.3f}" for c in cases
-                   if c + "/success" in s)
+    per = " ".join(f"{c}: {s[c + '/success']:.0%} " + (f"v {s[c + '/speed']:+.3f}" if math.isfinite(s[c + '/speed'])
+                                                       else "all fell")  # speed counts robots up at 10 s
+                   for c in cases if c + "/success" in s)
     com = ""
     if math.isfinite(s.get("com_dx_mm", float("nan"))):
       com = f" | COM vs healthy dx {s['com_dx_mm']:.0f} dy {s['com_dy_mm']:.0f} mm"

@@ -331,3 +331,18 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
     merge_peers.merge_runs([a, dict(b, rows=[dict(b["rows"][0], budget_s=120.0)])])
   with pytest.raises(ValueError, match="appears twice"):
     merge_peers.merge_runs([a, a])
+
+
+def test_learner_rows_count_flops_and_population(tmp_path):
+  from benchmarks import learner
+  # batch 1, width 1 by hand: actor 2(72+1+12) = 170, critic 2(84+1+1) = 172;
+  # target 170 + 2*172, critic step 3*2*172, actor step (3*170 + 3*172) / 2
+  assert learner.update_flops(1, 1, 2) == 170 + 344 + 1032 + 513
+  out = tmp_path / "l.json"
+  assert learner.main(["--smoke", "--dtype", "float32", "--population", "1", "2", "--json", str(out)]) == 0
+  rows = json.loads(out.read_text())["rows"]
+  assert [r["population"] for r in rows] == [1, 2]
+  for r in rows:
+    assert r["samples_per_s"] == pytest.approx(r["updates_per_s"] * 64)
+    assert r["updates_per_s"] == pytest.approx(r["population"] * 8 / r["call_s"])
+  assert learner.main(["--population", "0"]) == 2
