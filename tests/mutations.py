@@ -306,6 +306,18 @@ MUTATIONS: List[Mutation] = [
     Mutation("precise_preset_stops_at_the_gait", "mjx_quad/presets.py",
              'dict(FAST["train"], gait_consecutive=1000,', 'dict(FAST["train"], gait_consecutive=2,',
              ("tests/test_presets.py::test_precise_preset_is_fast_with_the_measured_track_recipe",)),
+    Mutation("compile_cache_dir_not_set", "mjx_quad/compile_cache.py",
+             '  jax.config.update("jax_compilation_cache_dir", path)\n', "",
+             ("tests/test_compile_cache.py",)),
+    Mutation("named_unwritable_cache_silently_off", "mjx_quad/compile_cache.py",
+             "      if arg is not None:\n", "      if False:\n",
+             ("tests/test_compile_cache.py::test_named_directory_that_cannot_be_written_is_a_one_line_error",)),
+    Mutation("learner_population_rate_counts_one_learner", "benchmarks/learner.py",
+             "  ups = P * G / m.call_s", "  ups = G / m.call_s",
+             ("tests/test_benchmarks.py::test_learner_rows_count_flops_and_population",)),
+    Mutation("eval_line_prints_nan_speed", "mjx_quad/run_log.py",
+             "if math.isfinite(s[c + '/speed'])", "if True",
+             ("tests/test_run_log.py",)),
 ]
 
 
