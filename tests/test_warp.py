@@ -36,7 +36,7 @@ def test_warp_env_matches_jax_env(capfd):
   acts = 0.5 * np.random.default_rng(0).uniform(-1, 1, (8, 4, 12)).astype(np.float32)
   out = {}
   for impl in ("jax", "warp"):
-    env = QuadrupedEnv(EnvConfig(fault="FR_knee:locked@0.1", impl=impl, warp_worlds=4))
+    env = QuadrupedEnv(EnvConfig(fault="FR_knee:locked@0.1,RL_knee:free", impl=impl, warp_worlds=4))
     if impl == "warp":  # the solver caps are ours and stay quiet; buffer overflows still warn
       from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType as O
       w = int(env.mjx_model.opt._impl.warn_overflow)
@@ -49,8 +49,10 @@ def test_warp_env_matches_jax_env(capfd):
       q.append(np.asarray(s.pipeline_state.qpos))
       obs.append(np.asarray(s.obs))
     out[impl] = (np.stack(q), np.stack(obs), np.asarray(s.reward))
+    free_act = int(env.robot.actuator_id[robot.joint_index("RL_knee")])
+    assert np.all(np.asarray(s.pipeline_state.ctrl)[:, free_act] == 0.0)  # free-swinging: no torque
   (qj, oj, rj), (qw, ow, rw) = out["jax"], out["warp"]
-  assert np.isfinite(qw).all() and np.abs(qw - qj).max() < 1e-5  # measured 2.4e-7 after 40 physics steps
+  assert np.isfinite(qw).all() and np.abs(qw - qj).max() < 1e-5  # lock only: 2.4e-7 after 40 physics steps
   np.testing.assert_allclose(ow, oj, atol=1e-4)
   np.testing.assert_allclose(rw, rj, atol=1e-5)
   k = int(QuadrupedEnv(EnvConfig()).robot.qpos_adr[robot.joint_index("FR_knee")])
