@@ -52,7 +52,7 @@ def test_warp_env_matches_jax_env(capfd):
     free_act = int(env.robot.actuator_id[robot.joint_index("RL_knee")])
     assert np.all(np.asarray(s.pipeline_state.ctrl)[:, free_act] == 0.0)  # free-swinging: no torque
   (qj, oj, rj), (qw, ow, rw) = out["jax"], out["warp"]
-  assert np.isfinite(qw).all() and np.abs(qw - qj).max() < 1e-5  # lock only: 2.4e-7 after 40 physics steps
+  assert np.isfinite(qw).all() and np.abs(qw - qj).max() < 1e-5  # measured 2.5e-7 after 40 physics steps
   np.testing.assert_allclose(ow, oj, atol=1e-4)
   np.testing.assert_allclose(rw, rj, atol=1e-5)
   k = int(QuadrupedEnv(EnvConfig()).robot.qpos_adr[robot.joint_index("FR_knee")])
