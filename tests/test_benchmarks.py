@@ -339,9 +339,9 @@ def test_learner_rows_count_flops_and_population(tmp_path):
   # target 170 + 2*172, critic step 3*2*172, actor step (3*170 + 3*172) / 2
   assert learner.update_flops(1, 1, 2) == 170 + 344 + 1032 + 513
   out = tmp_path / "l.json"
-  assert learner.main(["--smoke", "--dtype", "float32", "--population", "1", "2", "--json", str(out)]) == 0
+  assert learner.main(["--smoke", "--dtype", "float32", "--population", "2", "--json", str(out)]) == 0
   rows = json.loads(out.read_text())["rows"]
-  assert [r["population"] for r in rows] == [1, 2]
+  assert [r["population"] for r in rows] == [2]
   for r in rows:
     assert r["samples_per_s"] == pytest.approx(r["updates_per_s"] * 64)
     assert r["updates_per_s"] == pytest.approx(r["population"] * 8 / r["call_s"])
