@@ -60,16 +60,23 @@ def enable(arg: Optional[str], say=print) -> Optional[str]:
           "see --compile-cache")
       path = None
   if path is None:
-    jax.config.update("jax_enable_compilation_cache", False)
+    _update(jax, "jax_enable_compilation_cache", False)
     return None
-  jax.config.update("jax_enable_compilation_cache", True)
+  _update(jax, "jax_enable_compilation_cache", True)
   jax.config.update("jax_compilation_cache_dir", path)
   return path
+
+
+def _update(jax, name: str, value) -> None:
+  try:  # an option a jax version lacks is left alone (the cache then follows its directory only)
+    jax.config.update(name, value)
+  except (AttributeError, KeyError, ValueError):
+    pass
 
 
 def current() -> Optional[str]:
   """The cache directory jax uses now (None: off), for a run's header."""
   import jax
-  if not jax.config.jax_enable_compilation_cache:
+  if not getattr(jax.config, "jax_enable_compilation_cache", True):
     return None
-  return jax.config.jax_compilation_cache_dir
+  return getattr(jax.config, "jax_compilation_cache_dir", None)
