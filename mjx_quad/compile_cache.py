@@ -7,7 +7,9 @@ one directory serves several configurations, versions and devices without mixing
 
 Where: `--compile-cache DIR`; `none` turns it off; by default $JAX_COMPILATION_CACHE_DIR when set,
 else $XDG_CACHE_HOME/mjx_quad/jax (~/.cache/mjx_quad/jax). A default directory that cannot be
-written leaves the cache off with a one-line note; a named one is an error.
+written leaves the cache off with a one-line note; a named one is an error. The directory is not
+capped (jax's size cap needs the `filelock` package, which we do not require): delete it to free the
+space. Like any compiled code, the cache should live where only you can write.
 """
 from __future__ import annotations
 
