@@ -24,7 +24,7 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 from mjx_quad import hparams
-from mjx_quad.training import Member
+from mjx_quad.train_state import Member
 
 
 def parse_sweep(spec: str, seeds: int = 1, base_seed: int = 0) -> List[Member]:

@@ -10,8 +10,9 @@ One iteration:
      robots; running observation statistics updated.
   2. lax.scan over G TD3 updates on minibatches sampled as one [G, B] block,
      observations normalised with the current statistics.
-The Python loop outside (mjx_quad/runner.py) only logs, evaluates, checkpoints
-and tests the stop rule; nothing here syncs with the host.
+The state itself and its checkpoint tree are mjx_quad/train_state.py. The Python
+loop outside (mjx_quad/runner.py) only logs, evaluates, checkpoints and tests the
+stop rule; nothing here syncs with the host.
 
 Populations: `Trainer(..., members=[Member(seed, overrides), ...])` with P > 1
 members vmaps `init`, `iteration` and `evaluate` over a leading member axis of
@@ -21,70 +22,20 @@ computes what a single run with its seed and hyperparameters computes.
 """
 from __future__ import annotations
 
-from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay
+from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.auto_reset import AutoReset
 from mjx_quad.env import QuadrupedEnv
-from mjx_quad.rewards import DEFAULT_TARGET_RETURN
-
-RECENT = 100  # the stop rule's window: last 100 finished episodes
-
-
-class Member(NamedTuple):
-  """One learner of a population: its seed and its hyperparameter overrides (hparams names)."""
-  seed: int
-  overrides: Tuple[Tuple[str, float], ...] = ()
-
-
-@flax.struct.dataclass
-class TrainState:
-  agent: td3.TD3State
-  hp: hparams.HParams       # this learner's scalar hyperparameters
-  buffer: replay.ReplayBuffer  # leaves [S, capacity/S, ...]: one ring per shard (device)
-  env_state: Any            # brax State, batched over robots
-  noise: noise_lib.NoiseState
-  obs_stats: normalizer.RunningStats
-  rng: jax.Array
-  iteration: jax.Array      # int32: iterations done
-  episodes: jax.Array       # int32: finished episodes, all robots
-  falls: jax.Array          # int32: of which ended by a fall
-  nonfinite: jax.Array      # int32: robots reset after non-finite physics
-  learner_return: jax.Array # [N] running episode return of each robot, under this learner's reward
-  recent_returns: jax.Array # [RECENT] returns of the last finished episodes (ring)
-  recent_pos: jax.Array     # int32 ring write position
-  recent_count: jax.Array   # int32 entries written (saturates at RECENT)
-
-
-def _push_recent(ring, pos, count, values, mask):
-  """Writes values[mask] into the ring (keeping the last RECENT of them)."""
-  mask = mask.astype(jnp.int32)
-  n = jnp.sum(mask)
-  rank = jnp.cumsum(mask) - 1
-  skip = jnp.maximum(n - RECENT, 0)
-  keep = (mask > 0) & (rank >= skip)
-  idx = jnp.where(keep, (pos + rank - skip) % RECENT, RECENT)  # RECENT = out of bounds: dropped
-  ring = ring.at[idx].set(values, mode="drop")
-  wrote = jnp.minimum(n, RECENT)
-  return ring, (pos + wrote) % RECENT, jnp.minimum(count + wrote, RECENT)
-
-
-def step_budget(train: TrainConfig, env: EnvConfig) -> int:
-  """Env steps over all robots (per learner): --total-steps, else the seed's --max-episodes x 400;
-  0 = no step budget."""
-  return train.total_steps if train.total_steps > 0 else train.max_episodes * env.episode_steps
-
-
-def target_return(train: TrainConfig, env: EnvConfig) -> float:
-  return train.target_return if train.target_return is not None else DEFAULT_TARGET_RETURN[env.reward]
+from mjx_quad.train_state import (RECENT, Member, TrainState, push_recent, step_budget,  # noqa: F401
+                                  target_return)
 
 
 class Trainer:
@@ -273,7 +224,7 @@ class Trainer:
                               truncated=trunc)
     # returns as this learner is paid them (the env's own episode return is the config's reward)
     ep_return = ts.learner_return + reward
-    ring, pos, count = _push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count, ep_return, done)
+    ring, pos, count = push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count, ep_return, done)
     obs_stats = normalizer.update(ts.obs_stats, obs) if tc.normalize_obs else ts.obs_stats
     # robots [N] -> [S, N/S]: shard s owns robots s*N/S ... (s+1)*N/S - 1 and ring s
     trans = jax.tree.map(lambda x: x.reshape((self.num_shards, -1) + x.shape[1:]), trans)
@@ -333,22 +284,8 @@ class Trainer:
 
   # ----- checkpointable part -------------------------------------------------
   def checkpoint_tree(self, ts: TrainState) -> Dict[str, Any]:
-    """What a checkpoint holds. Env states, noise and running returns are re-drawn on resume."""
-    tree = {"agent": ts.agent, "hp": ts.hp, "obs_stats": ts.obs_stats, "rng": ts.rng,
-            "counters": {"iteration": ts.iteration, "episodes": ts.episodes, "falls": ts.falls,
-                         "nonfinite": ts.nonfinite, "recent_returns": ts.recent_returns,
-                         "recent_pos": ts.recent_pos, "recent_count": ts.recent_count}}
-    if self.train_config.save_buffer:
-      tree["buffer"] = ts.buffer
-    return tree
+    """What a checkpoint of this run holds (`train_state.checkpoint_tree`)."""
+    return train_state.checkpoint_tree(ts, self.train_config.save_buffer)
 
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
-    c = tree["counters"]
-    ts = ts.replace(agent=tree["agent"], hp=tree.get("hp", ts.hp), obs_stats=tree["obs_stats"], rng=tree["rng"],
-                    iteration=c["iteration"], episodes=c["episodes"], falls=c["falls"],
-                    nonfinite=c["nonfinite"], recent_returns=c["recent_returns"],
-                    recent_pos=c["recent_pos"], recent_count=c["recent_count"])
-    if "buffer" in tree:
-      ts = ts.replace(buffer=tree["buffer"])
-    return ts
-
+    return train_state.from_checkpoint_tree(ts, tree)

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import checkpoint, export, training
+from mjx_quad import checkpoint, export, train_state, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,13 +60,13 @@ def test_push_recent_keeps_last_finished_returns():
   ring = jnp.zeros(training.RECENT)
   vals = jnp.arange(8.0)
   mask = jnp.array([1, 0, 1, 0, 0, 1, 1, 0], bool)
-  ring, pos, count = training._push_recent(ring, jnp.int32(training.RECENT - 2), jnp.int32(0), vals, mask)
+  ring, pos, count = train_state.push_recent(ring, jnp.int32(training.RECENT - 2), jnp.int32(0), vals, mask)
   # four returns 0, 2, 5, 6 written at positions 98, 99, 0, 1
   assert int(pos) == 2 and int(count) == 4
   np.testing.assert_array_equal(np.asarray(ring)[[98, 99, 0, 1]], [0, 2, 5, 6])
   # more finished than the window holds: only the last RECENT survive
   many = jnp.arange(250.0)
-  ring2, pos2, count2 = training._push_recent(jnp.zeros(training.RECENT), jnp.int32(0), jnp.int32(0),
+  ring2, pos2, count2 = train_state.push_recent(jnp.zeros(training.RECENT), jnp.int32(0), jnp.int32(0),
                                               many, jnp.ones(250, bool))
   assert int(count2) == training.RECENT and int(pos2) == 0
   np.testing.assert_array_equal(np.sort(np.asarray(ring2)), np.arange(150.0, 250.0))
