@@ -278,7 +278,7 @@ def main(argv=None) -> int:
   from mjx_quad import distributed
   distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
-  from mjx_quad import checkpoint, compile_cache, faults, run_dir, runner
+  from mjx_quad import checkpoint, compile_cache, faults, final_eval, run_dir, runner
   has_gpu = jax.default_backend() == "gpu"
   try:
     compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
                          quiet=args.quiet, devices=args.devices, members=members,
                          export_all=args.export_all)
     if args.final_eval and not summary["stop_reason"].startswith("interrupted"):
-      _final_eval(os.path.join(out, run_dir.POLICY_SUBDIR), out, quiet=args.quiet)
+      final_eval.run(os.path.join(out, run_dir.POLICY_SUBDIR), out, quiet=args.quiet)
   except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
@@ -322,31 +322,6 @@ def _members(args, seed: int):
   if args.population and args.population > 1:
     return population.seeds_only(args.population, base_seed=seed)
   return None
-
-
-def _final_eval(policy_dir: str, out: str, quiet: bool = False) -> None:
-  """The exported policy on the paper's two scenarios (MJX, exact home pose): fell, speed, drift."""
-  from mjx_quad import evaluation as ev, run_dir
-  lp = ev.load(policy_dir)
-  rows, result = [], {}
-  for name in ("seed-sim", "seed-onset"):
-    m = ev.run_scenario(lp, ev.SCENARIOS[name])["metrics"]
-    result[name] = {"faulty": m["faulty"], "healthy": m["healthy"]}
-    for robot_kind in ("faulty", "healthy"):
-      r = m[robot_kind]
-      rows.append(f"  {name:<10} {robot_kind:<7} {'FELL at %.2fs' % r['time_to_fall_s'] if r['fell'] else 'walks':<14} "
-                  f"{r['mean_speed_mps']:+.3f} m/s  {r['distance_m']:.2f} m  drift {r['lateral_drift_mm']:.0f} mm"
-                  + (f"  |dx| {r['max_dx_mm']:.0f} mm |dy| {r['max_dy_mm']:.0f} mm" if robot_kind == "faulty" else ""))
-  run_dir.atomic_json(os.path.join(out, "final_eval.json"), result)
-  target = lp.env_config.target_speed
-  ok = all(not result[n][k]["fell"] and abs(result[n][k]["mean_speed_mps"] - target) <= 0.2 * target
-           for n in result for k in ("faulty", "healthy"))
-  if quiet:
-    return
-  print(f"exported policy {policy_dir} (target speed {target:g} m/s; dx/dy = faulty vs healthy COM path):")
-  print("\n".join(rows))
-  print(f"  => {'a working gait: no fall, speed within 20 % of the target, healthy and faulty' if ok else 'NOT a working gait yet (fell or off the target speed): train longer (--max-time) or see README'}")
-  print(f"  look closer: python eval.py --policy {policy_dir} --scenario seed-sim --out {os.path.join(out, 'eval', 'seed-sim')}")
 
 
 if __name__ == "__main__":

@@ -318,6 +318,16 @@ MUTATIONS: List[Mutation] = [
     Mutation("eval_line_prints_nan_speed", "mjx_quad/run_log.py",
              "if math.isfinite(s[c + '/speed'])", "if True",
              ("tests/test_run_log.py",)),
+    # ---------------------------------------------------------------- the end of the main job
+    Mutation("final_eval_never_runs", "train.py",
+             "if args.final_eval and not", "if False and not",
+             ("tests/test_training.py::test_train_cli_writes_metrics_checkpoint_policy_and_resumes",)),
+    Mutation("final_eval_verdict_ignores_falls", "mjx_quad/final_eval.py",
+             'not r["fell"] and abs(', "abs(",
+             ("tests/test_final_eval.py",)),
+    Mutation("final_eval_speed_rule_one_sided", "mjx_quad/final_eval.py",
+             'abs(r["mean_speed_mps"] - target_speed)', '(r["mean_speed_mps"] - target_speed)',
+             ("tests/test_final_eval.py",)),
 ]
 
 

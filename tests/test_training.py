@@ -176,7 +176,12 @@ def _strip(args, names):
 @pytest.mark.slow
 def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
   out = str(tmp_path / "run")
-  _train("--total-steps", "64", "--out", out)
+  r = _train("--total-steps", "64", "--out", out, "--final-eval", "1")
+  # the run ends with the exported policy's verdict on seed-sim and seed-onset (train.py -> final_eval)
+  fe = json.load(open(os.path.join(out, "final_eval.json")))
+  assert sorted(fe) == ["seed-onset", "seed-sim"] and all(sorted(v) == ["faulty", "healthy"] for v in fe.values())
+  assert f"look closer: python eval.py --policy {os.path.join(out, 'policy')}" in r.stdout
+  assert "=> NOT a working gait yet" in r.stdout  # 64 env steps of training: no gait
   lines = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
   assert lines[-1]["env_steps"] == 64 and lines[-1]["iteration"] == 4
   for key in ("reward/r_v", "reward/r_yo", "reward/r_Fs", "reward/r_Km", "fall_rate", "env_steps_per_s"):
