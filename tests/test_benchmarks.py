@@ -223,6 +223,20 @@ def test_summarize_main_gives_per_seed_rows_and_spread(tmp_path, capsys):
   assert "FELL 0.200 m/s 300/10 mm" in out
   with pytest.raises(SystemExit, match="no s<seed>"):
     sm.main(str(tmp_path / "s0"))
+  # a population (EXTRA="--population 3"): its best learner's row, then every learner and the ranking
+  pop = tmp_path / "pop" / "s0"
+  pop.mkdir(parents=True)
+  learners = [{"learner": i, "seed": i, "config": "(defaults)", "time_to_gait_s": t, "env_steps_to_gait": e}
+              for i, (t, e) in enumerate(((80.0, 10), (None, None), (60.0, 8)))]
+  (pop / "sweep.json").write_text(json.dumps({
+      "stop_reason": "max time 400s reached", "wall_s": 400.0, "best_learner": 2, "learners": learners,
+      "ranking": [{"config": "(defaults)", "seeds": [0, 1, 2], "reached": 2,
+                   "time_to_gait_s": {"median": 70.0, "min": 60.0, "max": 80.0, "n": 2}}]}))
+  rows = sm.main(str(tmp_path / "pop"))
+  out = capsys.readouterr().out
+  assert rows[0]["time_to_gait_s"] == 60.0  # the best learner's
+  assert "learner 1 (seed 1, (defaults)): to gait None s" in out
+  assert "config (defaults): time to gait s 70.0 [60.0, 80.0] over 2 (reached 2/3; 3 learners on one card)" in out
 
 
 def test_peer_evaluator_swap_is_undone():

@@ -3,6 +3,8 @@
 # policy), capped at MAIN_TIME s (default 200) so that the call keeps room for what follows.
 # SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
 # issue asks for); EXTRA adds flags to every run (e.g. EXTRA="--compute-dtype bfloat16"; not --seed).
+# EXTRA="--population 3" (e.g. with --preset seed) trains seeds 0-2 as one population in one
+# process instead: summary.txt then lists every learner and the median over them (sharing the card).
 # CACHE=fresh (default): each seed compiles from an empty compilation cache, as a user's first run
 # on a bare machine; CACHE=shared: one cache for all seeds (the seeds after the first load it, as
 # a user's later runs do).
