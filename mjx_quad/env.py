@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_quad import quiet_import as _quiet_import
 from mjx_quad.quiet_import import mjx as _quiet_mjx
 
 mjx = _quiet_mjx()  # before brax, which imports it too
@@ -275,4 +276,6 @@ def check_impl(impl: str) -> str:
     except ImportError as e:
       raise ValueError(f"impl 'warp' needs the package warp-lang (pip install -e '.[warp]'): {e}") from None
     warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)  # no banner, no kernel-load lines
+    _quiet_import.warp_init(warp)
   return impl
+

@@ -318,6 +318,9 @@ MUTATIONS: List[Mutation] = [
     Mutation("eval_line_prints_nan_speed", "mjx_quad/run_log.py",
              "if math.isfinite(s[c + '/speed'])", "if True",
              ("tests/test_run_log.py",)),
+    Mutation("warp_init_prints_the_missing_driver", "mjx_quad/env.py",
+             "    _quiet_import.warp_init(warp)\n", "    warp.init()\n",
+             ("tests/test_warp.py::test_warp_start_prints_nothing",)),
     # ---------------------------------------------------------------- the end of the main job
     Mutation("final_eval_never_runs", "train.py",
              "if args.final_eval and not", "if False and not",

@@ -30,6 +30,32 @@ def test_warp_missing_gives_one_line_error(monkeypatch):
   assert check_impl("jax") == "jax"
 
 
+def test_native_stderr_filter_drops_only_the_named_line(capfd):
+  import os
+  from mjx_quad import quiet_import
+  quiet_import._filter_fd2(lambda: os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA "
+                                               b"driver. GPU ...\nsomething else\n"), quiet_import.WARP_NO_DRIVER)
+  assert capfd.readouterr().err == "something else\n"
+  with pytest.raises(RuntimeError):  # fd 2 is restored when fn raises
+    quiet_import._filter_fd2(lambda: (_ for _ in ()).throw(RuntimeError("x")), "never")
+  os.write(2, b"after\n")
+  assert capfd.readouterr().err == "after\n"
+
+
+def test_warp_start_prints_nothing():
+  """A fresh process's `check_impl('warp')` (warp's init) writes nothing: no banner and, on a
+  machine without an NVIDIA driver (this CPU), not warp's native "could not load the driver"."""
+  import os
+  import subprocess
+  pytest.importorskip("warp")
+  ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  r = subprocess.run([sys.executable, "-c", "from mjx_quad.env import check_impl; check_impl('warp'); "
+                      "import warp; print(warp.is_cuda_available())"], capture_output=True, text=True,
+                     env=dict(os.environ, PYTHONPATH=ROOT), cwd=ROOT)
+  assert r.returncode == 0, r.stderr
+  assert r.stderr == "" and r.stdout.strip() in ("True", "False")
+
+
 @pytest.mark.slow  # compiles the env twice, and warp's kernels (~30 s on 2 CPU cores, cold cache)
 def test_warp_env_matches_jax_env(capfd):
   pytest.importorskip("warp")
