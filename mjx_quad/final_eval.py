@@ -13,15 +13,16 @@ from __future__ import annotations
 import os
 from typing import Any, Dict, List
 
+from mjx_quad.gait_eval import SPEED_TOL  # the gait eval's success: speed within +-20 % of the target
+
 SCENARIOS = ("seed-sim", "seed-onset")
 ROBOTS = ("faulty", "healthy")
-SPEED_TOLERANCE = 0.2  # +-20 % of the target speed, as the gait eval's success
 
 
 def is_gait(result: Dict[str, Dict[str, Dict[str, Any]]], target_speed: float) -> bool:
   """Every robot of every scenario in `result` stayed up and kept its mean forward speed within
-  SPEED_TOLERANCE of `target_speed`."""
-  return all(not r["fell"] and abs(r["mean_speed_mps"] - target_speed) <= SPEED_TOLERANCE * target_speed
+  SPEED_TOL (a fraction) of `target_speed`."""
+  return all(not r["fell"] and abs(r["mean_speed_mps"] - target_speed) <= SPEED_TOL * target_speed
              for robots in result.values() for r in robots.values())
 
 
@@ -53,7 +54,7 @@ def run(policy_dir: str, out: str, quiet: bool = False, backend: str = "mjx") ->
     target = lp.env_config.target_speed
     print(f"exported policy {policy_dir} (target speed {target:g} m/s; dx/dy = faulty vs healthy COM path):")
     print("\n".join(table(result)))
-    print("  => " + ("a working gait: no fall, speed within 20 % of the target, healthy and faulty"
+    print("  => " + (f"a working gait: no fall, speed within {SPEED_TOL * 100:g} % of the target, healthy and faulty"
                      if is_gait(result, target) else
                      "NOT a working gait yet (fell or off the target speed): train longer (--max-time) or see README"))
     print(f"  look closer: python eval.py --policy {policy_dir} --scenario seed-sim "

@@ -72,7 +72,6 @@ def target_return(train: TrainConfig, env: EnvConfig) -> float:
   return train.target_return if train.target_return is not None else DEFAULT_TARGET_RETURN[env.reward]
 
 
-
 def checkpoint_tree(ts: TrainState, save_buffer: bool) -> Dict[str, Any]:
   """What a checkpoint holds. Env states, noise and running returns are re-drawn on resume."""
   tree = {"agent": ts.agent, "hp": ts.hp, "obs_stats": ts.obs_stats, "rng": ts.rng,
