@@ -233,7 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
                  "N); allowed with --resume [default: 1]")
   p.add_argument("--compile-cache", default=None, metavar="DIR|none",
                  help="persistent XLA compilation cache: a later run of the same configuration loads "
-                 "its compiled functions instead of compiling them again; 'none' = off "
+                 "its compiled functions instead of compiling them again (with --impl warp also MuJoCo Warp's "
+                 "kernels, in DIR/warp, unless $WARP_CACHE_PATH is set); 'none' = off "
                  "[$JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjx_quad/jax]")
   p.add_argument("--quiet", action="store_true", help="no progress lines")
   return p

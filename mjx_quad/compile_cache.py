@@ -10,6 +10,12 @@ else $XDG_CACHE_HOME/mjx_quad/jax (~/.cache/mjx_quad/jax). A default directory t
 written leaves the cache off with a one-line note; a named one is an error. The directory is not
 capped (jax's size cap needs the `filelock` package, which we do not require): delete it to free the
 space. Like any compiled code, the cache should live where only you can write.
+
+MuJoCo Warp (`--impl warp`) compiles its CUDA kernels once per machine (76 s against the 18.5 s of
+a warm start on an H100: benchmarks/RESULTS.md, run 9) into a cache of its own; `enable` puts it
+in DIR/warp, beside jax's entries, so that one directory (and deleting it) covers both, unless
+$WARP_CACHE_PATH names another. With `none` Warp keeps its own default (~/.cache/warp): Warp
+cannot run without a kernel cache.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from typing import Optional
 
 OFF = "none"
 ENV_VAR = "JAX_COMPILATION_CACHE_DIR"
+WARP_ENV_VAR = "WARP_CACHE_PATH"
 
 
 def default_dir() -> str:
@@ -66,6 +73,8 @@ def enable(arg: Optional[str], say=print) -> Optional[str]:
     return None
   _update(jax, "jax_enable_compilation_cache", True)
   jax.config.update("jax_compilation_cache_dir", path)
+  # read by warp.init, which runs after this (env.check_impl at the env's construction)
+  os.environ.setdefault(WARP_ENV_VAR, os.path.join(path, "warp"))
   return path
 
 
@@ -74,6 +83,11 @@ def _update(jax, name: str, value) -> None:
     jax.config.update(name, value)
   except (AttributeError, KeyError, ValueError):
     pass
+
+
+def warp_dir() -> Optional[str]:
+  """Where MuJoCo Warp keeps its kernels when this process initialises it (None: Warp's default)."""
+  return os.environ.get(WARP_ENV_VAR)
 
 
 def current() -> Optional[str]:

@@ -230,7 +230,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         compile_s = time.perf_counter() - t_it
         cache = compile_cache.current()
         say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s; "
-            + (f"compile cache {cache}" if cache else "compile cache off"))
+            + (f"compile cache {cache}" if cache else "compile cache off")
+            + (f", Warp kernels in {compile_cache.warp_dir() or '~/.cache/warp'}"
+               if env_config.impl == "warp" else ""))
         last_log_t = last_eval_t = time.perf_counter()
         last_log_it = it
       now = time.perf_counter()

@@ -4,6 +4,7 @@ process uses the cache at its first compilation."""
 from __future__ import annotations
 
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -87,3 +88,51 @@ def test_jax_writes_entries_to_the_named_directory_only(tmp_path, off):
   else:
     assert lines[:2] == [str(d), str(d)]
     assert any(p.is_file() for p in d.rglob("*")), "jax wrote no cache entry"
+
+
+_WARP_PROBE = """
+import sys
+from mjx_quad import compile_cache, quiet_import
+print(compile_cache.enable(sys.argv[1]))
+import warp as wp
+quiet_import.warp_init(wp)
+
+@wp.kernel
+def twice(x: wp.array(dtype=float)):
+  i = wp.tid()
+  x[i] = 2.0 * x[i] + 1.0
+
+a = wp.array([0.5, 1.5], dtype=float, device="cpu")
+wp.launch(twice, dim=2, inputs=[a], device="cpu")
+print(wp.config.kernel_cache_dir)
+print(" ".join(str(v) for v in a.numpy()))
+"""
+
+
+@pytest.mark.parametrize("case", ["named", "user_env", "off"])
+def test_warp_kernels_go_to_the_cache_directory(tmp_path, case):
+  """--impl warp: MuJoCo Warp's compiled kernels land in DIR/warp (one directory to keep or delete),
+  a user's $WARP_CACHE_PATH wins, and with 'none' Warp keeps its own default; a kernel compiled
+  there runs (2 x + 1)."""
+  pytest.importorskip("warp")
+  d, user = tmp_path / "cache", tmp_path / "user_warp"
+  env = {k: v for k, v in os.environ.items() if k != compile_cache.WARP_ENV_VAR}
+  env.update(JAX_PLATFORMS="cpu")
+  if case == "user_env":
+    env[compile_cache.WARP_ENV_VAR] = str(user)
+  elif case == "off":  # Warp's default would be ~/.cache/warp: keep the test's writes in tmp_path
+    env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
+  probe = tmp_path / "warp_probe.py"  # warp reads a kernel's source from its file
+  probe.write_text(_WARP_PROBE)
+  env["PYTHONPATH"] = os.pathsep.join([ROOT] + [p for p in [env.get("PYTHONPATH")] if p])
+  out = subprocess.run([sys.executable, str(probe), "none" if case == "off" else str(d)],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+  assert out.returncode == 0, out.stderr
+  lines = out.stdout.strip().splitlines()
+  assert [float(v) for v in lines[-1].split()] == [2.0, 4.0]
+  kernels = os.path.realpath(lines[-2])
+  want = {"named": d / "warp", "user_env": user, "off": tmp_path / "xdg" / "warp"}[case]
+  assert kernels.startswith(os.path.realpath(want) + os.sep), (kernels, want)
+  assert any(p.is_file() for p in pathlib.Path(kernels).rglob("*")), "no kernel file"
+  if case != "named":
+    assert not (d / "warp").exists()

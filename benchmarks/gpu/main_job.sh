@@ -7,7 +7,9 @@
 # process instead: summary.txt then lists every learner and the median over them (sharing the card).
 # CACHE=fresh (default): each seed compiles from an empty compilation cache, as a user's first run
 # on a bare machine; CACHE=shared: one cache for all seeds (the seeds after the first load it, as
-# a user's later runs do).
+# a user's later runs do). With --impl warp the cache also holds MuJoCo Warp's kernels (DIR/warp,
+# mjx_quad/compile_cache.py): run 9 (2026-12-22), before that, shared ~/.cache/warp across seeds, so
+# its seed 0 compiled Warp's kernels (first iteration 76 s) and seed 1 found them (18.5 s).
 # Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
 # Results: $OUT/main.tgz holding main/s<seed>/ (train.log, metrics.jsonl, result.json or with
 # --population sweep.json, final_eval.json, config.json, policy/), re-packed after every seed (a call
