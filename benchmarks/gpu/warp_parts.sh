@@ -10,6 +10,8 @@
 # Without warp-clang `import warp` works and CUDA kernels compile (NVRTC is in warp.so), but Warp
 # has no CPU device: on the GPU machine only GPU rows can use --impl warp (not `--suite cpu`, not
 # tests/test_warp.py, which run Warp on the CPU).
+#   here, first:  bash benchmarks/gpu/slim_tree.sh on   # docs/ and policies/ stay home: 2 calls, not 4
+#                 (and `slim_tree.sh off` after the device calls, before the next commit)
 #   here, once:   bash benchmarks/gpu/warp_parts.sh split   # sizes the parts to what fits today
 #                 (64 MiB - the working tree - 2 MiB; the first part also leaves room for .whl)
 #                 and prints the calls, e.g.
@@ -52,7 +54,7 @@ PY
     first=$((cap - whl))                 # the part that rides with .whl in call 1
     [ $cap -gt $((4 * MIB)) ] || { echo "the working tree ($tree bytes) leaves no room for a part"; exit 1; }
     [ $first -gt 0 ] || first=0
-    [ $((tree + whl)) -le $((64 * MIB - MIB / 2)) ] || { echo "the working tree ($tree bytes) and .whl ($whl bytes) leave call 1 under 0.5 MiB of room"; exit 1; }
+    [ $((tree + whl)) -le $((64 * MIB - MIB / 2)) ] || { echo "the working tree ($tree bytes) and .whl ($whl bytes) leave call 1 under 0.5 MiB of room: bash benchmarks/gpu/slim_tree.sh on (docs/ and policies/ stay home)"; exit 1; }
     size=$(stat -c %s "$W")
     rm -rf .warp[0-9]* /tmp/warpsplit && mkdir -p /tmp/warpsplit
     head -c $first "$W" > /tmp/warpsplit/part0

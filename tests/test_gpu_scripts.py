@@ -1,0 +1,78 @@
+"""benchmarks/gpu/slim_tree.sh in a scratch git repository: what a device call would send (tracked
+and untracked-not-ignored files) loses the slimmed folders while they stay on disk, commits are
+refused meanwhile, and `off` gives back the index HEAD has (edits made meanwhile kept, unstaged)."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(ROOT, "benchmarks", "gpu", "slim_tree.sh")
+
+pytestmark = pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+
+
+def _git(repo, *args, check=True):
+  env = dict(os.environ, GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@t", GIT_COMMITTER_NAME="t",
+             GIT_COMMITTER_EMAIL="t@t")
+  return subprocess.run(["git", *args], cwd=repo, env=env, capture_output=True, text=True, check=check)
+
+
+def _slim(repo, *args, env=None):
+  return subprocess.run(["bash", SCRIPT, *args], cwd=repo, capture_output=True, text=True,
+                        env=dict(os.environ, **(env or {})))
+
+
+def _sent(repo):
+  """The files a device call sends: tracked and untracked-not-ignored."""
+  return sorted(_git(repo, "ls-files", "-co", "--exclude-standard").stdout.split())
+
+
+@pytest.fixture
+def repo(tmp_path):
+  r = tmp_path / "repo"
+  for rel, text in {"code.py": "x = 1\n", "docs/a.md": "a\n", "docs/sub/b.png": "b" * 1000,
+                    "policies/p/actor.npz": "p" * 500, "keep/c.txt": "c\n"}.items():
+    (r / rel).parent.mkdir(parents=True, exist_ok=True)
+    (r / rel).write_text(text)
+  _git(r, "init", "-q")
+  _git(r, "add", "-A")
+  _git(r, "commit", "-q", "-m", "init")
+  return r
+
+
+def test_on_leaves_the_folders_out_of_what_travels_and_off_restores_the_index(repo):
+  head_index = _git(repo, "ls-files", "-s").stdout
+  on = _slim(repo, "on")
+  assert on.returncode == 0, on.stdout + on.stderr
+  assert _sent(repo) == ["code.py", "keep/c.txt"]
+  assert (repo / "docs" / "sub" / "b.png").read_text() == "b" * 1000  # still on disk
+  (repo / "code.py").write_text("x = 2\n")
+  assert _git(repo, "commit", "-q", "-am", "while slim", check=False).returncode != 0  # refused
+  assert "slim_tree" in _slim(repo, "status").stdout and "on" in _slim(repo, "status").stdout
+  assert _slim(repo, "on").returncode != 0  # twice: refused
+  (repo / "docs" / "a.md").write_text("edited while slim\n")
+  off = _slim(repo, "off")
+  assert off.returncode == 0, off.stdout + off.stderr
+  assert _git(repo, "ls-files", "-s").stdout == head_index
+  assert _git(repo, "diff", "--cached", "--name-only").stdout == ""
+  assert sorted(_git(repo, "diff", "--name-only").stdout.split()) == ["code.py", "docs/a.md"]
+  exclude = (repo / ".git" / "info" / "exclude").read_text()
+  assert "slim_tree" not in exclude and "/docs/" not in exclude
+  assert not (repo / ".git" / "hooks" / "pre-commit").exists()
+  assert _git(repo, "commit", "-q", "-am", "after").returncode == 0
+
+
+def test_on_refuses_staged_changes_and_unknown_folders(repo):
+  (repo / "code.py").write_text("x = 3\n")
+  _git(repo, "add", "code.py")
+  r = _slim(repo, "on")
+  assert r.returncode != 0 and "staged" in r.stdout
+  _git(repo, "commit", "-q", "-m", "c")
+  r = _slim(repo, "on", env={"SLIM_DIRS": "docs nosuchdir"})
+  assert r.returncode != 0 and "nosuchdir" in r.stdout
+  assert _sent(repo) == ["code.py", "docs/a.md", "docs/sub/b.png", "keep/c.txt", "policies/p/actor.npz"]
+  assert not (repo / ".git" / "hooks" / "pre-commit").exists()
