@@ -144,6 +144,8 @@ FLAGS = [
      "(parameters and optimiser states stay float32)"),
     ("--actor-avg", "td3", "actor_avg", float, "policy averaging: EMA rate per actor step of the actor "
      "that is evaluated and exported (0: the online actor)"),
+    ("--n-step", "td3", "n_step", _pos_int, "critic targets from n-step returns, cut at episode ends "
+     "(1: TD3's one-step target)"),
     # training loop
     ("--num-envs", "train", "num_envs", _pos_int, f"robots in lockstep (default 2048 on GPU, "
      f"{presets.CPU[presets.DEFAULT]['num_envs']} without one)"),

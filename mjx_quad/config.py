@@ -166,6 +166,8 @@ class TD3Config:
     states and targets stay float32).
   actor_avg: policy averaging: > 0 keeps an EMA of the actor's parameters with this rate per
     actor step, and that average is the policy evaluated and exported (0: the online actor).
+  n_step: critic targets from n-step returns (1 = TD3's one-step target), cut at episode ends;
+    sampled from the same replay ring (`replay.sample_nstep`).
   The scalar fields (learning rates, gamma, tau, noise scales) are the defaults
   of `mjx_quad.hparams.HParams`, which a population varies per learner.
   """
@@ -187,6 +189,7 @@ class TD3Config:
   sigma_min: float = 0.05
   sigma_max: float = 0.5
   actor_avg: float = 0.0
+  n_step: int = 1
 
   def __post_init__(self):
     if self.exploration not in ("ou", "gaussian", "mixed"):
@@ -199,6 +202,8 @@ class TD3Config:
       raise ValueError(f"TD3Config.tau must be in (0, 1], got {self.tau!r}")
     if not 0.0 <= self.actor_avg < 1.0:
       raise ValueError(f"TD3Config.actor_avg must be in [0, 1), got {self.actor_avg!r}")
+    if isinstance(self.n_step, bool) or not isinstance(self.n_step, int) or self.n_step < 1:
+      raise ValueError(f"TD3Config.n_step must be an integer >= 1, got {self.n_step!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,10 +4,15 @@ Insertion scatters a batch at rows `(insert_pos + arange(N)) % capacity`, so a
 full buffer costs O(N) per insert (no `jnp.roll` of the whole array). Sampling
 is uniform over the rows written so far, as one gather of any leading shape,
 e.g. `(G, B)` for G scanned minibatches of size B.
+
+n-step sampling (`sample_nstep`) needs no extra storage: every insert writes one row per robot in
+robot order, so a robot's next transition lies `stride` (= the robots of one insert) rows after
+its last one, modulo the capacity, whatever the capacity.
 """
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import flax.struct
 import jax
@@ -21,6 +26,8 @@ class Transition:
   terminated: float32, 1.0 = the episode ended in failure (a fall): no bootstrap.
   truncated: float32, 1.0 = time limit: bootstrap from `next_obs`, which is the
     true final observation (not the reset one).
+  steps: None for a stored (one-step) transition; in an n-step sample (`sample_nstep`), the
+    number of steps k (1..n) that `reward` sums, so the target bootstraps with gamma^k.
   """
   obs: jax.Array
   action: jax.Array
@@ -28,6 +35,7 @@ class Transition:
   next_obs: jax.Array
   terminated: jax.Array
   truncated: jax.Array
+  steps: Optional[jax.Array] = None
 
 
 @flax.struct.dataclass
@@ -73,6 +81,50 @@ def sample(buf: ReplayBuffer, key: jax.Array, shape: tuple[int, ...]) -> Transit
   """
   idx = jax.random.randint(key, tuple(shape), 0, jnp.maximum(buf.size, 1))
   return jax.tree.map(lambda d: d[idx], buf.data)
+
+
+def sample_nstep(buf: ReplayBuffer, key: jax.Array, shape: tuple[int, ...], n: int, stride: int,
+                 gamma) -> Transition:
+  """Uniform n-step transitions from rows [0, size), leading dims = `shape`.
+
+  For a drawn row (robot r at step t) the row `j * stride` later holds r's step t + j. The sample
+  sums k rewards, sum_{j<k} gamma^j r_{t+j}, where k is n, or fewer when the episode ends first
+  (the first step with `terminated` or `truncated` is the last one summed: the robot's next row
+  is a fresh episode) or when the buffer holds no later step yet; `next_obs`, `terminated` and
+  `truncated` are those of step t + k - 1 and `steps` = k, so the TD target is
+  reward + gamma^k (1 - terminated) Q'(next_obs). Rows are drawn among those with n - 1 younger
+  steps written, while there are any. `gamma` may be traced (a learner's own). n = 1 is `sample`
+  with `steps` = 1.
+  """
+  if n < 1:
+    raise ValueError(f"n-step sampling needs n >= 1, got {n!r}")
+  if stride < 1:
+    raise ValueError(f"n-step sampling needs stride (robots per insert) >= 1, got {stride!r}")
+  young = (n - 1) * stride
+  size = jnp.maximum(buf.size, 1)
+  # age 0 = the newest row; ages >= young have all n steps written (while none do: every row)
+  lo = jnp.where(size > young, young, 0)
+  age = lo + jax.random.randint(key, tuple(shape), 0, jnp.maximum(size - lo, 1))
+  j = jnp.arange(n, dtype=jnp.int32)
+  ages = age[..., None] - j * stride                                   # shape + (n,)
+  rows = (buf.insert_pos - 1 - ages) % buf.capacity
+  seq = jax.tree.map(lambda d: d[rows], buf.data)                     # shape + (n,) + feature
+  done = jnp.maximum(seq.terminated, seq.truncated)
+  ended_before = jnp.cumsum(done, axis=-1) - done                     # dones strictly before step j
+  used = ((ended_before == 0) & (ages >= 0)).astype(jnp.float32)      # steps summed: a prefix
+  gamma = jnp.asarray(gamma, jnp.float32)
+  reward = jnp.sum(used * gamma ** j.astype(jnp.float32) * seq.reward, axis=-1)
+  steps = jnp.sum(used, axis=-1)
+  last = (steps - 1).astype(jnp.int32)
+  ax = len(tuple(shape))  # the step axis
+
+  def at_last(x):  # x[..., last, feature...]
+    idx = jnp.reshape(last, last.shape + (1,) * (x.ndim - ax))
+    return jnp.squeeze(jnp.take_along_axis(x, idx, axis=ax), axis=ax)
+
+  return Transition(obs=jnp.take(seq.obs, 0, axis=ax), action=jnp.take(seq.action, 0, axis=ax),
+                    reward=reward, next_obs=at_last(seq.next_obs),
+                    terminated=at_last(seq.terminated), truncated=at_last(seq.truncated), steps=steps)
 
 
 def nbytes(buf: ReplayBuffer) -> int:

@@ -243,14 +243,23 @@ class Trainer:
     step_metrics["speed"] = jnp.mean(nxt.pipeline_state.qvel[:, 0])
     return ts, step_metrics
 
-  def _updates(self, ts: TrainState):
+  def _sample(self, buffer: replay.ReplayBuffer, hp: hparams.HParams, key: jax.Array) -> replay.Transition:
+    """One iteration's G minibatches [G, B, ...] from the S shards' rings (B/S from each); with
+    `n_step` > 1 as n-step returns under the learner's own gamma."""
     tc = self.train_config
-    rng, k_sample, k_upd = jax.random.split(ts.rng, 3)
     S, G = self.num_shards, tc.updates_per_iter
-    per_shard = jax.vmap(lambda b, k: replay.sample(b, k, (G, tc.batch_size // S)))(
-        ts.buffer, jax.random.split(k_sample, S))                       # [S, G, B/S, ...]
-    batches = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((G, tc.batch_size) + x.shape[3:]),
-                           per_shard)                                   # [G, B, ...]
+    n, shape = self.td3_config.n_step, (G, tc.batch_size // S)
+    if n == 1:
+      draw = lambda b, k: replay.sample(b, k, shape)
+    else:  # a shard's ring gets its num_envs / S robots' rows in each insert
+      draw = lambda b, k: replay.sample_nstep(b, k, shape, n, tc.num_envs // S, hp.gamma)
+    per_shard = jax.vmap(draw)(buffer, jax.random.split(key, S))   # [S, G, B/S, ...]
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((G, tc.batch_size) + x.shape[3:]),
+                        per_shard)
+
+  def _updates(self, ts: TrainState):
+    rng, k_sample, k_upd = jax.random.split(ts.rng, 3)
+    batches = self._sample(ts.buffer, ts.hp, k_sample)                # [G, B, ...]
     if self.batch_sharding is not None:
       batches = jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, self.batch_sharding), batches)
     batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),

@@ -111,18 +111,20 @@ def init(key: jax.Array, obs_dim: int, action_dim: int, nets: Networks, cfg: TD3
 
 def target_q(nets: Networks, target_actor_params: Params, target_critic_params: Params,
              batch: Transition, key: jax.Array, cfg: TD3Config, hp=None) -> jax.Array:
-  """y = r + gamma * (1 - terminated) * min_i Q'_i(s', a'), gradient stopped.
+  """y = r + gamma^k * (1 - terminated) * min_i Q'_i(s', a'), gradient stopped.
 
   a' = clip(pi'(s') + clip(target_noise * N(0, 1), -c, c), -1, 1), with the
   normal drawn as `jax.random.normal(key, batch.action.shape)`. Truncation
-  does not stop the bootstrap.
+  does not stop the bootstrap. k = 1, or `batch.steps` for an n-step sample
+  (`replay.sample_nstep`: r is then the discounted sum of k rewards).
   """
   hp = hparams.resolve(cfg, hp)
   noise = hp.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
   noise = jnp.clip(noise, -hp.target_noise_clip, hp.target_noise_clip)
   next_action = jnp.clip(nets.actor.apply(target_actor_params, batch.next_obs) + noise, -1.0, 1.0)
   next_q = jnp.min(nets.critic.apply(target_critic_params, batch.next_obs, next_action), axis=0)
-  y = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
+  discount = hp.gamma if batch.steps is None else hp.gamma ** batch.steps
+  y = batch.reward + discount * (1.0 - batch.terminated) * next_q
   return jax.lax.stop_gradient(y)
 
 
