@@ -20,7 +20,8 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 
 from mjx_quad import export
-from mjx_quad.config import EnvConfig, env_config_from_dict
+from mjx_quad.config import EnvConfig
+from mjx_quad.config_json import env_config_from_dict
 from mjx_quad.eval_metrics import finish_trajectory
 from mjx_quad.export import PolicyError
 

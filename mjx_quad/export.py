@@ -24,7 +24,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from mjx_quad.config import to_jsonable
+from mjx_quad.config_json import to_jsonable
 
 FORMAT = "mjx_quad.policy/1"
 ACTIVATIONS = {

@@ -15,7 +15,7 @@ import numpy as np
 
 from mjx_quad import checkpoint, distributed, export, hparams, population
 from mjx_quad.agent import td3
-from mjx_quad.config import env_config_from_dict, td3_config_from_dict, to_jsonable, train_config_from_dict
+from mjx_quad.config_json import env_config_from_dict, td3_config_from_dict, to_jsonable, train_config_from_dict
 
 CKPT_SUBDIR = "checkpoints"
 POLICY_SUBDIR = "policy"

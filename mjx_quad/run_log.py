@@ -15,7 +15,7 @@ from typing import Any, Dict
 import jax
 import numpy as np
 
-from mjx_quad.config import to_jsonable
+from mjx_quad.config_json import to_jsonable
 
 
 def device_memory() -> Dict[str, float]:

@@ -27,7 +27,8 @@ import numpy as np
 
 from mjx_quad import (checkpoint, compile_cache, distributed, fault_mix, gait_eval, population, run_log,
                       stopping, training)
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.config_json import configs_dict
 from mjx_quad.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
 
 

@@ -288,7 +288,7 @@ def test_observation_without_fault_flags(env_none):
 def test_lock_brake_lives_in_the_mjcf_only(env_none):
   import dataclasses
 
-  from mjx_quad.config import env_config_from_dict
+  from mjx_quad.config_json import env_config_from_dict
   names = {f.name for f in dataclasses.fields(EnvConfig)}
   assert not names & {"lock_kp", "lock_kd"}  # no config knob that nothing reads
   # files written before (shipped policy.json, old config.json) still load; the old keys had no effect

@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 
 from mjx_quad import checkpoint, hparams, run_dir, runner, training
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig, configs_dict
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.config_json import configs_dict
 
 N = 4            # robots
 E = 4            # steps per episode

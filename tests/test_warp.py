@@ -117,7 +117,8 @@ def test_warp_auto_reset_and_training_iteration():
 def test_checkpoints_from_before_impl_still_match_the_configs():
   """A saved config without the fields added since (impl, warp_worlds) compares equal at defaults."""
   from mjx_quad import run_dir
-  from mjx_quad.config import TD3Config, to_jsonable
+  from mjx_quad.config import TD3Config
+  from mjx_quad.config_json import to_jsonable
   now = {"env": to_jsonable(EnvConfig()), "td3": to_jsonable(TD3Config())}
   old = {"env": {k: v for k, v in now["env"].items() if k not in ("impl", "warp_worlds")}, "td3": now["td3"]}
   assert old != now and run_dir._with_defaults("configs", old) == now
