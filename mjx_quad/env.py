@@ -278,4 +278,3 @@ def check_impl(impl: str) -> str:
     warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)  # no banner, no kernel-load lines
     _quiet_import.warp_init(warp)
   return impl
-

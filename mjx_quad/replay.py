@@ -107,24 +107,18 @@ def sample_nstep(buf: ReplayBuffer, key: jax.Array, shape: tuple[int, ...], n: i
   age = lo + jax.random.randint(key, tuple(shape), 0, jnp.maximum(size - lo, 1))
   j = jnp.arange(n, dtype=jnp.int32)
   ages = age[..., None] - j * stride                                   # shape + (n,)
-  rows = (buf.insert_pos - 1 - ages) % buf.capacity
-  seq = jax.tree.map(lambda d: d[rows], buf.data)                     # shape + (n,) + feature
-  done = jnp.maximum(seq.terminated, seq.truncated)
+  rows = (buf.insert_pos - 1 - ages) % buf.capacity                  # shape + (n,)
+  d = buf.data  # only the per-step scalars are read for all n steps; obs, action, next_obs once
+  done = jnp.maximum(d.terminated[rows], d.truncated[rows])
   ended_before = jnp.cumsum(done, axis=-1) - done                     # dones strictly before step j
   used = ((ended_before == 0) & (ages >= 0)).astype(jnp.float32)      # steps summed: a prefix
   gamma = jnp.asarray(gamma, jnp.float32)
-  reward = jnp.sum(used * gamma ** j.astype(jnp.float32) * seq.reward, axis=-1)
+  reward = jnp.sum(used * gamma ** j.astype(jnp.float32) * d.reward[rows], axis=-1)
   steps = jnp.sum(used, axis=-1)
-  last = (steps - 1).astype(jnp.int32)
-  ax = len(tuple(shape))  # the step axis
-
-  def at_last(x):  # x[..., last, feature...]
-    idx = jnp.reshape(last, last.shape + (1,) * (x.ndim - ax))
-    return jnp.squeeze(jnp.take_along_axis(x, idx, axis=ax), axis=ax)
-
-  return Transition(obs=jnp.take(seq.obs, 0, axis=ax), action=jnp.take(seq.action, 0, axis=ax),
-                    reward=reward, next_obs=at_last(seq.next_obs),
-                    terminated=at_last(seq.terminated), truncated=at_last(seq.truncated), steps=steps)
+  first = rows[..., 0]
+  last = jnp.take_along_axis(rows, (steps - 1).astype(jnp.int32)[..., None], axis=-1)[..., 0]
+  return Transition(obs=d.obs[first], action=d.action[first], reward=reward, next_obs=d.next_obs[last],
+                    terminated=d.terminated[last], truncated=d.truncated[last], steps=steps)
 
 
 def nbytes(buf: ReplayBuffer) -> int:

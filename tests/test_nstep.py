@@ -13,6 +13,7 @@ import pytest
 
 from mjx_quad import replay, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from nstep_reference import history, nstep_return
 
 
 @pytest.mark.parametrize("shards", [1, 2])
@@ -22,10 +23,7 @@ def test_trainer_samples_each_robots_own_next_steps_under_its_learners_gamma(sha
                         TrainConfig(num_envs=N, batch_size=64, updates_per_iter=2, buffer_size=cap * shards,
                                     warmup_steps=0), num_shards=shards)
   hp = dataclasses.replace(tr.hp, gamma=jnp.float32(0.5))  # the learner's own, not the config's 0.99
-  rng = np.random.default_rng(0)
-  reward = rng.normal(size=(T, N)).astype(np.float32)
-  end = rng.random((T, N))
-  term, trunc = (end < 0.15).astype(np.float32), ((end >= 0.15) & (end < 0.25)).astype(np.float32)
+  reward, term, trunc = history(N, T)
   buf = jax.vmap(lambda _: replay.init(tr._example_transition(), cap))(jnp.arange(shards))
   D = tr.obs_size
   for t in range(T):
@@ -43,12 +41,7 @@ def test_trainer_samples_each_robots_own_next_steps_under_its_learners_gamma(sha
   got, nxt = np.asarray(b.reward).reshape(-1), np.asarray(b.next_obs).reshape(-1, D)
   for i in range(obs.shape[0]):
     r, t = int(obs[i, 0]), int(obs[i, 1])
-    want, k = 0.0, 0
-    while k < n:
-      want += 0.5 ** k * reward[t + k, r]
-      k += 1
-      if term[t + k - 1, r] or trunc[t + k - 1, r]:
-        break
+    want, k = nstep_return(reward, term, trunc, r, t, n, 0.5)
     assert steps[i] == k, (r, t)
     np.testing.assert_allclose(got[i], want, rtol=1e-5, atol=1e-6)
     assert nxt[i, 0] == r and nxt[i, 1] == t + k - 1 + 0.5

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from mjx_quad import replay
+from nstep_reference import history, nstep_return
 
 OBS, ACT = 3, 2
 
@@ -96,19 +97,8 @@ def test_sample_after_wrap_is_roughly_uniform():
   assert np.all(np.abs(counts - 2000) < 5 * np.sqrt(2000))
 
 
-def _history(num_robots, num_steps, seed=0):
-  """A made-up experience stream: obs = (robot, step), reward = a random number per (robot, step),
-  episodes ended by falls (terminated) or time limits (truncated) at random steps."""
-  rng = np.random.default_rng(seed)
-  reward = rng.normal(size=(num_steps, num_robots)).astype(np.float32)
-  end = rng.random((num_steps, num_robots))
-  term = (end < 0.15).astype(np.float32)
-  trunc = ((end >= 0.15) & (end < 0.25)).astype(np.float32)
-  return reward, term, trunc
-
-
 def _fill(num_robots, num_steps, capacity, seed=0):
-  reward, term, trunc = _history(num_robots, num_steps, seed)
+  reward, term, trunc = history(num_robots, num_steps, seed)
   ex = replay.Transition(obs=jnp.zeros(2), action=jnp.zeros(1), reward=jnp.float32(0),
                          next_obs=jnp.zeros(2), terminated=jnp.float32(0), truncated=jnp.float32(0))
   buf = replay.init(ex, capacity)
@@ -138,12 +128,7 @@ def test_nstep_sample_matches_the_returns_walked_by_hand(capacity):
     seen.add((r, t))
     # the ring holds the last `capacity` rows written (row t * N + r), and n - 1 steps after t
     assert t * N + r >= T * N - capacity and t <= T - n, (r, t)
-    want, k = 0.0, 0
-    while k < n:
-      want += gamma ** k * reward[t + k, r]
-      k += 1
-      if term[t + k - 1, r] or trunc[t + k - 1, r]:
-        break
+    want, k = nstep_return(reward, term, trunc, r, t, n, gamma)
     last = t + k - 1
     assert steps[i] == k
     np.testing.assert_allclose(got_r[i], want, rtol=1e-5, atol=1e-6)
