@@ -239,6 +239,41 @@ def test_summarize_main_gives_per_seed_rows_and_spread(tmp_path, capsys):
   assert "config (defaults): time to gait s 70.0 [60.0, 80.0] over 2 (reached 2/3; 3 learners on one card)" in out
 
 
+def test_summarize_grid_counts_seeds_without_a_gait_as_later_than_the_run(tmp_path, capsys):
+  import importlib.util
+  spec = importlib.util.spec_from_file_location("summarize_grid", os.path.join(ROOT, "benchmarks/gpu/summarize_grid.py"))
+  sg = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(sg)
+  run = tmp_path / "s0"
+  run.mkdir()
+  # 4 learners: config A seeds 0-2 (gait at 2 M / 100 s, 3 M / 130 s, never), config B seed 0 (never)
+  gait = [(2_000_000, 100.0), (3_000_000, 130.0), (None, None), (None, None)]
+  learners = [{"learner": i, "seed": i % 3, "config": "A" if i < 3 else "B", "env_steps_to_gait": e,
+               "time_to_gait_s": t} for i, (e, t) in enumerate(gait)]
+  (run / "sweep.json").write_text(json.dumps({"learners": learners}))
+  recs = [{"wall_s": 30.0, "env_steps": 500_000}, {"wall_s": 130.0, "env_steps": 3_500_000},
+          {"eval": True, "wall_s": 70.0, "env_steps": 1_000_000,
+           "learners": [{"min_success": s} for s in (0.96, 0.5, None, 0.0)]},
+          {"eval": True, "wall_s": 100.0, "env_steps": 2_000_000,
+           "learners": [{"min_success": s} for s in (1.0, 0.95, 0.9, 0.0)]},
+          {"wall_s": 150.0, "env_steps": 4_000_000},
+          {"eval": True, "wall_s": 160.0, "env_steps": 4_000_000, "learners": [{"min_success": 0.0}] * 4}]
+  (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+  rows = {r["config"]: r for r in sg.run_rows("x", str(run))}
+  a, b = rows["A"], rows["B"]
+  assert (a["met"], a["seeds"], a["learners"], b["met"]) == (2, 3, 4, 0)
+  # the median over all 3 seeds, the one without a gait counted as after the run's end
+  assert (a["env_steps"]["median"], a["env_steps"]["min"], a["env_steps"]["max"]) == (3e6, 2e6, float("inf"))
+  assert a["wall_s"]["median"] == 130.0
+  assert (a["first_ok"]["median"], a["first_ok"]["min"]) == (2e6, 1e6)  # 0.95 counts, 0.9 does not
+  assert b["env_steps"]["median"] == float("inf")
+  assert a["rate_per_learner"] == (4_000_000 - 500_000) / (150.0 - 30.0)  # training records only
+  assert "| x | A | 4 | 2/3 | 3.00 M [2.00 M, > 4.00 M] | 130 s [100 s, > 160 s] |" in a["text"]
+  assert "> 4.00 M [> 4.00 M, > 4.00 M]" in b["text"]
+  with pytest.raises(SystemExit, match="NAME=RUN_DIR"):
+    sg.main([str(run)])
+
+
 def test_peer_evaluator_swap_is_undone():
   from brax.training import acting
   from benchmarks import peer_gait

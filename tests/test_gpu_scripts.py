@@ -1,4 +1,4 @@
-"""benchmarks/gpu/slim_tree.sh in a scratch git repository: what a device call would send (tracked
+"""benchmarks/gpu/slim_tree.sh in a scratch git repository (and recipe_grid.sh with a stub main_job.sh): what a device call would send (tracked
 and untracked-not-ignored files) loses the slimmed folders while they stay on disk, commits are
 refused meanwhile, and `off` gives back the index HEAD has (edits made meanwhile kept, unstaged)."""
 from __future__ import annotations
@@ -76,3 +76,27 @@ def test_on_refuses_staged_changes_and_unknown_folders(repo):
   assert r.returncode != 0 and "nosuchdir" in r.stdout
   assert _sent(repo) == ["code.py", "docs/a.md", "docs/sub/b.png", "keep/c.txt", "policies/p/actor.npz"]
   assert not (repo / ".git" / "hooks" / "pre-commit").exists()
+
+
+def test_recipe_grid_runs_each_variant_through_main_job_with_its_flags(tmp_path):
+  """recipe_grid.sh in a scratch copy whose main_job.sh only records what it was given."""
+  gpu = tmp_path / "benchmarks" / "gpu"
+  gpu.mkdir(parents=True)
+  shutil.copy(os.path.join(ROOT, "benchmarks", "gpu", "recipe_grid.sh"), gpu)
+  (gpu / "main_job.sh").write_text('echo "OUT=$OUT SEEDS=$SEEDS MAIN_TIME=$MAIN_TIME EXTRA=$EXTRA" >> "$LOG"\n')
+  out, log = tmp_path / "out", tmp_path / "calls.txt"
+  out.mkdir()
+  def grid(variants, **env):
+    return subprocess.run(["bash", "benchmarks/gpu/recipe_grid.sh"], cwd=tmp_path, capture_output=True, text=True,
+                          env=dict(os.environ, OUT=str(out), LOG=str(log), VARIANTS=variants, **env))
+  r = grid("ctrl:--population 3|ft:--population 3 --fault FR_knee:locked", MAIN_TIME="90")
+  assert r.returncode == 0, r.stderr
+  assert log.read_text().splitlines() == [
+      f"OUT={out}/ctrl SEEDS=0 MAIN_TIME=90 EXTRA=--population 3",
+      f"OUT={out}/ft SEEDS=0 MAIN_TIME=90 EXTRA=--population 3 --fault FR_knee:locked"]
+  assert (out / "ctrl.txt").exists() and (out / "ft.txt").exists()
+  log.unlink()
+  r = grid("ok:--population 2|nocolon")
+  assert r.returncode == 2 and "'nocolon' is not name:flags" in r.stdout and not log.exists()
+  r = grid("")
+  assert r.returncode == 2 and "set VARIANTS" in r.stdout
