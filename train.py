@@ -81,7 +81,7 @@ def _widths(s):
 
 # TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
 RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
-             "keep_checkpoints", "max_time_s", "eval_every_s")
+             "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps")
 
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
@@ -171,6 +171,8 @@ FLAGS = [
     ("--stop-on", "train", "stop_on", str, "gait (gait eval success, see above) | return (--target-return) | "
      "none (budget / --max-time only)"),
     ("--eval-every", "train", "eval_every_s", float, "seconds between gait evals"),
+    ("--eval-every-steps", "train", "eval_every_steps", _nonneg_int, "env steps per learner between gait evals "
+     "instead of --eval-every (0 = by seconds): evals at the same training progress on any machine"),
     ("--eval-episodes", "train", "eval_episodes", _pos_int, "random starts per gait eval case"),
     ("--gait-success", "train", "gait_success", float, "gait stop: success rate needed on every case"),
     ("--gait-consecutive", "train", "gait_consecutive", _pos_int, "gait stop: evals in a row at that "

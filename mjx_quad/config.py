@@ -223,6 +223,9 @@ class TrainConfig:
     on every eval case in gait_consecutive evals in a row), 'return', or 'none'
     (budget / time only).
   eval_every_s: seconds between gait evals (deterministic policy, own robots).
+  eval_every_steps: env steps per learner between gait evals instead (0 = by eval_every_s): an eval
+    after each iteration that crosses a multiple of it, so evals land at the same training
+    progress whatever the machine or the population size (recipe grids, sample efficiency).
   eval_episodes: random starts per eval case.
   max_time_s: wall-clock cap of the run in seconds (None = none).
   fault_balance: balanced sampling of a 'random' fault run, B in [0, 1] (fault_mix.py; 0 = off).
@@ -251,6 +254,7 @@ class TrainConfig:
   save_buffer: bool = False
   stop_on: str = "gait"
   eval_every_s: float = 20.0
+  eval_every_steps: int = 0
   eval_episodes: int = 16
   gait_success: float = 0.95
   gait_consecutive: int = 2
@@ -280,7 +284,7 @@ class TrainConfig:
       v = getattr(self, name)
       if not isinstance(v, int) or v <= 0:
         raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
-    for name in ("warmup_steps", "total_steps", "max_episodes"):
+    for name in ("warmup_steps", "total_steps", "max_episodes", "eval_every_steps"):
       v = getattr(self, name)
       if not isinstance(v, int) or v < 0:
         raise ValueError(f"TrainConfig.{name} must be a non-negative integer, got {v!r}")

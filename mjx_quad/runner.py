@@ -101,8 +101,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   say(f"  replay buffer {tc.buffer_size:,d} transitions per learner = {trainer.buffer_bytes() / 2**20:,.1f} MiB "
       f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
   say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
-      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every {tc.eval_every_s:g}s "
-      f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
+      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every "
+      + (f"{tc.eval_every_steps:,d} env steps " if tc.eval_every_steps else f"{tc.eval_every_s:g}s ")
+      + f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
   say(f"  devices: {distributed.describe(mesh)}"
       + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
          f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
@@ -159,7 +160,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   # then; one process only: several would each compile, and must agree on when); the first eval
   # waits for it. On the CPU backend ('auto') it is compiled lazily: there the two compiles share the
   # cores, and the first eval came 22-30 s later than lazily (TrainConfig.eval_compile_ahead)
-  ahead = not multi_process and not budget and tc.eval_every_s < (max_time_s or math.inf) and (
+  ahead = not multi_process and not budget and (tc.eval_every_steps or tc.eval_every_s < (max_time_s or math.inf)) and (
       tc.eval_compile_ahead == "on" or (tc.eval_compile_ahead == "auto" and jax.default_backend() != "cpu"))
   warmup = [_Compile(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
 
@@ -241,7 +242,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       done_budget = bool(budget) and env_steps >= budget
       timed_out = max_time_s is not None and now - t_start >= max_time_s
       flags = {"log": now - last_log_t >= tc.log_every_s, "ckpt": now - last_ckpt_t >= tc.checkpoint_every_s,
-               "eval": now - last_eval_t >= tc.eval_every_s, "timed_out": timed_out,
+               "eval": (env_steps // tc.eval_every_steps > (env_steps - steps_per_iter) // tc.eval_every_steps
+                        if tc.eval_every_steps else now - last_eval_t >= tc.eval_every_s), "timed_out": timed_out,
                "interrupted": bool(interrupted)}
       if multi_process:  # every process must take the same branches: saves are collective
         flags = distributed.agree(flags, any_of=("interrupted",))

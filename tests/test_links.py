@@ -327,6 +327,18 @@ def test_step_budget_stops_and_saves(tmp_path, use_trainer):
   assert checkpoint.latest_step(os.path.join(out, run_dir.CKPT_SUBDIR)) == 5
 
 
+def test_evals_by_env_steps_land_where_the_iterations_cross_each_multiple(tmp_path, use_trainer):
+  # N = 4 env steps per iteration, an eval every 6 env steps: the iterations ending at 8, 12, 20 and
+  # 24 env steps are the first past 6, 12, 18 and 24 (28, the budget's end, crosses none); the clock
+  # (eval_every_s 1e9) plays no part
+  use_trainer()
+  out = str(tmp_path / "run")
+  tc = dataclasses.replace(TRAIN_CFG, total_steps=7 * N, stop_on="none", eval_every_s=1e9, eval_every_steps=6)
+  s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=600)
+  assert s["iterations"] == 7
+  assert [r["env_steps"] for r in _records(out) if r.get("eval")] == [8, 12, 20, 24]
+
+
 def test_time_bounded_run_compiles_the_gait_eval_ahead(tmp_path, use_trainer):
   # no step budget, a time cap: the runner compiles the gait eval in a thread beside the first
   # iteration, and the eval right after that iteration runs the executable it built

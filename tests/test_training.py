@@ -224,10 +224,19 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
 
 def test_train_cli_rejects_bad_input():
   for args, needle in ((["--fault", "XX_knee:free"], "XX_knee"), (["--num-envs", "-3"], "-3"),
-                       (["--fault", "FR_knee:broken"], "broken"), (["--reward", "fancy"], "fancy")):
+                       (["--fault", "FR_knee:broken"], "broken"), (["--reward", "fancy"], "fancy"),
+                       (["--eval-every-steps", "-5"], "-5")):
     r = _train(*args, "--total-steps", "8", "--out", "/tmp/never", check=False)
     assert r.returncode == 2, (args, r.stderr[-500:])
     assert needle in r.stderr.strip().splitlines()[-1], (args, r.stderr[-500:])
+
+
+def test_eval_every_steps_must_be_a_non_negative_integer():
+  assert TrainConfig().eval_every_steps == 0  # by default the evals keep the clock
+  with pytest.raises(ValueError, match="eval_every_steps .*-1"):
+    TrainConfig(eval_every_steps=-1)
+  with pytest.raises(ValueError, match="eval_every_steps .*2.5"):
+    TrainConfig(eval_every_steps=2.5)
 
 
 def test_eval_compile_ahead_takes_auto_on_off():
