@@ -51,8 +51,10 @@ class Curve:
            "env_steps": self.points[-1]["env_steps"] if self.points else 0,
            "wall_s": self.points[-1]["t"] if self.points else float("nan"),
            "stop": self.stop, "curve": self.points, "epoch_sps": self.epoch_sps, "config": self.config}
-    for name, level in levels.items():
-      out[f"time_to_{name}_s"] = next((p["t"] for p in self.points if p["eval_return"] >= level), None)
+    for name, level in levels.items():  # the first eval at the level: its time and its env steps
+      first = next((p for p in self.points if p["eval_return"] >= level), None)
+      out[f"time_to_{name}_s"] = None if first is None else first["t"]
+      out[f"env_steps_to_{name}"] = None if first is None else first["env_steps"]
     out.update(peer_gait.summary(self.points, gait))
     return out
 
@@ -101,7 +103,7 @@ def merge(rows: List[Dict[str, Any]]) -> List[Dict[str, Any]]:
     gait = types.SimpleNamespace(cases=list(cases.pop()), episodes=episodes.pop())
     merged = compare([Curve.from_row(r) for r in group], targets.pop(), gait)
     # the levels' outputs come anew from the merged comparison; everything else (rates, curve) is the row's own
-    level = lambda k: k.startswith("time_to_") or k.endswith("_return")
+    level = lambda k: k.startswith(("time_to_", "env_steps_to_")) or k.endswith("_return")
     out += [dict({k: v for k, v in r.items() if not level(k)}, **{k: v for k, v in m.items() if level(k)})
             for r, m in zip(group, merged)]
   return out

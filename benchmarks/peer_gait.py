@@ -88,11 +88,13 @@ def point(metrics: Dict[str, Any]) -> Dict[str, float]:
 
 
 def summary(points: List[Dict[str, float]], gait: gait_eval.GaitEval) -> Dict[str, Any]:
-  """time_to_gait_s: t of the first eval whose worst-case success >= GAIT_SUCCESS (None: never);
-  the best success and the speed at it."""
+  """time_to_gait_s / env_steps_to_gait: t and env steps of the first eval whose worst-case success
+  >= GAIT_SUCCESS (None: never); the best success and the speed at it."""
   judged = [p for p in points if "gait_success" in p]
   best = max(judged, key=lambda p: p["gait_success"], default={})
-  return {"time_to_gait_s": next((p["t"] for p in judged if p["gait_success"] >= GAIT_SUCCESS), None),
+  first = next((p for p in judged if p["gait_success"] >= GAIT_SUCCESS), None)
+  return {"time_to_gait_s": None if first is None else first["t"],
+          "env_steps_to_gait": None if first is None else first.get("env_steps"),
           "best_gait_success": best.get("gait_success"), "gait_speed_at_best": best.get("gait_speed"),
           "final_gait_success": judged[-1]["gait_success"] if judged else None,
           "gait_success_level": GAIT_SUCCESS, "gait_cases": list(gait.cases), "gait_episodes": gait.episodes}

@@ -145,9 +145,10 @@ def row_line(r) -> str:
     extra = (f"state {_fmt(r['state_mib'], ',.1f')} MiB, peak {_fmt(r.get('device_peak_in_use_mib'), ',.1f')} MiB")
   if r["row"] == "peer":
     extra = (f"best {_fmt(r['best_return'], '.2f')} | to common {_fmt(r.get('time_to_common_s'), '.1f')}s"
-             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s | gait best "
-             f"{_fmt(r.get('best_gait_success'), '.0%')}, to {_fmt(r.get('gait_success_level'), '.0%')} "
-             f"{_fmt(r.get('time_to_gait_s'), '.1f')}s")
+             f" / {_fmt(r.get('env_steps_to_common'), ',')} env steps"
+             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s / {_fmt(r.get('env_steps_to_target'), ',')}"
+             f" | gait best {_fmt(r.get('best_gait_success'), '.0%')}, to {_fmt(r.get('gait_success_level'), '.0%')} "
+             f"{_fmt(r.get('time_to_gait_s'), '.1f')}s / {_fmt(r.get('env_steps_to_gait'), ',')}")
   if r["row"] == "gait":
     extra = (f"target {_fmt(r['target_return'], 'g')} at {_fmt(r['time_to_target_s'], '.1f')}s | best "
              f"{_fmt(r['best_recent_return'], '.2f')} | first log {_fmt(r['first_log_s'], '.1f')}s")

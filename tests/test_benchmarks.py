@@ -153,9 +153,13 @@ def test_peer_time_to_gait_and_ours_recipe():
     cases, episodes = ["FR_knee:free", "none"], 16
   pts = [{"t": 0.0, "gait_success": 0.0, "gait_speed": 0.0}, {"t": 10.0, "gait_success": 0.5, "gait_speed": 0.1},
          {"t": 20.0, "gait_success": 0.95, "gait_speed": 0.2}, {"t": 30.0, "gait_success": 1.0, "gait_speed": 0.21}]
+  for i, p in enumerate(pts):
+    p["env_steps"] = 1000 * i
   s = peer_gait.summary(pts, G)
   assert s["time_to_gait_s"] == 20.0 and s["best_gait_success"] == 1.0 and s["gait_speed_at_best"] == 0.21
+  assert s["env_steps_to_gait"] == 2000
   assert peer_gait.summary(pts[:3][:2], G)["time_to_gait_s"] is None
+  assert peer_gait.summary(pts[:3][:2], G)["env_steps_to_gait"] is None
   assert peer_gait.point({"gait/success": 0.5, "gait/speed": 0.1, "eval/episode_reward": 3.0}) == \
       {"gait_success": 0.5, "gait_speed": 0.1}
   common = EnvConfig(episode_steps=50)
@@ -187,7 +191,8 @@ def test_peer_common_return_lies_above_every_start():
     cases, episodes = ["FR_knee:free", "none"], 16
   def curve(method, pts):
     c = peer_curves.Curve(method, 2048)
-    c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
+    c.points = [{"t": t, "env_steps": int(100 * t), "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0}
+                for t, r in pts]
     return c
   # the H200 run's returns: SAC's best (-64) is below ours' untrained -22, so no common level
   h200 = [curve("ours", [(39.3, -22.2), (82.5, -1.1), (104.6, 24.3)]), curve("sac", [(53.9, -215.0), (140.4, -64.0)]),
@@ -199,6 +204,8 @@ def test_peer_common_return_lies_above_every_start():
   rows = peer_curves.compare([curve("ours", [(10.0, -30.0), (20.0, 5.0), (30.0, 24.0)]),
                         curve("sac", [(15.0, -40.0), (50.0, -5.0), (90.0, 8.0)])], 15.0, G)
   assert [r["common_return"] for r in rows] == [8.0, 8.0] and [r["time_to_common_s"] for r in rows] == [30.0, 90.0]
+  # and the env steps at those evals (curve() counts 100 env steps per second)
+  assert [r["env_steps_to_common"] for r in rows] == [3000, 9000] and [r["env_steps_to_target"] for r in rows] == [3000, None]
 
 
 def test_summarize_main_gives_per_seed_rows_and_spread(tmp_path, capsys):
@@ -345,7 +352,8 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
     cases, episodes = ["FR_knee:free", "none"], 16
   def curve(method, pts):
     c = peer_curves.Curve(method, 2048)
-    c.points = [{"t": t, "env_steps": 0, "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0} for t, r in pts]
+    c.points = [{"t": t, "env_steps": int(100 * t), "eval_return": r, "gait_success": 0.0, "gait_speed": 0.0}
+                for t, r in pts]
     c.epoch_sps = [1.0, 3.0, 5.0]
     return c
   meta = {"device": "NVIDIA H100", "command": "run.py", "started": "t", "git_commit": "abc", "complete": True}
@@ -360,12 +368,14 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   got = {r["method"]: r for r in m["rows"] if r["row"] == "peer"}
   assert {r["common_return"] for r in got.values()} == {8.0}
   assert {k: r["time_to_common_s"] for k, r in got.items()} == {"ours": 20.0, "sac": 90.0, "ppo": 99.0}
+  assert {k: r["env_steps_to_common"] for k, r in got.items()} == {"ours": 2000, "sac": 9000, "ppo": 9900}
   assert got["ppo"]["env_steps_per_s"] == 4.0 and got["sac"]["time_to_target_s"] is None  # median of later epochs
   assert [r["row"] for r in m["rows"]].count("env") == 1 and len(m["meta"]["merged_from"]) == 2
   # PPO's first eval above SAC's best: no common level in the merged table, none left from a call's own
   late = {"meta": meta, "rows": peer_curves.compare([curve("ppo", [(12.0, 13.0), (60.0, 14.0)])], 15.0, G)}
   m = merge_peers.merge_runs([a, late])
-  assert all(r["common_return"] is None and "time_to_common_s" not in r for r in m["rows"] if r["row"] == "peer")
+  assert all(r["common_return"] is None and "time_to_common_s" not in r and "env_steps_to_common" not in r
+             for r in m["rows"] if r["row"] == "peer")
   assert [r["best_return"] for r in m["rows"] if r["row"] == "peer"] == [24.0, 12.0, 14.0]
   # a row of an older JSON (no epoch_sps): its rate and compile flag kept, no epoch_sps made up
   old = {k: v for k, v in b["rows"][0].items() if k != "epoch_sps"}
