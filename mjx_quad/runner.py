@@ -102,7 +102,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
   say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
       f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every "
-      + (f"{tc.eval_every_steps:,d} env steps " if tc.eval_every_steps else f"{tc.eval_every_s:g}s ")
+      + (f"{tc.eval_every_steps:,d} env steps " + ("(every iteration) " if tc.eval_every_steps <= steps_per_iter else "")
+         if tc.eval_every_steps else f"{tc.eval_every_s:g}s ")
       + f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
   say(f"  devices: {distributed.describe(mesh)}"
       + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "

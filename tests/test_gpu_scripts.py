@@ -79,22 +79,34 @@ def test_on_refuses_staged_changes_and_unknown_folders(repo):
 
 
 def test_recipe_grid_runs_each_variant_through_main_job_with_its_flags(tmp_path):
-  """recipe_grid.sh in a scratch copy whose main_job.sh only records what it was given."""
+  """recipe_grid.sh in a scratch copy whose main_job.sh only records what it was given (and fails
+  for a variant named 'bad'): every variant runs, OUT gets grid.tgz with each one's files and
+  grid.txt, a failed variant makes the exit status 1 without stopping the others."""
+  import tarfile
   gpu = tmp_path / "benchmarks" / "gpu"
   gpu.mkdir(parents=True)
   shutil.copy(os.path.join(ROOT, "benchmarks", "gpu", "recipe_grid.sh"), gpu)
-  (gpu / "main_job.sh").write_text('echo "OUT=$OUT SEEDS=$SEEDS MAIN_TIME=$MAIN_TIME EXTRA=$EXTRA" >> "$LOG"\n')
-  out, log = tmp_path / "out", tmp_path / "calls.txt"
-  out.mkdir()
+  (gpu / "main_job.sh").write_text('mkdir -p "$OUT"; echo "summary of $OUT" > "$OUT/summary.txt"\n'
+                                   'echo "OUT=$OUT SEEDS=$SEEDS MAIN_TIME=$MAIN_TIME EXTRA=$EXTRA" >> "$LOG"\n'
+                                   'case "$OUT" in */bad) exit 3;; esac\n')
+  out, log, work = tmp_path / "out", tmp_path / "calls.txt", tmp_path / "work"
   def grid(variants, **env):
     return subprocess.run(["bash", "benchmarks/gpu/recipe_grid.sh"], cwd=tmp_path, capture_output=True, text=True,
-                          env=dict(os.environ, OUT=str(out), LOG=str(log), VARIANTS=variants, **env))
-  r = grid("ctrl:--population 3|ft:--population 3 --fault FR_knee:locked", MAIN_TIME="90")
-  assert r.returncode == 0, r.stderr
+                          env=dict(os.environ, OUT=str(out), LOG=str(log), VARIANTS=variants, GRID_WORK=str(work), **env))
+  r = grid("ctrl:--population 3|bad:--n-step 3|ft:--population 3 --fault FR_knee:locked", MAIN_TIME="90")
+  assert r.returncode == 1 and "failed: bad" in r.stdout, r.stdout + r.stderr
   assert log.read_text().splitlines() == [
-      f"OUT={out}/ctrl SEEDS=0 MAIN_TIME=90 EXTRA=--population 3",
-      f"OUT={out}/ft SEEDS=0 MAIN_TIME=90 EXTRA=--population 3 --fault FR_knee:locked"]
-  assert (out / "ctrl.txt").exists() and (out / "ft.txt").exists()
+      f"OUT={work}/ctrl SEEDS=0 MAIN_TIME=90 EXTRA=--population 3",
+      f"OUT={work}/bad SEEDS=0 MAIN_TIME=90 EXTRA=--n-step 3",
+      f"OUT={work}/ft SEEDS=0 MAIN_TIME=90 EXTRA=--population 3 --fault FR_knee:locked"]
+  assert sorted(os.listdir(out)) == ["grid.tgz", "grid.txt"]
+  with tarfile.open(out / "grid.tgz") as t:
+    names = {os.path.normpath(n) for n in t.getnames()}
+  assert {"ctrl.txt", "ft.txt", "bad.txt", "ctrl/summary.txt", "ft/summary.txt"} <= names
+  assert "== ft: --population 3 --fault FR_knee:locked (max-time 90 s)" in (out / "grid.txt").read_text()
+  log.unlink()
+  r = grid("ok:--population 2")
+  assert r.returncode == 0 and log.read_text().splitlines() == [f"OUT={work}/ok SEEDS=0 MAIN_TIME=150 EXTRA=--population 2"]
   log.unlink()
   r = grid("ok:--population 2|nocolon")
   assert r.returncode == 2 and "'nocolon' is not name:flags" in r.stdout and not log.exists()

@@ -331,12 +331,21 @@ def test_evals_by_env_steps_land_where_the_iterations_cross_each_multiple(tmp_pa
   # N = 4 env steps per iteration, an eval every 6 env steps: the iterations ending at 8, 12, 20 and
   # 24 env steps are the first past 6, 12, 18 and 24 (28, the budget's end, crosses none); the clock
   # (eval_every_s 1e9) plays no part
+  # ... and a run resumed after iteration 3 (12 env steps) counts from the checkpoint's env steps:
+  # its evals come at 20 and 24, not at the 6th / 12th env step of its own session
   use_trainer()
   out = str(tmp_path / "run")
   tc = dataclasses.replace(TRAIN_CFG, total_steps=7 * N, stop_on="none", eval_every_s=1e9, eval_every_steps=6)
   s = runner.run(ENV_CFG, TD3_CFG, tc, out, quiet=True, max_time_s=600)
   assert s["iterations"] == 7
   assert [r["env_steps"] for r in _records(out) if r.get("eval")] == [8, 12, 20, 24]
+  out2 = str(tmp_path / "resumed")
+  s = runner.run(ENV_CFG, TD3_CFG, dataclasses.replace(tc, total_steps=3 * N), out2, quiet=True, max_time_s=600)
+  assert s["iterations"] == 3
+  n_first = len(_records(out2))
+  s = runner.run(ENV_CFG, TD3_CFG, tc, out2, resume=True, quiet=True, max_time_s=600)
+  assert s["iterations"] == 7
+  assert [r["env_steps"] for r in _records(out2)[n_first:] if r.get("eval")] == [20, 24]
 
 
 def test_time_bounded_run_compiles_the_gait_eval_ahead(tmp_path, use_trainer):

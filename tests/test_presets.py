@@ -104,3 +104,11 @@ def test_precise_preset_is_fast_with_the_measured_track_recipe(train_cli, has_gp
       (0.01, 0.02, 2) if has_gpu else (0.05, None, 2))
   if has_gpu:
     assert _configs(train_cli, ["--preset", "precise"], has_gpu)[0] == fenv
+
+
+def test_eval_every_steps_flag_reaches_the_train_config(train_cli):
+  _, _, train = _configs(train_cli, [], True)
+  assert train.eval_every_steps == 0 and train.eval_every_s == 20.0  # the clock by default
+  _, _, train = _configs(train_cli, ["--eval-every-steps", "524288"], True)
+  assert train.eval_every_steps == 524288
+  assert "eval_every_steps" in train_cli.RESUMABLE  # a --resume may change when it evaluates

@@ -225,7 +225,7 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
 def test_train_cli_rejects_bad_input():
   for args, needle in ((["--fault", "XX_knee:free"], "XX_knee"), (["--num-envs", "-3"], "-3"),
                        (["--fault", "FR_knee:broken"], "broken"), (["--reward", "fancy"], "fancy"),
-                       (["--eval-every-steps", "-5"], "-5")):
+                       (["--eval-every-steps", "-5"], "must be >= 0, got '-5'")):
     r = _train(*args, "--total-steps", "8", "--out", "/tmp/never", check=False)
     assert r.returncode == 2, (args, r.stderr[-500:])
     assert needle in r.stderr.strip().splitlines()[-1], (args, r.stderr[-500:])

@@ -15,6 +15,7 @@
 # --population sweep.json, final_eval.json, config.json, policy/), re-packed after every seed (a call
 # returns at most 8 files, and one cut at its limit still returns the seeds done), and
 # $OUT/summary.txt (per seed and the median [min, max]: benchmarks/gpu/summarize_main.py).
+# Exits 1 when train.py failed (or its guard cut it) for any seed, after packing what there is.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out SEEDS="0 1" bash benchmarks/gpu/main_job.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
@@ -29,7 +30,7 @@ for seed in ${SEEDS:-0}; do
   C=$W/cache; [ "${CACHE:-fresh}" = shared ] || C=$W/cache_s$seed
   timeout $(( ${MAIN_TIME:-200} + 90 )) python train.py --max-time ${MAIN_TIME:-200} --seed $seed $S \
     --compile-cache $C ${EXTRA:-} --out $R > $D/train.log 2>&1
-  echo "train.py rc $?" >> $D/train.log
+  rc=$?; echo "train.py rc $rc" >> $D/train.log; [ $rc -eq 0 ] || failed="${failed:-}$seed "
   for f in metrics.jsonl result.json sweep.json final_eval.json config.json; do cp $R/$f $D/ 2>/dev/null; done
   cp -r $R/policy $D/ 2>/dev/null
   grep -E "preset|robots on|first iteration|gait eval|stopped|=>|seed-" $D/train.log | tail -n 12
@@ -37,3 +38,4 @@ for seed in ${SEEDS:-0}; do
   tar czf $OUT/main.tgz.part -C $W main && mv $OUT/main.tgz.part $OUT/main.tgz  # a cut call keeps the last whole one
 done
 cat $OUT/summary.txt
+[ -z "${failed:-}" ] || { echo "main_job.sh: train.py failed for seed(s) ${failed}(see main/s<seed>/train.log)"; exit 1; }

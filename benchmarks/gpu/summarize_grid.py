@@ -6,8 +6,8 @@ RUN_DIR is one variant's train.py output (main_job.sh's main/s0/: sweep.json, me
 configuration of each run (a population shares the card; the row names how many learners did): how
 many of its seeds met the gait stop, the env steps per learner and the wall-clock (compile
 included) to it, median [min, max] over its seeds, the env steps to its first eval at >= 95 % on
-every case, and the run's env steps per second per learner after its first iteration (evals
-included). A seed that never got there counts as later than the run's end ("> its last env steps /
+every case, and the run's env steps per second per learner from its first to its last training
+log record (evals between them included). A seed that never got there counts as later than the run's end ("> its last env steps /
 wall-clock"), so a median is a lower bound where more than half of the seeds lack a value.
 --plot: the eval's worst-case success (median over a configuration's seeds) against env steps per
 learner, one line per configuration.
