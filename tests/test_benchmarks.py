@@ -279,6 +279,14 @@ def test_summarize_grid_counts_seeds_without_a_gait_as_later_than_the_run(tmp_pa
   assert "> 4.00 M [> 4.00 M, > 4.00 M]" in b["text"]
   with pytest.raises(SystemExit, match="NAME=RUN_DIR"):
     sg.main([str(run)])
+  # the plot's lines: per configuration, the median over its seeds of each eval's worst-case success
+  c = sg.curves("x", str(run))
+  assert list(c) == ["x: A", "x: B"]
+  assert c["x: A"] == ([1.0, 2.0, 4.0], [0.5, 0.95, 0.0])  # A's (0.96, 0.5, None->0), (1.0, 0.95, 0.9), zeros
+  assert c["x: B"] == ([1.0, 2.0, 4.0], [0.0, 0.0, 0.0])
+  png = tmp_path / "grid.png"
+  sg.main(["--plot", str(png), f"x={run}"])
+  assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_peer_evaluator_swap_is_undone():
