@@ -100,11 +100,12 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       f"substeps {trainer.base_env.substeps}" + (f", population of {P} learners" if trainer.population else ""))
   say(f"  replay buffer {tc.buffer_size:,d} transitions per learner = {trainer.buffer_bytes() / 2**20:,.1f} MiB "
       f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
+  every = f"{tc.eval_every_s:g}s"
+  if tc.eval_every_steps:
+    every = f"{tc.eval_every_steps:,d} env steps" + (" (every iteration)" if tc.eval_every_steps <= steps_per_iter else "")
   say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
-      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every "
-      + (f"{tc.eval_every_steps:,d} env steps " + ("(every iteration) " if tc.eval_every_steps <= steps_per_iter else "")
-         if tc.eval_every_steps else f"{tc.eval_every_s:g}s ")
-      + f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
+      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every {every} "
+      f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
   say(f"  devices: {distributed.describe(mesh)}"
       + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
          f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
@@ -242,10 +243,12 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       env_steps = it * steps_per_iter
       done_budget = bool(budget) and env_steps >= budget
       timed_out = max_time_s is not None and now - t_start >= max_time_s
+      if tc.eval_every_steps:  # after each iteration that crosses a multiple of it
+        eval_due = env_steps // tc.eval_every_steps > (env_steps - steps_per_iter) // tc.eval_every_steps
+      else:
+        eval_due = now - last_eval_t >= tc.eval_every_s
       flags = {"log": now - last_log_t >= tc.log_every_s, "ckpt": now - last_ckpt_t >= tc.checkpoint_every_s,
-               "eval": (env_steps // tc.eval_every_steps > (env_steps - steps_per_iter) // tc.eval_every_steps
-                        if tc.eval_every_steps else now - last_eval_t >= tc.eval_every_s), "timed_out": timed_out,
-               "interrupted": bool(interrupted)}
+               "eval": eval_due, "timed_out": timed_out, "interrupted": bool(interrupted)}
       if multi_process:  # every process must take the same branches: saves are collective
         flags = distributed.agree(flags, any_of=("interrupted",))
       intr = list(interrupted) or (["signal on another process"] if flags["interrupted"] else [])

@@ -19,9 +19,16 @@ import sys
 import numpy as np
 
 
-def _records(run_dir):
+def _load(run_dir):
+  """(the learners of its sweep.json, its metrics.jsonl records, the learners by configuration)."""
+  with open(os.path.join(run_dir, "sweep.json")) as f:
+    learners = json.load(f)["learners"]
   with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-    return [json.loads(line) for line in f if line.strip()]
+    recs = [json.loads(line) for line in f if line.strip()]
+  groups = {}
+  for l in learners:
+    groups.setdefault(l["config"], []).append(l)
+  return learners, recs, groups
 
 
 def censored(values):
@@ -38,9 +45,7 @@ def _fmt(s, scale, unit, spec, end):
 
 
 def run_rows(name, run_dir, threshold=0.95):
-  with open(os.path.join(run_dir, "sweep.json")) as f:
-    sweep = json.load(f)
-  recs = _records(run_dir)
+  learners, recs, groups = _load(run_dir)
   train = [r for r in recs if not r.get("eval")]
   evals = [r for r in recs if r.get("eval")]
   if len(train) < 2:
@@ -48,15 +53,12 @@ def run_rows(name, run_dir, threshold=0.95):
   rate = (train[-1]["env_steps"] - train[0]["env_steps"]) / (train[-1]["wall_s"] - train[0]["wall_s"])
   last = max(r["env_steps"] for r in recs)
   end_s = max(r["wall_s"] for r in recs)
-  P = len(sweep["learners"])
+  P = len(learners)
   first_ok = {}
   for e in evals:
     for i, s in enumerate(e["learners"]):
       if i not in first_ok and (s.get("min_success") or 0.0) >= threshold:
         first_ok[i] = e["env_steps"]
-  groups = {}
-  for l in sweep["learners"]:
-    groups.setdefault(l["config"], []).append(l)
   rows = []
   for label, ls in groups.items():
     met = [l for l in ls if l["env_steps_to_gait"] is not None]
@@ -72,16 +74,13 @@ def run_rows(name, run_dir, threshold=0.95):
 
 def curves(name, run_dir):
   """Per configuration: (env steps per learner, median over its seeds of the eval's worst-case success)."""
-  with open(os.path.join(run_dir, "sweep.json")) as f:
-    learners = json.load(f)["learners"]
-  evals = [r for r in _records(run_dir) if r.get("eval")]
+  _, recs, groups = _load(run_dir)
+  evals = [r for r in recs if r.get("eval")]
+  x = [e["env_steps"] / 1e6 for e in evals]
   out = {}
-  labels = list(dict.fromkeys(l["config"] for l in learners))
-  for label in labels:
-    idx = [l["learner"] for l in learners if l["config"] == label]
-    x = [e["env_steps"] / 1e6 for e in evals]
-    y = [float(np.median([e["learners"][i].get("min_success") or 0.0 for i in idx])) for e in evals]
-    out[name if len(labels) == 1 else f"{name}: {label}"] = (x, y)
+  for label, ls in groups.items():
+    y = [float(np.median([e["learners"][l["learner"]].get("min_success") or 0.0 for l in ls])) for e in evals]
+    out[name if len(groups) == 1 else f"{name}: {label}"] = (x, y)
   return out
 
 
