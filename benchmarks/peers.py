@@ -228,6 +228,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
       num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
       key=jax.random.PRNGKey(seed + 7), gait=gait)
   ts = trainer.init(jax.random.PRNGKey(seed))
+  curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, env, trainer.init
   steps_per_iter = n * tc.env_steps_per_iter
   it = 0
 
@@ -243,8 +244,11 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
     if ahead:
       ahead.join()
   step = ahead.wait() if ahead else trainer.iteration
-  if ahead:
-    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval")
+  if ahead:  # which of the two bounds the start-up: the step-0 eval (its point's t) or this compile
+    curve.config["iteration_compile_s"] = round(ahead.seconds, 2)
+    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
+        f"in {ahead.seconds:.1f}s (setup {curve.config['setup_s']:.1f}s, step-0 eval done at "
+        f"{curve.points[0]['t']:.1f}s)")
   every = budget_s / max(num_evals - 1, 1)
   smoke_iters = max(2, math.ceil(tc.batch_size / steps_per_iter) + 1)
   while True:

@@ -144,6 +144,9 @@ def _check_peer_gait(r):
     assert rec["preset"] == "fast" and rec["form"] in ("cpu", "gpu") and "max_time_s" in rec["dropped"], rec
     assert r["config"]["train_env"] == "FR_knee:free@0..12", r["config"]
     assert r["config"]["compile_ahead"] is True, r["config"]  # smoke runs take the GPU's path
+    # the start-up's parts: setup before the step-0 eval, the iteration's compile beside it
+    c = r["config"]
+    assert 0.0 < c["setup_s"] < r["curve"][0]["t"] and 0.0 < c["iteration_compile_s"] < r["wall_s"], c
 
 
 def test_peer_time_to_gait_and_ours_recipe():

@@ -1,4 +1,4 @@
-"""benchmarks/gpu/slim_tree.sh in a scratch git repository (and recipe_grid.sh with a stub main_job.sh): what a device call would send (tracked
+"""benchmarks/gpu/slim_tree.sh in a scratch git repository (and recipe_grid.sh with a stub main_job.sh, common.sh with stub tools): what a device call would send (tracked
 and untracked-not-ignored files) loses the slimmed folders while they stay on disk, commits are
 refused meanwhile, and `off` gives back the index HEAD has (edits made meanwhile kept, unstaged)."""
 from __future__ import annotations
@@ -112,3 +112,26 @@ def test_recipe_grid_runs_each_variant_through_main_job_with_its_flags(tmp_path)
   assert r.returncode == 2 and "'nocolon' is not name:flags" in r.stdout and not log.exists()
   r = grid("")
   assert r.returncode == 2 and "set VARIANTS" in r.stdout
+
+
+@pytest.mark.parametrize("with_part", [False, True])
+def test_common_sh_ends_with_status_0_so_that_the_work_after_it_runs(tmp_path, with_part):
+  """`source benchmarks/gpu/common.sh && <work>`: with python, pip and nvidia-smi stubbed, the work
+  runs whether or not the call carries a Warp part (.warpk), and a carried part is stashed first."""
+  gpu = tmp_path / "benchmarks" / "gpu"
+  gpu.mkdir(parents=True)
+  shutil.copy(os.path.join(ROOT, "benchmarks", "gpu", "common.sh"), gpu)
+  (gpu / "warp_parts.sh").write_text('echo "stash called: $1" >> "$LOG"\n')
+  stubs = tmp_path / "stubs"
+  stubs.mkdir()
+  for name in ("python", "python3", "nvidia-smi"):
+    (stubs / name).write_text("#!/bin/sh\nexit 0\n")
+    (stubs / name).chmod(0o755)
+  if with_part:
+    (tmp_path / ".warp2").mkdir()
+  log = tmp_path / "log.txt"
+  r = subprocess.run(["bash", "-c", 'source benchmarks/gpu/common.sh > /dev/null && echo "work ran" >> "$LOG"'],
+                     cwd=tmp_path, capture_output=True, text=True,
+                     env=dict(os.environ, PATH=f"{stubs}:{os.environ['PATH']}", LOG=str(log)))
+  assert r.returncode == 0, r.stdout + r.stderr
+  assert log.read_text().splitlines() == (["stash called: stash"] if with_part else []) + ["work ran"]

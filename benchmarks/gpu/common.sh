@@ -8,5 +8,8 @@ export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python -c "import jax, mujoco, brax, flax, optax; print('jax', jax.__version__, 'mujoco', mujoco.__version__, 'brax', brax.__version__, 'flax', flax.__version__, 'optax', optax.__version__, jax.devices())"
 # warp-lang parts (benchmarks/gpu/warp_parts.sh): a carried path is gone from the next call's copy
-# of the repo, /tmp stays, so the part this call carries goes to /tmp/warpparts for `join`
-ls -d .warp[0-9]* > /dev/null 2>&1 && bash benchmarks/gpu/warp_parts.sh stash
+# of the repo, /tmp stays, so the part this call carries goes to /tmp/warpparts for `join`.
+# As an `if`, so that a call carrying no part ends the script with status 0: `source common.sh &&
+# <work>` then runs the work (as `ls ... && stash` it ended with ls' 2, and run 14's call 3 of
+# `source common.sh > /dev/null && warp_parts.sh join && ...` did nothing in 7 s)
+if ls -d .warp[0-9]* > /dev/null 2>&1; then bash benchmarks/gpu/warp_parts.sh stash; fi
