@@ -441,3 +441,46 @@ def test_learner_rows_count_flops_and_population(tmp_path):
     assert r["samples_per_s"] == pytest.approx(r["updates_per_s"] * 64)
     assert r["updates_per_s"] == pytest.approx(r["population"] * 8 / r["call_s"])
   assert learner.main(["--population", "0"]) == 2
+
+
+def test_impl_ratio_compares_a_jax_and_a_warp_run_row_by_row(tmp_path):
+  """Hand-made runs: warp / jax per row and robot count, each implementation's shares (env / ceiling
+  ...), rows of one run only listed; swapped, other-device and other-workload runs refused, other
+  repeats accepted; and the stored run-8 pair gives the 2.85x / 3.28x env ratios RESULTS.md has."""
+  from benchmarks import impl_ratio
+  opts = {"repeats": 3, "min_repeat_s": 0.3, "fault": "random", "impl": "jax", "warp_worlds": 16384, "batch_size": 8192}
+  def run(impl, rates, **meta):
+    rows = [{"row": row, "num_envs": n, "env_steps_per_s": v, **({"updates_per_iter": 8, "batch_size": 8192}
+                                                                  if row == "training" else {})}
+            for (row, n), v in rates.items()]
+    rows.append({"row": "memory", "num_envs": 4, "state_mib": 1.0})  # not a rate row: ignored
+    m = {"device": "NVIDIA H100", "host": "vm", "smoke": False, "command": f"run.py --impl {impl}",
+         "started": "t", "git_commit": "abc", "options": dict(opts, impl=impl)}
+    m.update(meta)
+    return {"meta": m, "rows": rows, "errors": []}
+  j = run("jax", {("ceiling", 1024): 125e3, ("env", 1024): 100e3, ("training", 1024): 80e3, ("rollout", 4096): 1.0})
+  w = run("warp", {("ceiling", 1024): 400e3, ("env", 1024): 300e3, ("training", 1024): 200e3, ("env", 4096): 9.0})
+  res = impl_ratio.compare(j, w)
+  assert [(r["row"], r["num_envs"], r["ratio"]) for r in res["ratios"]] == [
+      ("ceiling", 1024, 3.2), ("env", 1024, 3.0), ("training", 1024, 2.5)]
+  assert [(s["impl"], s["share"], s["value"]) for s in res["shares"]] == [
+      ("jax", "env / ceiling", 0.8), ("warp", "env / ceiling", 0.75)]
+  assert res["only_jax"] == [["rollout", 4096, None, None]] and res["only_warp"] == [["env", 4096, None, None]]
+  assert "| 1,024 | env | 100,000 | 300,000 | 3.00x |" in impl_ratio.table(res)
+  assert impl_ratio.compare(j, run("warp", {("env", 1024): 200e3}, options=dict(opts, impl="warp", repeats=5)))
+  for a, b, msg in ((w, j, "got impl 'warp' then 'jax'"), (j, run("warp", {}, device="NVIDIA H200"), "different devices"),
+                    (j, run("warp", {}, options=dict(opts, impl="warp", fault="none")), "options differ in fault"),
+                    (j, run("warp", {("env", 2048): 1.0}), "share no rate row")):
+    with pytest.raises(ValueError, match=msg):
+      impl_ratio.compare(a, b)
+  bad = tmp_path / "bad.json"
+  bad.write_text("{not json")
+  (tmp_path / "w.json").write_text(json.dumps(w))
+  r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "impl_ratio.py"), str(bad), str(tmp_path / "w.json")],
+                     capture_output=True, text=True)
+  assert r.returncode == 2 and f"{bad} is not a benchmarks/run.py JSON" in r.stderr, r.stderr
+  res = os.path.join(ROOT, "benchmarks", "results")
+  with open(os.path.join(res, "gpu_h100_throughput_2k_8k_run8.json")) as f, \
+       open(os.path.join(res, "gpu_h100_warp_throughput_2k_8k.json")) as g:
+    got = {(r["row"], r["num_envs"]): round(r["ratio"], 2) for r in impl_ratio.compare(json.load(f), json.load(g))["ratios"]}
+  assert (got["env", 2048], got["env", 8192], got["training", 2048], got["training", 8192]) == (2.85, 3.28, 2.59, 3.21)
