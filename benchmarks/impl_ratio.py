@@ -12,9 +12,10 @@ warm machine:
 Prints, per robot count, each row's env steps/s on both and warp / jax, then each implementation's
 own shares (env / ceiling, rollout / ceiling, env_hold / ceiling_hold: how much of the physics'
 rate the env keeps). Rows are matched by (row, robots, updates per iteration, batch). Refuses, with
-a one-line error, files that are not one JAX and one Warp run, or whose device, host, sizes
-(--smoke) or workload options differ (all but the implementation and the repeats): their times do
-not compare.
+a one-line error, files that are not one JAX and one Warp run, or whose device, host name, host
+CPU, sizes (--smoke), jax / mujoco / mujoco-mjx versions, XLA_FLAGS or workload options differ (all
+options but the implementation, Warp's buffer size and the repeats): their times do not compare.
+It cannot tell two machines of one kind apart: run both on the same warm machine.
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ from typing import Any, Dict, List, Tuple
 
 RATE_ROWS = ("ceiling", "ceiling_hold", "env", "env_hold", "rollout", "training")
 SHARES = (("env", "ceiling"), ("rollout", "ceiling"), ("env_hold", "ceiling_hold"))
-# options that may differ between the two runs: the implementation, and how long each figure is
+# options that may differ between the two runs: the implementation and Warp's contact-buffer size
+# (warp_worlds: run.py sizes it for the largest batch; JAX ignores it), and how long each figure is
 # timed (repeats of at least min_repeat_s; the median is reported), not what is timed
 FREE_OPTIONS = ("impl", "warp_worlds", "repeats", "min_repeat_s")
 
@@ -51,7 +53,11 @@ def compare(jax_run: Dict[str, Any], warp_run: Dict[str, Any]) -> Dict[str, Any]
   impls = (_impl(jax_run), _impl(warp_run))
   if impls != ("jax", "warp"):
     raise ValueError(f"expected a jax run then a warp run, got impl {impls[0]!r} then {impls[1]!r}")
-  for key, what in (("device", "devices"), ("host", "machines"), ("smoke", "sizes (--smoke)")):
+  # the machine itself cannot be told apart (lent machines share a host name): its device, software
+  # and flags can
+  for key, what in (("device", "devices"), ("host", "machines"), ("cpu_model", "host CPUs"),
+                    ("smoke", "sizes (--smoke)"), ("jax", "jax versions"), ("mujoco", "mujoco versions"),
+                    ("mujoco_mjx", "mujoco-mjx versions"), ("xla_flags", "XLA_FLAGS")):
     a, b = jax_run["meta"].get(key), warp_run["meta"].get(key)
     if a != b:
       raise ValueError(f"the runs come from different {what} ({a!r} and {b!r}): their times do not compare")

@@ -228,7 +228,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
       num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
       key=jax.random.PRNGKey(seed + 7), gait=gait)
   ts = trainer.init(jax.random.PRNGKey(seed))
-  curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, env, trainer.init
+  curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, Trainer, evaluator, trainer.init
   steps_per_iter = n * tc.env_steps_per_iter
   it = 0
 
@@ -275,8 +275,9 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
 
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
-            env_config: Optional[EnvConfig] = None, gait_episodes: int = 16,
+            env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
             say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+  """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows."""
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)
   curves = []
@@ -284,9 +285,9 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
     say(f"  peer {method} at {n} robots, budget {budget_s:g}s, gait eval {len(gait.cases)} cases x "
         f"{gait.episodes} starts")
     if method == "ours":
-      curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, say=say))
+      curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps
-      curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, say=say))
+      curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, seed=seed, say=say))
   target = DEFAULT_TARGET_RETURN[env_config.reward]
-  return [dict(r, budget_s=budget_s) for r in compare(curves, target, gait)]
+  return [dict(r, budget_s=budget_s, seed=seed) for r in compare(curves, target, gait)]

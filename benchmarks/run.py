@@ -83,7 +83,27 @@ def build_parser() -> argparse.ArgumentParser:
                  help="robot spec for the throughput/scaling/cpu rows (train.py --robot) [our robot]")
   p.add_argument("--impl", default="jax", choices=("jax", "warp"),
                  help="MJX implementation of the throughput/scaling/cpu rows (train.py --impl) [jax]")
+  p.add_argument("--seed", type=int, default=0,
+                 help="seed of the rows' robots and of each peer's training (one seed per run: run again "
+                 "with another for a spread) [0]")
   return p
+
+
+# (flag, least value): counts and budgets a run cannot use below these (checked before jax starts)
+LEAST = (("num_envs", 1), ("repeats", 1), ("min_repeat_s", 0.0), ("utd", 0.0), ("utd_num_envs", 1),
+         ("memory_num_envs", 1), ("memory_buffer", 1), ("peer_num_envs", 1), ("peer_evals", 2),
+         ("peer_budget", 0.0), ("peer_gait_episodes", 1), ("time_budget", 0.0), ("gait_num_envs", 1),
+         ("cpu_num_envs", 1), ("native_num_envs", 1), ("native_threads", 1), ("seed", 0))
+
+
+def check(p: argparse.ArgumentParser, args) -> None:
+  """One-line argparse error for the first flag with a value below its least (0.0: must be > 0)."""
+  for name, least in LEAST:
+    value = getattr(args, name)
+    for v in value if isinstance(value, list) else [value]:
+      if v is not None and (v <= 0.0 if isinstance(least, float) else v < least):
+        what = "> 0" if isinstance(least, float) else f">= {least}"
+        p.error(f"--{name.replace('_', '-')} {v:g} is not {what}")
 
 
 def resolve(args) -> None:
@@ -282,7 +302,8 @@ class Bench:
       est_train = train_r["env_steps_per_s"] if train_r else 1e3
       self.attempt(f"peers N={n}", peers.run_all, n, self.args.peer_budget, est_env, est_train,
                    num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
-                   methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes, say=self.say)
+                   methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes,
+                   seed=opts.seed, say=self.say)
 
   def gait(self, opts):
     from benchmarks import gait
@@ -294,7 +315,9 @@ class Bench:
 
 
 def main(argv=None) -> int:
-  args = build_parser().parse_args(argv)
+  parser = build_parser()
+  args = parser.parse_args(argv)
+  check(parser, args)
   resolve(args)
   setup_process(args)
   bench = Bench(args)
@@ -306,9 +329,10 @@ def main(argv=None) -> int:
   from benchmarks import rows, timing
   if args.smoke:
     opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, batch_size=16,
-                        buffer_size=4096, robot=args.robot, impl=args.impl)
+                        buffer_size=4096, robot=args.robot, impl=args.impl, seed=args.seed)
   else:
-    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot, impl=args.impl)
+    opts = rows.Options(repeats=args.repeats, min_repeat_s=args.min_repeat_s, robot=args.robot, impl=args.impl,
+                        seed=args.seed)
   sizes = [n for v in vars(args).values() if isinstance(v, list) for n in v if isinstance(n, int)]
   opts = dataclasses.replace(opts, warp_worlds=max([opts.warp_worlds] + sizes))  # the largest batch fits
   meta = timing.environment_facts(ROOT)

@@ -85,7 +85,7 @@ def test_smoke_run_writes_every_row(tmp_path):
   out = tmp_path / "smoke.json"
   env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
   cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--smoke", "--suite", "all",
-         "--profile", "--json", str(out)]
+         "--profile", "--seed", "3", "--json", str(out)]
   proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
   assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
   result = json.loads(out.read_text())
@@ -117,6 +117,7 @@ def test_smoke_run_writes_every_row(tmp_path):
     assert _positive(r["iter_s"]), r
   assert _positive(by_row["memory"][0]["state_mib"])
   assert {r["method"] for r in by_row["peer"]} == {"ours_td3", "brax_sac", "brax_ppo"}
+  assert meta["options"]["seed"] == 3 and {r["seed"] for r in by_row["peer"]} == {3}  # --seed reaches every peer
   for r in by_row["peer"]:
     assert r["evals"] >= 2 and math.isfinite(r["best_return"]) and _positive(r["wall_s"]), r
     _check_peer_gait(r)
@@ -469,6 +470,7 @@ def test_impl_ratio_compares_a_jax_and_a_warp_run_row_by_row(tmp_path):
   assert "| 1,024 | env | 100,000 | 300,000 | 3.00x |" in impl_ratio.table(res)
   assert impl_ratio.compare(j, run("warp", {("env", 1024): 200e3}, options=dict(opts, impl="warp", repeats=5)))
   for a, b, msg in ((w, j, "got impl 'warp' then 'jax'"), (j, run("warp", {}, device="NVIDIA H200"), "different devices"),
+                    (j, run("warp", {}, smoke=True), "different sizes"), (j, run("warp", {}, jax="0.11.2"), "jax versions"),
                     (j, run("warp", {}, options=dict(opts, impl="warp", fault="none")), "options differ in fault"),
                     (j, run("warp", {("env", 2048): 1.0}), "share no rate row")):
     with pytest.raises(ValueError, match=msg):
@@ -479,8 +481,25 @@ def test_impl_ratio_compares_a_jax_and_a_warp_run_row_by_row(tmp_path):
   r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "impl_ratio.py"), str(bad), str(tmp_path / "w.json")],
                      capture_output=True, text=True)
   assert r.returncode == 2 and f"{bad} is not a benchmarks/run.py JSON" in r.stderr, r.stderr
+  (tmp_path / "j.json").write_text(json.dumps(j))
+  r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "impl_ratio.py"), str(tmp_path / "j.json"),
+                      str(tmp_path / "w.json"), "--json", str(tmp_path / "ratio.json")], capture_output=True, text=True)
+  assert r.returncode == 0 and "| 1,024 | training (G = 8, B = 8192) | 80,000 | 200,000 | 2.50x |" in r.stdout, r.stderr
+  assert json.loads((tmp_path / "ratio.json").read_text())["ratios"] == res["ratios"]
   res = os.path.join(ROOT, "benchmarks", "results")
   with open(os.path.join(res, "gpu_h100_throughput_2k_8k_run8.json")) as f, \
        open(os.path.join(res, "gpu_h100_warp_throughput_2k_8k.json")) as g:
     got = {(r["row"], r["num_envs"]): round(r["ratio"], 2) for r in impl_ratio.compare(json.load(f), json.load(g))["ratios"]}
   assert (got["env", 2048], got["env", 8192], got["training", 2048], got["training", 8192]) == (2.85, 3.28, 2.59, 3.21)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--num-envs", "64", "0"], "--num-envs 0 is not >= 1"), (["--peer-budget", "-5"], "--peer-budget -5 is not > 0"),
+    (["--seed", "-1"], "--seed -1 is not >= 0"), (["--peer-evals", "1"], "--peer-evals 1 is not >= 2"),
+    (["--repeats", "0"], "--repeats 0 is not >= 1")])
+def test_run_refuses_counts_and_budgets_below_their_least(flags, message, capsys):
+  """benchmarks/run.py: a one-line usage error naming the flag and its value, before jax starts."""
+  from benchmarks import run
+  with pytest.raises(SystemExit) as e:
+    run.main(flags)
+  assert e.value.code == 2 and message in capsys.readouterr().err
