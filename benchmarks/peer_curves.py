@@ -28,6 +28,8 @@ class Curve:
     """One evaluation point from a GaitEvaluator's metrics."""
     p = {"t": t, "env_steps": int(env_steps),
          "eval_return": float(metrics.get("eval/episode_reward", float("nan"))), **peer_gait.point(metrics)}
+    if "eval/epoch_eval_time" in metrics:  # Brax's return eval, its compile included at the first
+      p["return_eval_s"] = float(metrics["eval/epoch_eval_time"])
     self.points.append(p)
     say(f"    {self.method:9s} t={t:7.1f}s steps={p['env_steps']:>11,d} eval_return={p['eval_return']:8.3f} "
         f"gait={p.get('gait_success', float('nan')):4.0%} at {p.get('gait_speed', float('nan')):.3f} m/s")

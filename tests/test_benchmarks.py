@@ -137,6 +137,7 @@ def _check_peer_gait(r):
   assert r["gait_cases"] == ["FR_knee:free", "none"] and r["gait_success_level"] == 0.95, r
   for p in r["curve"]:
     assert 0.0 <= p["gait_success"] <= p["gait_mean_success"] <= 1.0 and p["gait_eval_s"] > 0, p
+    assert 0.0 < p["return_eval_s"] < p["t"], p  # Brax's return eval, timed inside the method's clock
   assert 0.0 <= r["best_gait_success"] <= 1.0
   t = r["time_to_gait_s"]
   assert t is None or (0.0 <= t <= r["wall_s"] and t in [p["t"] for p in r["curve"]]), r
