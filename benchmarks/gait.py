@@ -27,8 +27,10 @@ RECENT = 100  # mjx_quad.training.RECENT (not imported: keep jax out of this pro
 
 
 def smoke_args() -> List[str]:
+  # no final eval: the smoke checks that the row is read off train.py's output, which ends before it
+  # (tests/test_final_eval.py covers the final eval)
   return ["--num-envs", "4", "--batch-size", "16", "--buffer-size", "4096", "--warmup-steps", "0",
-          "--total-steps", str(4 * 8 * 3), "--log-every", "0", "--episode-steps", "50"]
+          "--total-steps", str(4 * 8 * 3), "--log-every", "0", "--episode-steps", "50", "--final-eval", "0"]
 
 
 def run(num_envs: int, budget_s: float, target: Optional[float] = None,

@@ -19,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOUR = "--xla_force_host_platform_device_count=4"
 TINY = ["--num-envs", "8", "--batch-size", "16", "--buffer-size", "64", "--env-steps-per-iter", "2",
         "--updates-per-iter", "2", "--episode-steps", "10", "--warmup-steps", "8", "--log-every", "0",
-        "--checkpoint-every", "1e9"]
+        "--checkpoint-every", "1e9", "--final-eval", "0"]  # the final eval of a policy is tested in test_final_eval.py
 
 
 def _env(devices: int):
@@ -75,7 +75,7 @@ def test_train_cli_on_4_devices_resumes_on_1(tmp_path, equality_check):
                        text=True, env=_env(1))
 
   # the 4-device checkpoint restores on 1 device (no fake devices) and training goes on
-  r = _train("--resume", out, "--total-steps", "48", "--log-every", "0", "--devices", "1", devices=1)
+  r = _train("--resume", out, "--total-steps", "48", "--log-every", "0", "--devices", "1", "--final-eval", "0", devices=1)
   assert "devices: 1 of 1 cpu device(s)" in r.stdout, r.stdout
   assert "resumed from" in r.stdout and "iteration 2" in r.stdout, r.stdout
   lines = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
