@@ -24,10 +24,10 @@ return), then the project's gait eval of the same deterministic policy (`mjx_qua
 the worst case's share of robots still up after the whole episode and within +-20 % of the target
 speed, the training stop rule's test). Both evals' time counts inside every method's budget alike;
 `env_steps_per_s` excludes them. Reported per method: env steps/s, the curve [(t, env_steps,
-eval_return, gait_success, gait_speed, the two evals' seconds)], time to the documented target return and to the best
-return every method reached ('common'), and `time_to_gait_s`, the first eval with gait success
->= 95 % (None if never). Brax trainers are stopped by raising from their `progress_fn` once the
-budget is spent.
+eval_return, gait_success, gait_speed, the two evals' seconds)], time to the documented target
+return and to the best return every method reached ('common'), and `time_to_gait_s`, the first
+eval with gait success >= 95 % (None if never). Brax trainers are stopped by raising from their
+`progress_fn` once the budget is spent.
 
 How the env meets Brax (checked against brax 0.14.2's source):
   * `brax.envs.training.wrap` = VmapWrapper -> EpisodeWrapper(episode_length) ->
