@@ -26,6 +26,12 @@ import os
 import sys
 from typing import Any, Dict, List, Tuple
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+
+from benchmarks import merge_peers  # noqa: E402  (the same-machine check of run.py JSONs)
+
 RATE_ROWS = ("ceiling", "ceiling_hold", "env", "env_hold", "rollout", "training")
 SHARES = (("env", "ceiling"), ("rollout", "ceiling"), ("env_hold", "ceiling_hold"))
 # options that may differ between the two runs: the implementation and Warp's contact-buffer size
@@ -55,12 +61,10 @@ def compare(jax_run: Dict[str, Any], warp_run: Dict[str, Any]) -> Dict[str, Any]
     raise ValueError(f"expected a jax run then a warp run, got impl {impls[0]!r} then {impls[1]!r}")
   # the machine itself cannot be told apart (lent machines share a host name): its device, software
   # and flags can
-  for key, what in (("device", "devices"), ("host", "machines"), ("cpu_model", "host CPUs"),
-                    ("smoke", "sizes (--smoke)"), ("jax", "jax versions"), ("mujoco", "mujoco versions"),
-                    ("mujoco_mjx", "mujoco-mjx versions"), ("xla_flags", "XLA_FLAGS")):
-    a, b = jax_run["meta"].get(key), warp_run["meta"].get(key)
-    if a != b:
-      raise ValueError(f"the runs come from different {what} ({a!r} and {b!r}): their times do not compare")
+  merge_peers.require_same((jax_run, warp_run), (
+      ("device", "devices"), ("host", "machines"), ("cpu_model", "host CPUs"), ("smoke", "sizes (--smoke)"),
+      ("jax", "jax versions"), ("mujoco", "mujoco versions"), ("mujoco_mjx", "mujoco-mjx versions"),
+      ("xla_flags", "XLA_FLAGS")))
   opts = [{k: v for k, v in (r["meta"].get("options") or {}).items() if k not in FREE_OPTIONS}
           for r in (jax_run, warp_run)]
   if opts[0] != opts[1]:

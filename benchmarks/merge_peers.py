@@ -23,17 +23,23 @@ if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
 
+def require_same(runs, fields) -> None:
+  """ValueError naming the first meta field of `fields` ((key, what) pairs) on which the run.py JSONs
+  `runs` disagree: their times do not compare."""
+  for key, what in fields:
+    seen = sorted({json.dumps(r["meta"].get(key), sort_keys=True) for r in runs})
+    if len(seen) != 1:
+      raise ValueError(f"the runs come from different {what} ({', '.join(seen)}): their times do not compare")
+
+
 def merge_runs(runs):
   """{"meta", "rows", "errors"} of run.py JSONs -> one such dict: the first run's meta with
   `merged_from` (each run's command, start, commit), every non-peer row, the peer rows merged."""
   from benchmarks import peer_curves
   if not runs:
     raise ValueError("no runs to merge")
-  for key, what in (("device", "devices"), ("host", "machines"), ("smoke", "sizes (--smoke)"),
-                    ("options", "env/benchmark options")):
-    seen = sorted({json.dumps(r["meta"].get(key), sort_keys=True) for r in runs})
-    if len(seen) != 1:
-      raise ValueError(f"the runs come from different {what} ({', '.join(seen)}): their times do not compare")
+  require_same(runs, (("device", "devices"), ("host", "machines"), ("smoke", "sizes (--smoke)"),
+                      ("options", "env/benchmark options")))
   rows = [row for r in runs for row in r["rows"]]
   peer_rows = [row for row in rows if row["row"] == "peer"]
   if not peer_rows:
