@@ -30,7 +30,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
-from benchmarks import merge_peers  # noqa: E402  (the same-machine check of run.py JSONs)
+from benchmarks import merge_peers  # noqa: E402  (loading run.py JSONs, the same-machine check)
 
 RATE_ROWS = ("ceiling", "ceiling_hold", "env", "env_hold", "rollout", "training")
 SHARES = (("env", "ceiling"), ("rollout", "ceiling"), ("env_hold", "ceiling_hold"))
@@ -111,18 +111,8 @@ def main(argv=None) -> int:
   p.add_argument("warp_json", help="run.py --json of the Warp run (--impl warp), same machine and options")
   p.add_argument("--json", default=None, help="also write the ratios here")
   a = p.parse_args(argv)
-  runs = []
-  for path in (a.jax_json, a.warp_json):
-    try:
-      with open(path) as f:
-        run = json.load(f)
-      if not isinstance(run, dict) or "meta" not in run or "rows" not in run:
-        raise ValueError("no 'meta' and 'rows'")
-    except (OSError, ValueError) as e:  # json.JSONDecodeError is a ValueError
-      p.error(f"{path} is not a benchmarks/run.py JSON ({e})")
-    runs.append(run)
   try:
-    result = compare(*runs)
+    result = compare(merge_peers.load_run(a.jax_json), merge_peers.load_run(a.warp_json))
   except ValueError as e:
     p.error(str(e))
   print("\n".join(table(result)))

@@ -9,7 +9,7 @@ every time_to_* recomputed from the stored curves by `peer_curves.compare`):
   python benchmarks/merge_peers.py a.json b.json --json peers.json   # then plot_peers.py peers.json
 
 Refuses runs of different devices, machines (host), sizes (--smoke), options or peer budgets,
-and one method twice at the same robot count.
+one method twice at the same robot count, and a file that is not a run.py JSON (one-line errors).
 """
 from __future__ import annotations
 
@@ -21,6 +21,18 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
+
+
+def load_run(path: str) -> dict:
+  """A benchmarks/run.py --json file; ValueError naming the file when it can't be read or isn't one."""
+  try:
+    with open(path) as f:
+      run = json.load(f)
+  except (OSError, ValueError) as e:  # json.JSONDecodeError is a ValueError
+    raise ValueError(f"{path} is not a benchmarks/run.py JSON ({e})") from None
+  if not isinstance(run, dict) or "meta" not in run or "rows" not in run:
+    raise ValueError(f"{path} is not a benchmarks/run.py JSON (no 'meta' and 'rows')")
+  return run
 
 
 def require_same(runs, fields) -> None:
@@ -56,12 +68,8 @@ def main(argv=None) -> int:
   p.add_argument("runs", nargs="+", help="run.py --json files")
   p.add_argument("--json", required=True, help="write the merged result here")
   a = p.parse_args(argv)
-  runs = []
-  for path in a.runs:
-    with open(path) as f:
-      runs.append(json.load(f))
   try:
-    merged = merge_runs(runs)
+    merged = merge_runs([load_run(path) for path in a.runs])
   except ValueError as e:
     p.error(str(e))
   except KeyError as e:

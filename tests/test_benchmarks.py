@@ -402,6 +402,11 @@ def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   for name, run in (("a", a), ("b", b)):
     (tmp_path / f"{name}.json").write_text(json.dumps(run))
   assert merge_peers.main([str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--json", str(tmp_path / "m.json")]) == 0
+  (tmp_path / "bad.json").write_text("{not json")
+  r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "merge_peers.py"), str(tmp_path / "a.json"),
+                      str(tmp_path / "bad.json"), "--json", str(tmp_path / "x.json")], capture_output=True, text=True)
+  assert r.returncode == 2 and "bad.json is not a benchmarks/run.py JSON" in r.stderr.splitlines()[-1], r.stderr
+  assert "Traceback" not in r.stderr and not (tmp_path / "x.json").exists()
   m = json.loads((tmp_path / "m.json").read_text())
   got = {r["method"]: r for r in m["rows"] if r["row"] == "peer"}
   assert {r["common_return"] for r in got.values()} == {8.0}
