@@ -78,7 +78,7 @@ def main(argv=None) -> int:
   with open(tmp, "w") as f:
     json.dump(merged, f, indent=1)
   os.replace(tmp, a.json)
-  from benchmarks.run import row_line
+  from benchmarks.report import row_line
   for row in merged["rows"]:
     if row["row"] == "peer":
       print(row_line(row))

@@ -21,17 +21,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import math
 import os
 import sys
 import tempfile
 import time
-import traceback
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
+
+from benchmarks.report import HEADER, row_line  # noqa: E402
+from benchmarks.suites import Bench  # noqa: E402
 
 SUITES = ("throughput", "scaling", "cpu", "peers", "gait")
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -138,182 +138,6 @@ def setup_process(args) -> None:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
 
-# ----- table ---------------------------------------------------------------------------
-def _fmt(v, spec=",.0f"):
-  if v is None or (isinstance(v, float) and not math.isfinite(v)):
-    return "-"
-  return format(v, spec)
-
-
-def row_line(r) -> str:
-  name = r["row"]
-  if name == "profile":
-    name = f"profile:{r['piece']}"
-  elif name in ("training", "training_utd"):
-    name = f"training G={r['updates_per_iter']}"
-  elif name == "peer":
-    name = f"peer:{r['method']}"
-  elif name == "cpu_native":
-    name = f"cpu_native T={r['threads']}"
-  rate = r.get("env_steps_per_s")
-  extra = ""
-  if "updates_per_s" in r:
-    extra = f"{_fmt(r['updates_per_s'])} upd/s"
-  if r["row"] == "profile":
-    extra = f"{1e3 * r['iter_s']:.3f} ms/iter ({100 * r['share_of_iteration']:.0f}%)"
-  if r["row"] == "memory":
-    extra = (f"state {_fmt(r['state_mib'], ',.1f')} MiB, peak {_fmt(r.get('device_peak_in_use_mib'), ',.1f')} MiB")
-  if r["row"] == "peer":
-    extra = (f"best {_fmt(r['best_return'], '.2f')} | to common {_fmt(r.get('time_to_common_s'), '.1f')}s"
-             f" / {_fmt(r.get('env_steps_to_common'), ',')} env steps"
-             f" | to target {_fmt(r.get('time_to_target_s'), '.1f')}s / {_fmt(r.get('env_steps_to_target'), ',')}"
-             f" | gait best {_fmt(r.get('best_gait_success'), '.0%')}, to {_fmt(r.get('gait_success_level'), '.0%')} "
-             f"{_fmt(r.get('time_to_gait_s'), '.1f')}s / {_fmt(r.get('env_steps_to_gait'), ',')}")
-  if r["row"] == "gait":
-    extra = (f"target {_fmt(r['target_return'], 'g')} at {_fmt(r['time_to_target_s'], '.1f')}s | best "
-             f"{_fmt(r['best_recent_return'], '.2f')} | first log {_fmt(r['first_log_s'], '.1f')}s")
-  comp = r.get("compile_s")
-  call = r.get("call_s")
-  return (f"{name:22s} {r.get('num_envs', ''):>6} {_fmt(rate):>14} {_fmt(comp, '.1f'):>8} "
-          f"{_fmt(None if call is None else 1e3 * call, '.3f'):>10}  {extra}")
-
-
-HEADER = f"{'row':22s} {'N':>6} {'env-steps/s':>14} {'compile':>8} {'ms/call':>10}  notes"
-
-
-# ----- suites --------------------------------------------------------------------------
-class Bench:
-  def __init__(self, args):
-    self.args = args
-    self.rows = []
-    self.errors = []
-    self.t0 = time.perf_counter()
-    self.meta = None  # set by main: then every row and error also rewrites --json (a timeout keeps them)
-
-  def say(self, msg: str) -> None:
-    print(msg, flush=True)
-
-  def add(self, r) -> None:
-    r.setdefault("elapsed_s", time.perf_counter() - self.t0)
-    self.rows.append(r)
-    self.save(complete=False)
-    self.say(row_line(r))
-
-  def save(self, complete: bool) -> None:
-    """--json, atomically: every row so far; `complete` is False until the last suite has run."""
-    if not (self.args.json and self.meta is not None):
-      return
-    os.makedirs(os.path.dirname(os.path.abspath(self.args.json)), exist_ok=True)
-    tmp = self.args.json + ".tmp"
-    with open(tmp, "w") as f:
-      json.dump({"meta": dict(self.meta, complete=complete), "rows": self.rows, "errors": self.errors}, f,
-                indent=1, default=_jsonable)
-    os.replace(tmp, self.args.json)
-
-  def attempt(self, what: str, fn, *a, **kw):
-    try:
-      out = fn(*a, **kw)
-    except Exception as e:  # one broken row must not lose the others
-      if self.args.fail_fast:
-        raise
-      self.errors.append({"what": what, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
-      self.say(f"{what}: FAILED {type(e).__name__}: {str(e)[:300]}")
-      self.save(complete=False)
-      return None
-    for r in (out if isinstance(out, list) else [out]):
-      self.add(r)
-    return out
-
-  def find(self, row: str, n: int, **match):
-    for r in self.rows:
-      if r["row"] == row and r.get("num_envs") == n and all(r.get(k) == v for k, v in match.items()):
-        return r
-    return None
-
-  # --- suites
-  def throughput(self, opts):
-    from benchmarks import rows
-    for n in sorted(self.args.num_envs):
-      self.say(f"-- throughput, {n} robots")
-      for name, fn in (("ceiling", rows.ceiling), ("ceiling_hold", rows.ceiling_hold), ("env", rows.env),
-                       ("env_hold", rows.env_hold), ("rollout", rows.rollout), ("training", rows.training)):
-        self.attempt(f"{name} N={n}", fn, n, opts)
-      if self.args.profile:
-        known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
-        self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
-
-  def profile_only(self, opts):
-    from benchmarks import rows
-    for n in sorted(self.args.num_envs):
-      known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
-      self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
-
-  def scaling(self, opts):
-    from benchmarks import rows
-    import jax
-    k = opts.env_steps_per_iter
-    for n in sorted(self.args.utd_num_envs):
-      self.say(f"-- scaling: update-to-data sweep, {n} robots")
-      for f in self.args.utd:
-        g = max(1, int(round(f * k)))
-        if g == opts.updates_per_iter and self.find("training", n, updates_per_iter=g):
-          continue  # measured by the throughput suite
-        self.attempt(f"training G={g} N={n}", rows.training, n, opts, updates_per_iter=g)
-    n, buf = self.args.memory_num_envs, self.args.memory_buffer
-    measured = self.find("training", n, updates_per_iter=opts.updates_per_iter, buffer_size=buf)
-    execute = jax.default_backend() != "cpu" or self.args.smoke
-    if measured and not self.args.smoke:
-      r = {"row": "memory", "num_envs": n, "buffer_size": buf, "state_mib": measured["state_mib"],
-           "from": "training row", **{k_: v for k_, v in measured.items() if k_.startswith(("device_", "exe_"))}}
-      self.add(r)
-    else:
-      self.attempt(f"memory N={n} buffer={buf}", rows.memory, n, buf, opts, execute and not self.args.smoke)
-
-  def cpu(self, opts):
-    import jax
-    from benchmarks import native, rows
-    self.say("-- cpu: native MuJoCo (mujoco.rollout) and our env on the host CPU")
-    for n in self.args.native_num_envs:
-      for t in self.args.native_threads:
-        self.attempt(f"cpu_native N={n} T={t}", native.native_rollout, n, t,
-                     repeats=opts.repeats, min_repeat_s=opts.min_repeat_s, env_config=opts.env_config())
-    cpu = jax.devices("cpu")[0]
-    for n in self.args.cpu_num_envs:
-      same = self.find("env", n) if jax.default_backend() == "cpu" else None
-      if same is not None:  # on a CPU-only machine the env row already is this figure
-        self.add(dict(same, row="cpu_env", from_row="env", elapsed_s=time.perf_counter() - self.t0))
-      else:
-        self.attempt(f"cpu_env N={n}", rows.env, n, opts, row="cpu_env", device=cpu)
-
-  def peers(self, opts):
-    from benchmarks import peers, rows
-    for n in self.args.peer_num_envs:
-      self.say(f"-- peers at {n} robots, {self.args.peer_budget:g}s each")
-      env_r = self.find("env", n)
-      train_r = self.find("training", n, updates_per_iter=opts.updates_per_iter)
-      if not self.args.smoke:
-        # the step budget handed to Brax comes from these rates (the time budget stops the run):
-        # PPO's from the env row, SAC's from the training row, each measured only when it runs
-        if "ppo" in self.args.peer_methods:
-          env_r = env_r or self.attempt(f"env N={n}", rows.env, n, opts)
-        if "sac" in self.args.peer_methods:
-          train_r = train_r or self.attempt(f"training N={n}", rows.training, n, opts)
-      est_env = env_r["env_steps_per_s"] if env_r else 1e3
-      est_train = train_r["env_steps_per_s"] if train_r else 1e3
-      self.attempt(f"peers N={n}", peers.run_all, n, self.args.peer_budget, est_env, est_train,
-                   num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
-                   methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes,
-                   seed=opts.seed, say=self.say)
-
-  def gait(self, opts):
-    from benchmarks import gait
-    import shlex
-    self.say(f"-- gait: train.py until the target return, {self.args.time_budget:g}s at most")
-    self.attempt("gait", gait.run, self.args.gait_num_envs, self.args.time_budget,
-                 target=self.args.gait_target, extra_args=shlex.split(self.args.gait_args),
-                 smoke=self.args.smoke, say=self.say)
-
-
 def main(argv=None) -> int:
   parser = build_parser()
   args = parser.parse_args(argv)
@@ -361,20 +185,6 @@ def main(argv=None) -> int:
     bench.save(complete=True)
     bench.say(f"wrote {args.json}")
   return 1 if bench.errors else 0
-
-
-def _jsonable(x):
-  try:
-    import numpy as np
-    if isinstance(x, np.generic):
-      return x.item()
-    if isinstance(x, np.ndarray):
-      return x.tolist()
-  except ImportError:
-    pass
-  if isinstance(x, tuple):
-    return list(x)
-  return str(x)
 
 
 if __name__ == "__main__":

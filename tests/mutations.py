@@ -313,7 +313,7 @@ MUTATIONS: List[Mutation] = [
     Mutation("eval_detect_ignores_detector_config", "eval.py",
              "m = detect_eval.evaluate(data, lp.meta, config=det_config)", "m = detect_eval.evaluate(data, lp.meta)",
              ("tests/test_detect_eval.py::test_a_policys_own_detector_weights_are_used",)),
-    Mutation("bench_json_only_at_the_end", "benchmarks/run.py",
+    Mutation("bench_json_only_at_the_end", "benchmarks/suites.py",
              "    self.rows.append(r)\n    self.save(complete=False)", "    self.rows.append(r)",
              ("tests/test_benchmarks.py::test_json_keeps_every_row_so_far",)),
     Mutation("track_flags_ignored_under_the_seed_reward", "train.py",

@@ -40,14 +40,14 @@ def test_brax_compat_replicates_like_old_jax():
 
 
 def test_table_and_plot_series_from_rows(tmp_path):
-  from benchmarks import plot, run
+  from benchmarks import plot, report
   rows = [{"row": "ceiling", "num_envs": 1024, "env_steps_per_s": 2e5, "compile_s": 3.0, "call_s": 0.04},
           {"row": "training", "num_envs": 1024, "env_steps_per_s": 5e4, "updates_per_iter": 8,
            "updates_per_s": 50.0, "compile_s": 9.0, "call_s": 0.16},
           {"row": "peer", "method": "brax_ppo", "num_envs": 1024, "env_steps_per_s": 1e5,
            "best_return": 3.0, "time_to_common_s": 12.0, "time_to_target_s": None}]
   for r in rows:
-    assert run.row_line(r).split()[0] in ("ceiling", "training", "peer:brax_ppo")
+    assert report.row_line(r).split()[0] in ("ceiling", "training", "peer:brax_ppo")
   s = plot.series(rows)
   assert s["ceiling: raw mjx.step"] == [(1024, 2e5)] and s["Brax PPO"] == [(1024, 1e5)]
   png = plot.plot({"meta": {"device": "test"}, "rows": rows}, str(tmp_path / "p.png"))
@@ -363,9 +363,9 @@ def test_json_keeps_every_row_so_far(tmp_path):
   what it measured, marked incomplete; the final write marks it complete."""
   import argparse
   sys.path.insert(0, ROOT)
-  from benchmarks import run
+  from benchmarks import suites
   out = tmp_path / "b.json"
-  bench = run.Bench(argparse.Namespace(json=str(out), fail_fast=False))
+  bench = suites.Bench(argparse.Namespace(json=str(out), fail_fast=False))
   bench.say = lambda msg: None
   bench.add({"row": "ceiling", "num_envs": 4, "env_steps_per_s": 1.0})
   assert not out.exists()  # no meta yet: nothing to write
