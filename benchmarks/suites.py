@@ -65,7 +65,7 @@ class Bench:
 
   # --- suites
   def throughput(self, opts):
-    from benchmarks import rows
+    from benchmarks import breakdown, rows
     for n in sorted(self.args.num_envs):
       self.say(f"-- throughput, {n} robots")
       for name, fn in (("ceiling", rows.ceiling), ("ceiling_hold", rows.ceiling_hold), ("env", rows.env),
@@ -73,16 +73,16 @@ class Bench:
         self.attempt(f"{name} N={n}", fn, n, opts)
       if self.args.profile:
         known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
-        self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
+        self.attempt(f"profile N={n}", breakdown.profile, n, opts, {k: v for k, v in known.items() if v})
 
   def profile_only(self, opts):
-    from benchmarks import rows
+    from benchmarks import breakdown
     for n in sorted(self.args.num_envs):
       known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
-      self.attempt(f"profile N={n}", rows.profile, n, opts, {k: v for k, v in known.items() if v})
+      self.attempt(f"profile N={n}", breakdown.profile, n, opts, {k: v for k, v in known.items() if v})
 
   def scaling(self, opts):
-    from benchmarks import rows
+    from benchmarks import breakdown, rows
     import jax
     k = opts.env_steps_per_iter
     for n in sorted(self.args.utd_num_envs):
@@ -100,7 +100,7 @@ class Bench:
            "from": "training row", **{k_: v for k_, v in measured.items() if k_.startswith(("device_", "exe_"))}}
       self.add(r)
     else:
-      self.attempt(f"memory N={n} buffer={buf}", rows.memory, n, buf, opts, execute and not self.args.smoke)
+      self.attempt(f"memory N={n} buffer={buf}", breakdown.memory, n, buf, opts, execute and not self.args.smoke)
 
   def cpu(self, opts):
     import jax
