@@ -113,4 +113,5 @@ def test_eval_every_steps_flag_reaches_the_train_config(train_cli):
   assert train.eval_every_steps == 0 and train.eval_every_s == 20.0  # the clock by default
   _, _, train = _configs(train_cli, ["--eval-every-steps", "524288"], True)
   assert train.eval_every_steps == 524288
-  assert "eval_every_steps" in train_cli.RESUMABLE  # a --resume may change when it evaluates
+  from mjx_quad import train_flags
+  assert "eval_every_steps" in train_flags.RESUMABLE  # a --resume may change when it evaluates
