@@ -62,20 +62,20 @@ def check_robot(lp: LoadedPolicy, robot_path: Optional[str] = None) -> LoadedPol
 
   The policy's robot is policy.json's `robot` record (older policies: our robot, model hash from
   `model`). A `robot_path` equal to the policy's robot replaces its spec path (a copied spec)."""
-  from mjx_quad import world
+  from mjx_quad import robot_identity
   rec = lp.meta.get("robot")
   if rec is None:  # exported before robot specs: our own robot
     if robot_path is None:
       return lp
-    rec = dict(world.identity(dataclasses.replace(lp.env_config, robot=None)),
+    rec = dict(robot_identity.identity(dataclasses.replace(lp.env_config, robot=None)),
                mjcf_sha256=(lp.meta.get("model") or {}).get("sha256"))
   cfg = lp.env_config if robot_path is None else dataclasses.replace(
       lp.env_config, robot=robot_path, model_path=None)
   try:
-    now = world.identity(cfg)
+    now = robot_identity.identity(cfg)
   except (ValueError, OSError) as e:
     raise PolicyError(f"policy {lp.path!r}: its robot cannot be loaded: {str(e).splitlines()[0]}") from None
-  same, what = world.same_robot(rec, now)
+  same, what = robot_identity.same_robot(rec, now)
   if not same:
     trained = rec.get("spec") or "our robot (models/quadruped.xml)"
     if robot_path is None:

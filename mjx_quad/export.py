@@ -119,7 +119,7 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
       "physics_dt": r.physics_dt,
       "model": {"file": os.path.basename(r.model_path), "sha256": r.model_sha256},
       # the robot spec (None = our robot) with its fields and the sha256 of every file it read;
-      # eval.py refuses this policy on a robot whose identity differs (mjx_quad.world.same_robot)
+      # eval.py refuses this policy on a robot whose identity differs (mjx_quad.robot_identity.same_robot)
       "robot": _robot_identity(env),
       "env_config": to_jsonable(cfg),
       "fault": cfg.fault,
@@ -183,8 +183,8 @@ def save_onnx(path: str, policy: "Policy") -> None:
 
 
 def _robot_identity(env) -> dict:
-  from mjx_quad import world  # mujoco only, not jax
-  ident = world.identity(env.config, getattr(env, "world", None))
+  from mjx_quad import robot_identity  # mujoco only, not jax
+  ident = robot_identity.identity(env.config, getattr(env, "world", None))
   ident["model_joints"] = list(getattr(env.robot, "joint_names", _joint_names()))
   return ident
 
