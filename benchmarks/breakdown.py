@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks import timing
-from benchmarks.rows import Options, _tree_mib, ceiling, env, rollout, training
+from benchmarks.rows import Options, tree_mib, ceiling, env, rollout, training
 from mjx_quad import normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.config import TD3Config
@@ -41,7 +41,7 @@ def memory(n: int, buffer_size: int, opts: Options, execute: bool) -> Dict[str, 
   trainer = Trainer(opts.env_config(), TD3Config(), tc)
   shapes = jax.eval_shape(trainer.init, jax.random.PRNGKey(opts.seed))
   out = {"row": "memory", "num_envs": n, "buffer_size": buffer_size, "batch_size": tc.batch_size,
-         "state_mib": _tree_mib(shapes), "buffer_mib": trainer.buffer_bytes() / 2**20,
+         "state_mib": tree_mib(shapes), "buffer_mib": trainer.buffer_bytes() / 2**20,
          "executed": bool(execute)}
   if execute:
     ts = trainer.init(jax.random.PRNGKey(opts.seed))

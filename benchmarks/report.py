@@ -2,7 +2,7 @@
 
 `row_line(row)` is one row's line of the table under `HEADER` (printed as each row finishes and
 again, sorted, at the end; benchmarks/merge_peers.py prints its merged peer rows with it);
-`_jsonable` is the `json.dump` default for the values a row holds (numpy scalars and arrays, tuples).
+`json_default` is the `json.dump` default for the values a row holds (numpy scalars and arrays, tuples).
 """
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ def row_line(r) -> str:
 HEADER = f"{'row':22s} {'N':>6} {'env-steps/s':>14} {'compile':>8} {'ms/call':>10}  notes"
 
 
-def _jsonable(x):
+def json_default(x):
   try:
     import numpy as np
     if isinstance(x, np.generic):

@@ -202,7 +202,7 @@ def training(n: int, opts: Options, updates_per_iter: Optional[int] = None,
   tc = opts.train_config(n, updates_per_iter=g, buffer_size=buffer_size or opts.buffer_size)
   trainer = Trainer(opts.env_config(), TD3Config(), tc)
   ts = trainer.init(jax.random.PRNGKey(opts.seed))
-  state_mib = _tree_mib(ts)
+  state_mib = tree_mib(ts)
   m = timing.measure(trainer.iteration, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s,
                      select=lambda out: out[0], before_timing=_fill_buffer(trainer))
   ts, metrics = m.state
@@ -221,5 +221,5 @@ def _buffer_rows(buf) -> int:
   return int(jnp.sum(buf.size))
 
 
-def _tree_mib(tree) -> float:
+def tree_mib(tree) -> float:
   return sum(x.size * jnp.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)) / 2**20

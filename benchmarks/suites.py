@@ -12,7 +12,7 @@ import os
 import time
 import traceback
 
-from benchmarks.report import _jsonable, row_line
+from benchmarks.report import json_default, row_line
 
 
 class Bench:
@@ -40,7 +40,7 @@ class Bench:
     tmp = self.args.json + ".tmp"
     with open(tmp, "w") as f:
       json.dump({"meta": dict(self.meta, complete=complete), "rows": self.rows, "errors": self.errors}, f,
-                indent=1, default=_jsonable)
+                indent=1, default=json_default)
     os.replace(tmp, self.args.json)
 
   def attempt(self, what: str, fn, *a, **kw):
