@@ -2,19 +2,9 @@
 
 Each method trains with N robots for about `budget_s` seconds of wall clock, compilation and
 evaluations included (the clock starts before the trainer is built, as a user would time
-`train()`). Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/presets.py`):
-its GPU form when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env
-overrides (K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the
-common env's fault; its observation fields give way to the common env's, and its track reward
-with them where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training
-env; its run-length fields (max_time_s, max_episodes, total_steps, eval_every_s, eval_episodes)
-are dropped: the budget and the evaluations below govern.
-Ours compiles its training iteration in a thread while its step-0 eval runs (on a GPU, and in
-`smoke` runs that test the path; lazily on a CPU, where the two compiles would share the cores), as
-`train.py` compiles its gait eval beside its first iteration: the clock still starts before the
-trainer is built, and Brax's trainers compile as Brax ships them.
-The curve's config records ours' recipe and whether its iteration compiled ahead. Brax SAC and
-PPO train on the common env (the seed scenario unless told otherwise).
+`train()`). Ours trains as `train.py` does by default, `--preset fast`, on its own training env
+over the common one, and starts as `benchmarks/peer_ours.py` says; Brax's trainers compile as
+Brax ships them. Brax SAC and PPO train on the common env (the seed scenario unless told otherwise).
 
 Every method is judged on the common env by one yardstick (`peer_gait.GaitEvaluator`), every
 `budget_s / (num_evals - 1)` s: Brax's `acting.Evaluator` (deterministic actions, `num_eval_envs`
@@ -39,7 +29,7 @@ How the env meets Brax (checked against brax 0.14.2's source):
     `EpisodeWrapper` scans `step` (action_repeat) with the state as carry, so `step` must keep
     every metric key it is given; `QuadrupedEnv.step` builds a fresh metrics dict, and the
     eval unroll fails ("carry input and carry output must have the same pytree structure").
-    `KeepMetrics` below keeps the incoming keys (a one-line change in `env.step` would too).
+    `brax_compat.KeepMetrics` keeps the incoming keys (a one-line change in `env.step` would too).
   * Brax's AutoResetWrapper resets a finished robot to ITS FIRST state (`first_pipeline_state`)
     and leaves `info` alone: the fault drawn at the first reset is kept for the whole run and
     the initial-pose noise is not redrawn. For the seed scenario (FR_knee free from t = 0) the
@@ -47,41 +37,23 @@ How the env meets Brax (checked against brax 0.14.2's source):
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from typing import Any, Callable, Dict, List, Optional, Tuple
-
-import jax
-from brax import envs as brax_envs
-from brax.envs.base import Wrapper
+from typing import Any, Callable, Dict, List, Optional
 
 from benchmarks import brax_compat, peer_gait
+from benchmarks.brax_compat import brax_env
 from benchmarks.peer_curves import Curve, compare
-from mjx_quad import background, gait_eval, hparams, presets
-from mjx_quad.agent import td3
-from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.env import QuadrupedEnv
+from benchmarks.peer_ours import run_ours
+from mjx_quad import gait_eval
+from mjx_quad.config import EnvConfig, TrainConfig
 from mjx_quad.rewards import DEFAULT_TARGET_RETURN
-from mjx_quad.training import Trainer
 
 brax_compat.install()
 
 
-class KeepMetrics(Wrapper):
-  """Keeps metric keys that wrappers add (Brax's EvalWrapper adds 'reward') through `step`."""
-
-  def step(self, state, action):
-    nxt = self.env.step(state, action)
-    return nxt.replace(metrics={**state.metrics, **nxt.metrics})
-
-
 class _TimeUp(Exception):
   pass
-
-
-def brax_env(env_config: EnvConfig) -> Wrapper:
-  return KeepMetrics(QuadrupedEnv(env_config))
 
 
 # ----- configurations -------------------------------------------------------------------
@@ -111,37 +83,6 @@ def ppo_kwargs(n: int, episode_steps: int, smoke: bool) -> Dict[str, Any]:
               gae_lambda=0.95, clipping_epsilon=0.2, max_grad_norm=1.0, reward_scaling=1.0,
               num_eval_envs=128, episode_length=episode_steps, normalize_observations=True,
               deterministic_eval=True)
-
-
-# the preset's fields about how long a train.py run lasts and how it evaluates: the peers' budget
-# and evaluations govern here instead (and N is the peers' robot count)
-NOT_HERE = ("num_envs", "max_time_s", "max_episodes", "total_steps", "eval_every_s", "eval_episodes")
-# the preset's env fields that change the observation: every method is judged on the common env's
-OBS_FIELDS = ("observe_fault", "observe_path", "history")
-# the track reward pays the path x = v_target*t, which a policy follows only if it sees the path
-# error: where the common env hides it, ours trains the preset's learner on the seed reward (with
-# the preset's K, fall penalty and faults), as the GPU default did before it took the track reward
-TRACK_FIELDS = ("reward",) + tuple(hparams.inert_env_fields(EnvConfig(reward="seed")))
-
-
-def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,
-                 has_gpu: Optional[bool] = None) -> Tuple[EnvConfig, TD3Config, TrainConfig, Dict[str, Any]]:
-  """Ours' training env and configs: the default preset (GPU form unless jax runs on the CPU) on
-  top of the common env, N robots; smoke: tiny batches on top. Returns (..., recipe record)."""
-  has_gpu = jax.default_backend() != "cpu" if has_gpu is None else has_gpu
-  o = presets.overrides(presets.DEFAULT, has_gpu)
-  train = {k: v for k, v in o["train"].items() if k not in NOT_HERE}
-  train.update(num_envs=n, seed=seed)
-  if smoke:
-    train.update(batch_size=16, buffer_size=4096, warmup_steps=0)
-  drop_env = OBS_FIELDS + (TRACK_FIELDS if o["env"].get("reward") == "track" and not env_config.observe_path
-                           else ())
-  env = {k: v for k, v in o["env"].items() if k not in drop_env}
-  dropped = {k: v for k, v in o["train"].items() if k in NOT_HERE}
-  dropped.update({k: v for k, v in o["env"].items() if k in drop_env})
-  recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": env,
-            "td3": o["td3"], "train": train, "dropped": dropped}
-  return (dataclasses.replace(env_config, **env), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
 
 
 def _num_timesteps(algo: str, kw: Dict[str, Any], est_sps: float, budget_s: float, num_evals: int,
@@ -199,84 +140,10 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
   return curve
 
 
-# ----- ours, judged by the same evaluator ---------------------------------------------
-def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.GaitEval,
-             num_evals: int = 10, smoke: bool = False, seed: int = 0,
-             train_overrides: Optional[Dict[str, Any]] = None, compile_ahead: Optional[bool] = None,
-             say: Callable[[str], None] = print) -> Curve:
-  """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`.
-  compile_ahead: compile the training iteration in a thread during the step-0 eval (None: unless
-  jax runs on the CPU, but in `smoke` runs)."""
-  t0 = time.perf_counter()
-  train_env, td3_cfg, tc, recipe = ours_configs(env_config, n, seed, smoke)
-  tc = dataclasses.replace(tc, **(train_overrides or {}))
-  trainer = Trainer(train_env, td3_cfg, tc)
-  if trainer.obs_size != gait.env.observation_size:
-    raise ValueError(f"ours' training obs ({trainer.obs_size}) differs from the eval env's "
-                     f"({gait.env.observation_size})")
-  curve = Curve(method="ours_td3", num_envs=n,
-                config={"recipe": recipe, "train_env": train_env.fault, "num_envs": n,
-                        "env_steps_per_iter": tc.env_steps_per_iter, "updates_per_iter": tc.updates_per_iter,
-                        "batch_size": tc.batch_size, "buffer_size": tc.buffer_size,
-                        "warmup_steps": tc.warmup_steps, "num_evals": num_evals})
-  if compile_ahead is None:
-    compile_ahead = smoke or jax.default_backend() != "cpu"
-  curve.config["compile_ahead"] = compile_ahead
-  evaluator = peer_gait.GaitEvaluator(
-      brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
-      lambda params: (lambda obs, key: (trainer.policy(params[1], params[0], obs), {})),
-      num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
-      key=jax.random.PRNGKey(seed + 7), gait=gait)
-  ts = trainer.init(jax.random.PRNGKey(seed))
-  curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, Trainer, evaluator, trainer.init
-  steps_per_iter = n * tc.env_steps_per_iter
-  it = 0
-
-  def evaluate():  # the policy ours evaluates and exports (the averaged actor where kept)
-    m = evaluator.run_evaluation((ts.obs_stats, td3.policy_params(ts.agent)), {})
-    curve.record(time.perf_counter() - t0, it * steps_per_iter, m, say)
-
-  # the AOT executable keeps the jit's donation of the state; it reads ts, which the eval only reads
-  ahead = background.Background(lambda s: trainer.iteration.lower(s).compile(), ts) if compile_ahead else None
-  try:
-    evaluate()
-  finally:  # an error or Ctrl-C in the eval leaves no compile running behind it
-    if ahead:
-      ahead.join()
-  step = ahead.wait() if ahead else trainer.iteration
-  if ahead:  # which of the two bounds the start-up: the step-0 eval (its point's t) or this compile
-    curve.config["iteration_compile_s"] = round(ahead.seconds, 2)
-    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
-        f"in {ahead.seconds:.1f}s (setup {curve.config['setup_s']:.1f}s, step-0 eval done at "
-        f"{curve.points[0]['t']:.1f}s)")
-  every = budget_s / max(num_evals - 1, 1)
-  smoke_iters = max(2, math.ceil(tc.batch_size / steps_per_iter) + 1)
-  while True:
-    t_epoch, it_epoch = time.perf_counter(), it
-    while True:
-      ts, m = step(ts)
-      it += 1
-      jax.block_until_ready(m["episodes"])
-      if smoke:
-        if it - it_epoch >= smoke_iters:
-          break
-      elif time.perf_counter() - t_epoch >= every:
-        break
-    curve.epoch_sps.append((it - it_epoch) * steps_per_iter / (time.perf_counter() - t_epoch))
-    evaluate()
-    if smoke and len(curve.points) >= num_evals:
-      curve.stop = "smoke evals done"
-      break
-    if not smoke and curve.points[-1]["t"] >= budget_s:
-      curve.stop = "time budget"
-      break
-  return curve
-
-
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
-            say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+            ours_start: str = "eval_first", say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows."""
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)
@@ -285,7 +152,8 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
     say(f"  peer {method} at {n} robots, budget {budget_s:g}s, gait eval {len(gait.cases)} cases x "
         f"{gait.episodes} starts")
     if method == "ours":
-      curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, say=say))
+      curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, start=ours_start,
+                             say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps
       curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, seed=seed, say=say))

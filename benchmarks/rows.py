@@ -153,7 +153,12 @@ def env(n: int, opts: Options, row: str = "env", device: Optional[jax.Device] = 
   s = m.state[0]
   return {"row": row, "num_envs": n, "chunk": k, "fault": opts.fault,
           "platform": next(iter(s.obs.devices())).platform,
-          "done_rate": float(jnp.mean(s.done)), "finite": bool(jnp.all(jnp.isfinite(s.obs))),
+          # of the last step: done = fell | diverged | time limit, so all robots of a hold row that
+          # started together are done when its step count is a multiple of the episode's
+          "done_rate": float(jnp.mean(s.done)), "fell_rate": float(jnp.mean(s.metrics["fell"])),
+          "nonfinite_rate": float(jnp.mean(s.metrics["nonfinite"])),
+          "truncation_rate": float(jnp.mean(s.info["truncation"])),
+          "finite": bool(jnp.all(jnp.isfinite(s.obs))),
           **({"mean_height_m": float(jnp.mean(s.pipeline_state.qpos[:, 2]))} if hold else {}),
           **_rate_fields(m, n * k)}
 

@@ -108,8 +108,9 @@ def test_smoke_run_writes_every_row(tmp_path):
       assert _positive(r["compile_s"]) and _positive(r["call_s"]), (name, r)
   for r in by_row["ceiling_hold"]:  # the PD hold keeps the robots standing (home torso height 0.26 m)
     assert r["finite"] and r["mean_height_m"] > 0.2, r
-  for r in by_row["env_hold"]:  # zero actions = PD targets at home: standing, healthy, no resets
-    assert r["finite"] and r["mean_height_m"] > 0.2 and r["done_rate"] == 0.0 and r["fault"] == "none", r
+  for r in by_row["env_hold"]:  # zero actions = PD targets at home: standing, healthy, done only by the time limit
+    assert r["finite"] and r["mean_height_m"] > 0.2 and r["fault"] == "none", r
+    assert r["fell_rate"] == 0.0 and r["nonfinite_rate"] == 0.0 and r["done_rate"] == r["truncation_rate"], r
   for r in by_row["training"]:
     assert _positive(r["updates_per_s"]) and _positive(r["samples_per_s"]) and math.isfinite(r["critic_loss"])
   assert {r["piece"] for r in by_row["profile"]} == set(PIECES)
@@ -152,7 +153,7 @@ def _check_peer_gait(r):
 
 
 def test_peer_time_to_gait_and_ours_recipe():
-  from benchmarks import peer_gait, peers
+  from benchmarks import peer_gait, peer_ours
   from mjx_quad import presets
   from mjx_quad.config import EnvConfig
   class G:  # what summary reads of a GaitEval
@@ -170,14 +171,14 @@ def test_peer_time_to_gait_and_ours_recipe():
       {"gait_success": 0.5, "gait_speed": 0.1}
   common = EnvConfig(episode_steps=50)
   for has_gpu in (False, True):
-    env, td3_cfg, tc, rec = peers.ours_configs(common, 64, seed=3, has_gpu=has_gpu)
+    env, td3_cfg, tc, rec = peer_ours.ours_configs(common, 64, seed=3, has_gpu=has_gpu)
     o = presets.overrides(presets.DEFAULT, has_gpu)
     assert env.fault == o["env"]["fault"] and env.reward_weights == o["env"]["reward_weights"]
     assert env.episode_steps == 50 and common.fault == "FR_knee:free"  # on top of the common env
     assert td3_cfg.tau == o["td3"]["tau"] and td3_cfg.critic_hidden == o["td3"]["critic_hidden"]
     assert tc.num_envs == 64 and tc.seed == 3 and tc.batch_size == o["train"]["batch_size"]
     assert tc.max_time_s is None and rec["form"] == ("gpu" if has_gpu else "cpu")
-    assert set(rec["dropped"]) <= set(peers.NOT_HERE + peers.OBS_FIELDS + peers.TRACK_FIELDS)
+    assert set(rec["dropped"]) <= set(peer_ours.NOT_HERE + peer_ours.OBS_FIELDS + peer_ours.TRACK_FIELDS)
     assert "max_time_s" in rec["dropped"]
     # one observation for every method: the preset's path error / hidden flags stay out, and with
     # the path error its track reward (the seed reward's K and fall penalty stay)
@@ -185,10 +186,10 @@ def test_peer_time_to_gait_and_ours_recipe():
     assert o["env"]["reward"] == "track" and rec["dropped"]["reward"] == "track"
     assert (env.reward, env.sway_weight, env.track_sigma, env.lateral_sigma) == ("seed", 0.0, 0.05, None)
     # a common env that observes the path error keeps the preset's track reward
-    env_p = peers.ours_configs(dataclasses.replace(common, observe_path=True, observe_fault=False), 64,
+    env_p = peer_ours.ours_configs(dataclasses.replace(common, observe_path=True, observe_fault=False), 64,
                                has_gpu=has_gpu)[0]
     assert (env_p.reward, env_p.sway_weight) == ("track", -5.0) and env_p.observe_path
-  assert peers.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
+  assert peer_ours.ours_configs(common, 4, smoke=True, has_gpu=False)[2].batch_size == 16
 
 
 def test_peer_common_return_lies_above_every_start():
@@ -314,11 +315,11 @@ def test_peer_evaluator_compiles_each_eval_once():
   import jax
   import jax.numpy as jnp
   from brax import envs as brax_envs
-  from benchmarks import peer_gait, peers
+  from benchmarks import brax_compat, peer_gait
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=8)
   gait = peer_gait.make_gait(ec, 1)
-  wrapped = brax_envs.training.wrap(peers.brax_env(ec), episode_length=ec.episode_steps)
+  wrapped = brax_envs.training.wrap(brax_compat.brax_env(ec), episode_length=ec.episode_steps)
   ev = peer_gait.GaitEvaluator(wrapped, lambda p: (lambda obs, key: (p * jnp.ones(obs.shape[:-1] + (12,)), {})),
                                num_eval_envs=2, episode_length=ec.episode_steps, action_repeat=1,
                                key=jax.random.PRNGKey(1), gait=gait)
@@ -331,6 +332,29 @@ def test_peer_evaluator_compiles_each_eval_once():
 
 
 @pytest.mark.slow
+def test_ours_train_first_judges_the_untrained_policy_beside_training():
+  """--peer-ours-start train_first: the step-0 eval runs in a thread while ours trains, yet it judges
+  the untrained policy (the iteration donates the state it was read from): its return equals the
+  eval_first run's step-0 return from the same seed, and its point comes first, at env step 0."""
+  from benchmarks import peer_gait, peer_ours
+  from mjx_quad.config import EnvConfig
+  ec = EnvConfig(episode_steps=8)
+  gait = peer_gait.make_gait(ec, 1)
+  runs = {start: peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0, start=start,
+                                    say=lambda line: None)
+          for start in peer_ours.START_MODES}
+  first, beside = runs["eval_first"], runs["train_first"]
+  assert beside.config["start"] == "train_first" and beside.config["compile_ahead"] is False
+  assert first.config["start"] == "eval_first" and first.config["compile_ahead"] is True
+  assert len(beside.points) == 3 and beside.points[0]["env_steps"] == 0 < beside.points[1]["env_steps"]
+  assert [p["t"] for p in beside.points] == sorted(p["t"] for p in beside.points)
+  assert beside.points[0]["eval_return"] == pytest.approx(first.points[0]["eval_return"], rel=1e-5, abs=1e-6)
+  assert 0.0 < beside.config["iteration_compile_s"] and beside.config["setup_s"] > 0.0
+  with pytest.raises(ValueError, match="start must be one of .*'sideways'"):
+    peer_ours.run_ours(ec, 4, 0.0, gait, smoke=True, start="sideways")
+
+
+@pytest.mark.slow
 def test_brax_policy_sees_the_gait_evals_observation():
   """The Brax eval env (training.wrap over KeepMetrics(QuadrupedEnv)) hands the policy the same
   observation, at reset and after a step, as the gait eval's own env for its seed-fault case."""
@@ -338,14 +362,14 @@ def test_brax_policy_sees_the_gait_evals_observation():
   import jax.numpy as jnp
   import numpy as np
   from brax import envs as brax_envs
-  from benchmarks import peer_gait, peers
+  from benchmarks import brax_compat, peer_gait
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=50)
   gait = peer_gait.make_gait(ec, 2)
   E = gait.episodes
   keys, fault = gait.inputs.keys[:E], jax.tree.map(lambda x: x[:E], gait.inputs.fault)  # case 0
   assert gait.cases[0] == ec.fault
-  wrapped = brax_envs.training.wrap(peers.brax_env(ec), episode_length=ec.episode_steps)
+  wrapped = brax_envs.training.wrap(brax_compat.brax_env(ec), episode_length=ec.episode_steps)
   action = 0.3 * jnp.ones((E, 12))
 
   def both(keys, fault):

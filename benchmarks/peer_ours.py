@@ -1,0 +1,180 @@
+"""Ours in the peers benchmark: the default recipe on top of the common env (`ours_configs`) and
+its training run, judged by the peers' yardstick (`run_ours`; `benchmarks/peers.py` runs it beside
+Brax's SAC and PPO).
+
+Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/presets.py`): its GPU form
+when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env overrides
+(K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the common
+env's fault; its observation fields give way to the common env's, and its track reward with them
+where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training env; its
+run-length fields (max_time_s, max_episodes, total_steps, eval_every_s, eval_episodes) are
+dropped: the budget and the evaluations govern.
+Ours compiles its training iteration in a thread while its step-0 eval runs (on a GPU, and in
+`smoke` runs that test the path; lazily on a CPU, where the two compiles would share the cores), as
+`train.py` compiles its gait eval beside its first iteration: the clock still starts before the
+trainer is built. With `start='train_first'`
+(`run.py --peer-ours-start train_first`) the step-0 eval runs in the thread instead and ours
+trains once its iteration has compiled.
+The curve's config records ours' recipe, its start mode, whether its iteration compiled ahead,
+and the start-up's parts (setup_s, iteration_compile_s).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable, Dict, Optional, Tuple
+
+import jax
+import jax.numpy as jnp
+from brax import envs as brax_envs
+
+from benchmarks import peer_gait
+from benchmarks.brax_compat import brax_env
+from benchmarks.peer_curves import Curve
+from mjx_quad import background, gait_eval, hparams, presets
+from mjx_quad.agent import td3
+from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
+from mjx_quad.training import Trainer
+
+# the preset's fields about how long a train.py run lasts and how it evaluates: the peers' budget
+# and evaluations govern here instead (and N is the peers' robot count)
+START_MODES = ("eval_first", "train_first")  # ours' start-up: `run_ours`
+NOT_HERE = ("num_envs", "max_time_s", "max_episodes", "total_steps", "eval_every_s", "eval_episodes")
+# the preset's env fields that change the observation: every method is judged on the common env's
+OBS_FIELDS = ("observe_fault", "observe_path", "history")
+# the track reward pays the path x = v_target*t, which a policy follows only if it sees the path
+# error: where the common env hides it, ours trains the preset's learner on the seed reward (with
+# the preset's K, fall penalty and faults), as the GPU default did before it took the track reward
+TRACK_FIELDS = ("reward",) + tuple(hparams.inert_env_fields(EnvConfig(reward="seed")))
+
+
+def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = False,
+                 has_gpu: Optional[bool] = None) -> Tuple[EnvConfig, TD3Config, TrainConfig, Dict[str, Any]]:
+  """Ours' training env and configs: the default preset (GPU form unless jax runs on the CPU) on
+  top of the common env, N robots; smoke: tiny batches on top. Returns (..., recipe record)."""
+  has_gpu = jax.default_backend() != "cpu" if has_gpu is None else has_gpu
+  o = presets.overrides(presets.DEFAULT, has_gpu)
+  train = {k: v for k, v in o["train"].items() if k not in NOT_HERE}
+  train.update(num_envs=n, seed=seed)
+  if smoke:
+    train.update(batch_size=16, buffer_size=4096, warmup_steps=0)
+  drop_env = OBS_FIELDS + (TRACK_FIELDS if o["env"].get("reward") == "track" and not env_config.observe_path
+                           else ())
+  env = {k: v for k, v in o["env"].items() if k not in drop_env}
+  dropped = {k: v for k, v in o["train"].items() if k in NOT_HERE}
+  dropped.update({k: v for k, v in o["env"].items() if k in drop_env})
+  recipe = {"preset": presets.DEFAULT, "form": "gpu" if has_gpu else "cpu", "env": env,
+            "td3": o["td3"], "train": train, "dropped": dropped}
+  return (dataclasses.replace(env_config, **env), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
+
+
+def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.GaitEval,
+             num_evals: int = 10, smoke: bool = False, seed: int = 0,
+             train_overrides: Optional[Dict[str, Any]] = None, compile_ahead: Optional[bool] = None,
+             start: str = "eval_first", say: Callable[[str], None] = print) -> Curve:
+  """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`.
+  start: 'eval_first' runs the step-0 eval, then trains; compile_ahead: compile the training
+  iteration in a thread during that eval (None: unless jax runs on the CPU, but in `smoke` runs).
+  'train_first' runs the step-0 eval in a thread, on a copy of the untrained policy, and trains
+  as soon as the iteration has compiled: the eval's compile and run overlap the first epoch, and
+  its point keeps the time it ended (the first epoch's eval waits for it)."""
+  if start not in START_MODES:
+    raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
+  t0 = time.perf_counter()
+  train_env, td3_cfg, tc, recipe = ours_configs(env_config, n, seed, smoke)
+  tc = dataclasses.replace(tc, **(train_overrides or {}))
+  trainer = Trainer(train_env, td3_cfg, tc)
+  if trainer.obs_size != gait.env.observation_size:
+    raise ValueError(f"ours' training obs ({trainer.obs_size}) differs from the eval env's "
+                     f"({gait.env.observation_size})")
+  curve = Curve(method="ours_td3", num_envs=n,
+                config={"recipe": recipe, "train_env": train_env.fault, "num_envs": n,
+                        "env_steps_per_iter": tc.env_steps_per_iter, "updates_per_iter": tc.updates_per_iter,
+                        "batch_size": tc.batch_size, "buffer_size": tc.buffer_size,
+                        "warmup_steps": tc.warmup_steps, "num_evals": num_evals})
+  if compile_ahead is None:
+    compile_ahead = smoke or jax.default_backend() != "cpu"
+  compile_ahead = compile_ahead and start == "eval_first"
+  curve.config.update(compile_ahead=compile_ahead, start=start)
+  evaluator = peer_gait.GaitEvaluator(
+      brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
+      lambda params: (lambda obs, key: (trainer.policy(params[1], params[0], obs), {})),
+      num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
+      key=jax.random.PRNGKey(seed + 7), gait=gait)
+  ts = trainer.init(jax.random.PRNGKey(seed))
+  curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, Trainer, evaluator, trainer.init
+  steps_per_iter = n * tc.env_steps_per_iter
+  it = 0
+
+  def policy(ts):  # the policy ours evaluates and exports (the averaged actor where kept)
+    return ts.obs_stats, td3.policy_params(ts.agent)
+
+  def evaluate():
+    m = evaluator.run_evaluation(policy(ts), {})
+    curve.record(time.perf_counter() - t0, it * steps_per_iter, m, say)
+
+  beside = None  # train_first: the step-0 eval's thread, until its point is recorded
+
+  def record_beside(wait: bool):
+    nonlocal beside
+    if beside is not None and (wait or not beside.is_alive()):
+      t_end, m = beside.wait()
+      curve.record(t_end, 0, m, say)
+      beside = None
+
+  if start == "train_first":
+    # the iteration donates ts: the eval reads its own copy of the untrained policy
+    untrained = jax.tree.map(jnp.copy, policy(ts))
+    def eval_untrained(params):
+      m = evaluator.run_evaluation(params, {})
+      return time.perf_counter() - t0, m
+
+    beside = background.Background(eval_untrained, untrained)
+    try:
+      t_c = time.perf_counter()
+      step = trainer.iteration.lower(ts).compile()
+    except BaseException:  # an error or Ctrl-C in the compile leaves no eval running behind it
+      beside.join()
+      raise
+    curve.config["iteration_compile_s"] = round(time.perf_counter() - t_c, 2)
+    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
+        f"in {curve.config['iteration_compile_s']:.1f}s (setup {curve.config['setup_s']:.1f}s); training")
+  else:
+    # the AOT executable keeps the jit's donation of the state; it reads ts, which the eval only reads
+    ahead = background.Background(lambda s: trainer.iteration.lower(s).compile(), ts) if compile_ahead else None
+    try:
+      evaluate()
+    finally:  # an error or Ctrl-C in the eval leaves no compile running behind it
+      if ahead:
+        ahead.join()
+    step = ahead.wait() if ahead else trainer.iteration
+    if ahead:  # which of the two bounds the start-up: the step-0 eval (its point's t) or this compile
+      curve.config["iteration_compile_s"] = round(ahead.seconds, 2)
+      say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
+          f"in {ahead.seconds:.1f}s (setup {curve.config['setup_s']:.1f}s, step-0 eval done at "
+          f"{curve.points[0]['t']:.1f}s)")
+  every = budget_s / max(num_evals - 1, 1)
+  smoke_iters = max(2, math.ceil(tc.batch_size / steps_per_iter) + 1)
+  while True:
+    t_epoch, it_epoch = time.perf_counter(), it
+    while True:
+      ts, m = step(ts)
+      it += 1
+      jax.block_until_ready(m["episodes"])
+      record_beside(wait=False)
+      if smoke:
+        if it - it_epoch >= smoke_iters:
+          break
+      elif time.perf_counter() - t_epoch >= every:
+        break
+    curve.epoch_sps.append((it - it_epoch) * steps_per_iter / (time.perf_counter() - t_epoch))
+    record_beside(wait=True)
+    evaluate()
+    if smoke and len(curve.points) >= num_evals:
+      curve.stop = "smoke evals done"
+      break
+    if not smoke and curve.points[-1]["t"] >= budget_s:
+      curve.stop = "time budget"
+      break
+  return curve
