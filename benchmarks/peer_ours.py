@@ -126,6 +126,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
   if start == "train_first":
     # the iteration donates ts: the eval reads its own copy of the untrained policy
     untrained = jax.tree.map(jnp.copy, policy(ts))
+
     def eval_untrained(params):
       m = evaluator.run_evaluation(params, {})
       return time.perf_counter() - t0, m
@@ -156,25 +157,29 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
           f"{curve.points[0]['t']:.1f}s)")
   every = budget_s / max(num_evals - 1, 1)
   smoke_iters = max(2, math.ceil(tc.batch_size / steps_per_iter) + 1)
-  while True:
-    t_epoch, it_epoch = time.perf_counter(), it
+  try:
     while True:
-      ts, m = step(ts)
-      it += 1
-      jax.block_until_ready(m["episodes"])
-      record_beside(wait=False)
-      if smoke:
-        if it - it_epoch >= smoke_iters:
+      t_epoch, it_epoch = time.perf_counter(), it
+      while True:
+        ts, m = step(ts)
+        it += 1
+        jax.block_until_ready(m["episodes"])
+        record_beside(wait=False)
+        if smoke:
+          if it - it_epoch >= smoke_iters:
+            break
+        elif time.perf_counter() - t_epoch >= every:
           break
-      elif time.perf_counter() - t_epoch >= every:
+      curve.epoch_sps.append((it - it_epoch) * steps_per_iter / (time.perf_counter() - t_epoch))
+      record_beside(wait=True)
+      evaluate()
+      if smoke and len(curve.points) >= num_evals:
+        curve.stop = "smoke evals done"
         break
-    curve.epoch_sps.append((it - it_epoch) * steps_per_iter / (time.perf_counter() - t_epoch))
-    record_beside(wait=True)
-    evaluate()
-    if smoke and len(curve.points) >= num_evals:
-      curve.stop = "smoke evals done"
-      break
-    if not smoke and curve.points[-1]["t"] >= budget_s:
-      curve.stop = "time budget"
-      break
+      if not smoke and curve.points[-1]["t"] >= budget_s:
+        curve.stop = "time budget"
+        break
+  finally:  # an error or Ctrl-C in training leaves no step-0 eval running behind it
+    if beside is not None:
+      beside.join()
   return curve
