@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from brax import envs as brax_envs
 
-from benchmarks import peer_gait
+from benchmarks import peer_gait, timing
 from benchmarks.brax_compat import brax_env
 from benchmarks.peer_curves import Curve
 from mjx_quad import background, gait_eval, hparams, presets
@@ -133,14 +133,11 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
 
     beside = background.Background(eval_untrained, untrained)
     try:
-      t_c = time.perf_counter()
-      step = trainer.iteration.lower(ts).compile()
+      step, compile_s = timing.compile_aot(trainer.iteration, ts)
     except BaseException:  # an error or Ctrl-C in the compile leaves no eval running behind it
       beside.join()
       raise
-    curve.config["iteration_compile_s"] = round(time.perf_counter() - t_c, 2)
-    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
-        f"in {curve.config['iteration_compile_s']:.1f}s (setup {curve.config['setup_s']:.1f}s); training")
+    after = "); training"
   else:
     # the AOT executable keeps the jit's donation of the state; it reads ts, which the eval only reads
     ahead = background.Background(lambda s: trainer.iteration.lower(s).compile(), ts) if compile_ahead else None
@@ -150,11 +147,13 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
       if ahead:
         ahead.join()
     step = ahead.wait() if ahead else trainer.iteration
-    if ahead:  # which of the two bounds the start-up: the step-0 eval (its point's t) or this compile
-      curve.config["iteration_compile_s"] = round(ahead.seconds, 2)
-      say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
-          f"in {ahead.seconds:.1f}s (setup {curve.config['setup_s']:.1f}s, step-0 eval done at "
-          f"{curve.points[0]['t']:.1f}s)")
+    # which of the two bounds the start-up: the step-0 eval (its point's t) or this compile
+    compile_s = ahead.seconds if ahead else None
+    after = f", step-0 eval done at {curve.points[0]['t']:.1f}s)"
+  if compile_s is not None:
+    curve.config["iteration_compile_s"] = round(compile_s, 2)
+    say(f"    ours_td3  t= {time.perf_counter() - t0:6.1f}s iteration compiled beside the step-0 eval "
+        f"in {compile_s:.1f}s (setup {curve.config['setup_s']:.1f}s{after}")
   every = budget_s / max(num_evals - 1, 1)
   smoke_iters = max(2, math.ceil(tc.batch_size / steps_per_iter) + 1)
   try:
