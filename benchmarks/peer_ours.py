@@ -9,12 +9,12 @@ env's fault; its observation fields give way to the common env's, and its track 
 where the common env does not observe the path error: `TRACK_FIELDS`) make OUR training env; its
 run-length fields (max_time_s, max_episodes, total_steps, eval_every_s, eval_episodes) are
 dropped: the budget and the evaluations govern.
-Ours compiles its training iteration in a thread while its step-0 eval runs (on a GPU, and in
-`smoke` runs that test the path; lazily on a CPU, where the two compiles would share the cores), as
-`train.py` compiles its gait eval beside its first iteration: the clock still starts before the
-trainer is built. With `start='train_first'`
-(`run.py --peer-ours-start train_first`) the step-0 eval runs in the thread instead and ours
-trains once its iteration has compiled.
+Ours' start-up (`start`, `run.py --peer-ours-start`; the clock starts before the trainer is
+built): 'train_first', the default on a GPU and in `smoke` runs (since GPU run 16, where its first
+trained eval came sooner: `benchmarks/RESULTS.md`), runs the step-0 eval in a thread while ours
+compiles its iteration and trains; 'eval_first', the default on a CPU, runs the step-0 eval first,
+compiling the iteration in a thread beside it on a GPU and in `smoke` runs (as `train.py` compiles
+its gait eval beside its first iteration), lazily on a CPU, where two compiles would share the cores.
 The curve's config records ours' recipe, its start mode, whether its iteration compiled ahead,
 and the start-up's parts (setup_s, iteration_compile_s).
 """
@@ -69,18 +69,30 @@ def ours_configs(env_config: EnvConfig, n: int, seed: int = 0, smoke: bool = Fal
   return (dataclasses.replace(env_config, **env), TD3Config(**o["td3"]), TrainConfig(**train), recipe)
 
 
+def start_mode(start: Optional[str], smoke: bool = False, has_gpu: Optional[bool] = None) -> str:
+  """Ours' start-up mode: `start`, or where None 'train_first' on a GPU and in smoke runs, else
+  'eval_first'; a name not in START_MODES is a one-line ValueError."""
+  if start is None:
+    has_gpu = jax.default_backend() != "cpu" if has_gpu is None else has_gpu
+    return "train_first" if smoke or has_gpu else "eval_first"
+  if start not in START_MODES:
+    raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
+  return start
+
+
 def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.GaitEval,
              num_evals: int = 10, smoke: bool = False, seed: int = 0,
              train_overrides: Optional[Dict[str, Any]] = None, compile_ahead: Optional[bool] = None,
-             start: str = "eval_first", say: Callable[[str], None] = print) -> Curve:
+             start: Optional[str] = None, say: Callable[[str], None] = print) -> Curve:
   """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`.
   start: 'eval_first' runs the step-0 eval, then trains; compile_ahead: compile the training
   iteration in a thread during that eval (None: unless jax runs on the CPU, but in `smoke` runs).
   'train_first' runs the step-0 eval in a thread, on a copy of the untrained policy, and trains
   as soon as the iteration has compiled: the eval's compile and run overlap the first epoch, and
-  its point keeps the time it ended (the first epoch's eval waits for it)."""
-  if start not in START_MODES:
-    raise ValueError(f"start must be one of {START_MODES}, got {start!r}")
+  its point keeps the time it ended (the first epoch's eval waits for it). start None:
+  'train_first' unless jax runs on the CPU (where the two compiles would share the cores), but in
+  `smoke` runs."""
+  start = start_mode(start, smoke)
   t0 = time.perf_counter()
   train_env, td3_cfg, tc, recipe = ours_configs(env_config, n, seed, smoke)
   tc = dataclasses.replace(tc, **(train_overrides or {}))

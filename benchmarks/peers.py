@@ -143,7 +143,7 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
-            ours_start: str = "eval_first", say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+            ours_start: Optional[str] = None, say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows."""
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)

@@ -60,9 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--peer-num-envs", nargs="+", type=int, default=None, help="peers: robots [2048; smoke 4]")
   p.add_argument("--peer-methods", nargs="+", default=["ours", "sac", "ppo"], choices=["ours", "sac", "ppo"])
   p.add_argument("--peer-evals", type=int, default=8, help="peers: evaluations per run (the first at t = 0)")
-  p.add_argument("--peer-ours-start", default="eval_first", choices=["eval_first", "train_first"],
+  p.add_argument("--peer-ours-start", default=None, choices=["eval_first", "train_first"],
                  help="peers: ours' step-0 eval before training (its iteration compiling beside it), or "
-                      "beside the first epoch [eval_first]")
+                      "beside the first epoch [train_first on a GPU and in --smoke runs, else eval_first]")
   p.add_argument("--peer-budget", type=float, default=180.0,
                  help="peers: seconds of wall clock per method, compilation and evaluations included [180]")
   p.add_argument("--peer-gait-episodes", type=int, default=None,

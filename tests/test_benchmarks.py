@@ -146,9 +146,9 @@ def _check_peer_gait(r):
     rec = r["config"]["recipe"]
     assert rec["preset"] == "fast" and rec["form"] in ("cpu", "gpu") and "max_time_s" in rec["dropped"], rec
     assert r["config"]["train_env"] == "FR_knee:free@0..12", r["config"]
-    assert r["config"]["compile_ahead"] is True, r["config"]  # smoke runs take the GPU's path
+    c = r["config"]  # smoke runs take the GPU's path: the step-0 eval beside the first epoch
+    assert c["start"] == "train_first" and c["compile_ahead"] is False, c
     # the start-up's parts: setup before the step-0 eval, the iteration's compile beside it
-    c = r["config"]
     assert 0.0 < c["setup_s"] < r["curve"][0]["t"] and 0.0 < c["iteration_compile_s"] < r["wall_s"], c
 
 
@@ -294,6 +294,16 @@ def test_summarize_grid_counts_seeds_without_a_gait_as_later_than_the_run(tmp_pa
   png = tmp_path / "grid.png"
   sg.main(["--plot", str(png), f"x={run}"])
   assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ours_start_mode_defaults_to_training_first_on_a_gpu_and_in_smoke_runs():
+  from benchmarks import peer_ours
+  assert peer_ours.start_mode(None, has_gpu=True) == "train_first"
+  assert peer_ours.start_mode(None, smoke=True, has_gpu=False) == "train_first"
+  assert peer_ours.start_mode(None, has_gpu=False) == "eval_first"  # the CPU's cores: one compile at a time
+  assert peer_ours.start_mode("eval_first", smoke=True, has_gpu=True) == "eval_first"  # named, it stays
+  with pytest.raises(ValueError, match="start must be one of .*'sideways'"):
+    peer_ours.start_mode("sideways")
 
 
 def test_peer_evaluator_swap_is_undone():
