@@ -415,6 +415,61 @@ def test_json_keeps_every_row_so_far(tmp_path):
   assert not (tmp_path / "b.json.tmp").exists()
 
 
+def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_path):
+  """Three seeds, one run each: medians count a seed that never got there as later than its run's end;
+  ours / PPO is taken within each run, bounded where only one of the two got there."""
+  import json
+  from benchmarks import peer_seeds
+  def row(method, seed, t_target, t_gait, wall, start=None):
+    return {"row": "peer", "method": method, "seed": seed, "num_envs": 2048, "budget_s": 180.0,
+            "target_return": 20.0, "time_to_target_s": t_target, "time_to_gait_s": t_gait, "wall_s": wall,
+            "env_steps_to_target": None if t_target is None else int(1000 * t_target), "env_steps": int(1000 * wall),
+            "config": {"start": start} if method == "ours_td3" else {}}
+  def run(seed, ours, ppo):
+    meta = {"device": "NVIDIA H100", "smoke": False, "options": {"impl": "jax", "seed": seed}}
+    return {"meta": meta, "rows": [{"row": "env"}, row("ours_td3", seed, *ours, start="train_first"),
+                                   row("brax_ppo", seed, *ppo)]}
+  runs = [run(0, (50.0, 40.0, 190.0), (100.0, None, 200.0)),
+          run(1, (60.0, 60.0, 190.0), (None, None, 200.0)),
+          run(2, (None, None, 190.0), (150.0, 180.0, 200.0))]
+  out = peer_seeds.summarize(runs)
+  ours, ppo = out["methods"]["ours_td3"], out["methods"]["brax_ppo"]
+  assert ours["seeds"] == [0, 1, 2] and ours["time_to_target_s"] == {"median": 60.0, "min": 50.0,
+                                                                      "max": float("inf"), "n": 2}
+  assert ppo["time_to_target_s"]["median"] == 150.0 and ppo["time_to_gait_s"]["median"] == float("inf")
+  assert ours["env_steps_to_target"]["median"] == 60_000
+  r = out["ratios"]["brax_ppo"]["time_to_target_s"]
+  assert [(x["seed"], x["bound"]) for x in r["seeds"]] == [(0, "="), (1, "<"), (2, ">")]
+  assert [x["value"] for x in r["seeds"]] == pytest.approx([0.5, 60.0 / 200.0, 190.0 / 150.0])
+  assert r["both"]["median"] == 0.5 and r["both"]["n"] == 1  # only seed 0 has both
+  g = out["ratios"]["brax_ppo"]["time_to_gait_s"]
+  assert [x["bound"] for x in g["seeds"]] == ["<", "<", ">"] and g["both"] is None
+  text = "\n".join(out["text"])
+  assert "| ours_td3 | 3 (0, 1, 2) | 60.0 s [50.0 s, > 190.0 s] | 0.06 M [0.05 M, > 0.19 M] |" in text
+  assert "seed 1: < 0.30" in text and "seed 2: > 1.27" in text and "0.50 [0.50, 0.50] over the 1 seed(s)" in text
+  # refusals: one-line errors naming what differs
+  for bad, message in ((lambda rs: rs[1]["meta"].update(device="NVIDIA H200"), "different devices"),
+                       (lambda rs: rs[1]["meta"]["options"].update(impl="warp"), "options \\(other than --seed\\)"),
+                       (lambda rs: rs[1]["rows"][1].update(seed=0), "ours_td3 appears twice at seed 0"),
+                       (lambda rs: rs[2]["rows"][2].update(budget_s=150.0), "differ in budget_s"),
+                       (lambda rs: rs[1]["rows"][1]["config"].update(start="eval_first"), "differ in start")):
+    rs = json.loads(json.dumps(runs))
+    bad(rs)
+    with pytest.raises(ValueError, match=message):
+      peer_seeds.summarize(rs)
+  with pytest.raises(ValueError, match="none of the runs has a peer row"):
+    peer_seeds.summarize([{"meta": runs[0]["meta"], "rows": [{"row": "env"}]}])
+  paths = []
+  for i, rr in enumerate(runs):
+    paths.append(str(tmp_path / f"s{i}.json"))
+    (tmp_path / f"s{i}.json").write_text(json.dumps(rr))
+  assert peer_seeds.main(paths + ["--json", str(tmp_path / "seeds.json")]) == 0
+  assert json.loads((tmp_path / "seeds.json").read_text())["sources"] == paths
+  (tmp_path / "bad.json").write_text("[1, 2]")
+  with pytest.raises(SystemExit):
+    peer_seeds.main([paths[0], str(tmp_path / "bad.json")])
+
+
 def test_merge_peers_compares_runs_of_two_calls_as_one(tmp_path):
   """ours + SAC in one call, PPO in the next: the merged table's 'common' level is the lowest best of
   all three (not of each call's own pair), and each time_to_common_s is read off that level."""

@@ -18,6 +18,11 @@ import sys
 
 import numpy as np
 
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+from benchmarks.spread import censored, fmt  # noqa: E402
+
 
 def _load(run_dir):
   """(the learners of its sweep.json, its metrics.jsonl records, the learners by configuration)."""
@@ -29,19 +34,6 @@ def _load(run_dir):
   for l in learners:
     groups.setdefault(l["config"], []).append(l)
   return learners, recs, groups
-
-
-def censored(values):
-  """median / min / max over every seed, a seed without a value counted as later than the run's end
-  (inf): the median is then a lower bound only where more than half lack a value."""
-  a = np.asarray([np.inf if v is None else float(v) for v in values], np.float64)
-  return {"median": float(np.median(a)), "min": float(a.min()), "max": float(a.max()), "n": int(np.isfinite(a).sum())}
-
-
-def _fmt(s, scale, unit, spec, end):
-  def one(v):
-    return f"> {end * scale:{spec}}{unit}" if not np.isfinite(v) else f"{v * scale:{spec}}{unit}"
-  return f"{one(s['median'])} [{one(s['min'])}, {one(s['max'])}]"
 
 
 def run_rows(name, run_dir, threshold=0.95):
@@ -67,8 +59,8 @@ def run_rows(name, run_dir, threshold=0.95):
     first = censored([first_ok.get(l["learner"]) for l in ls])
     rows.append({"run": name, "config": label, "learners": P, "seeds": len(ls), "met": len(met),
                  "env_steps": steps, "wall_s": wall, "first_ok": first, "rate_per_learner": rate,
-                 "text": f"| {name} | {label} | {P} | {len(met)}/{len(ls)} | {_fmt(steps, 1e-6, ' M', '.2f', last)} | "
-                         f"{_fmt(wall, 1, ' s', '.0f', end_s)} | {_fmt(first, 1e-6, ' M', '.2f', last)} | {rate / 1e3:.0f} k |"})
+                 "text": f"| {name} | {label} | {P} | {len(met)}/{len(ls)} | {fmt(steps, 1e-6, ' M', '.2f', last)} | "
+                         f"{fmt(wall, 1, ' s', '.0f', end_s)} | {fmt(first, 1e-6, ' M', '.2f', last)} | {rate / 1e3:.0f} k |"})
   return rows
 
 
