@@ -31,7 +31,7 @@ if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
 from benchmarks.report import HEADER, row_line  # noqa: E402
-from benchmarks.suites import Bench  # noqa: E402
+from benchmarks.suites import THROUGHPUT_ROWS, Bench  # noqa: E402
 
 SUITES = ("throughput", "scaling", "cpu", "peers", "gait")
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--num-envs", nargs="+", type=int, default=None,
                  help="robots per batch for throughput/profile [default: 256 1024 2048 4096 8192 16384; "
                  "--smoke: 4]")
+  p.add_argument("--rows", nargs="+", default=None, choices=THROUGHPUT_ROWS,
+                 help="throughput: only these rows, e.g. one a timed-out run lacks [all of them]")
   p.add_argument("--json", default=None, help="write every figure here [default: none]")
   p.add_argument("--smoke", action="store_true",
                  help="every row at tiny sizes on the CPU with fast-compiling XLA flags and a "

@@ -14,6 +14,9 @@ import traceback
 
 from benchmarks.report import json_default, row_line
 
+# the throughput suite's rows, in the order it runs them (each a function of benchmarks/rows.py)
+THROUGHPUT_ROWS = ("ceiling", "ceiling_hold", "env", "env_hold", "rollout", "training")
+
 
 class Bench:
   def __init__(self, args):
@@ -65,12 +68,14 @@ class Bench:
 
   # --- suites
   def throughput(self, opts):
+    """Each of THROUGHPUT_ROWS (or those of --rows) at each --num-envs, then --profile's pieces."""
     from benchmarks import breakdown, rows
+    only = getattr(self.args, "rows", None) or THROUGHPUT_ROWS
     for n in sorted(self.args.num_envs):
       self.say(f"-- throughput, {n} robots")
-      for name, fn in (("ceiling", rows.ceiling), ("ceiling_hold", rows.ceiling_hold), ("env", rows.env),
-                       ("env_hold", rows.env_hold), ("rollout", rows.rollout), ("training", rows.training)):
-        self.attempt(f"{name} N={n}", fn, n, opts)
+      for name in THROUGHPUT_ROWS:
+        if name in only:
+          self.attempt(f"{name} N={n}", getattr(rows, name), n, opts)
       if self.args.profile:
         known = {name: self.find(name, n) for name in ("ceiling", "env", "rollout", "training")}
         self.attempt(f"profile N={n}", breakdown.profile, n, opts, {k: v for k, v in known.items() if v})

@@ -588,6 +588,25 @@ def test_impl_ratio_compares_a_jax_and_a_warp_run_row_by_row(tmp_path):
   assert (got["env", 2048], got["env", 8192], got["training", 2048], got["training", 8192]) == (2.85, 3.28, 2.59, 3.21)
 
 
+def test_throughput_rows_flag_runs_only_the_rows_named(monkeypatch, capsys):
+  """--rows training: a run that lacks one row (a timeout cut it) measures that row alone, at every
+  --num-envs in order; without --rows every row of THROUGHPUT_ROWS runs."""
+  from benchmarks import rows, run, suites
+  called = []
+  for name in suites.THROUGHPUT_ROWS:
+    monkeypatch.setattr(rows, name, lambda n, opts, _name=name: called.append((_name, n)) or [])
+  args = run.build_parser().parse_args(["--rows", "training", "--num-envs", "16", "4", "--fail-fast"])
+  assert args.rows == ["training"]
+  suites.Bench(args).throughput(None)
+  assert called == [("training", 4), ("training", 16)]
+  called.clear()
+  suites.Bench(run.build_parser().parse_args(["--num-envs", "4"])).throughput(None)
+  assert called == [(name, 4) for name in suites.THROUGHPUT_ROWS]
+  with pytest.raises(SystemExit):
+    run.build_parser().parse_args(["--rows", "trainnig"])
+  assert "invalid choice: 'trainnig'" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("flags, message", [
     (["--num-envs", "64", "0"], "--num-envs 0 is not >= 1"), (["--peer-budget", "-5"], "--peer-budget -5 is not > 0"),
     (["--seed", "-1"], "--seed -1 is not >= 0"), (["--peer-evals", "1"], "--peer-evals 1 is not >= 2"),
