@@ -20,7 +20,6 @@ It cannot tell two machines of one kind apart: run both on the same warm machine
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -117,9 +116,7 @@ def main(argv=None) -> int:
     p.error(str(e))
   print("\n".join(table(result)))
   if a.json:
-    with open(a.json + ".tmp", "w") as f:
-      json.dump(result, f, indent=1)
-    os.replace(a.json + ".tmp", a.json)
+    merge_peers.write_json(a.json, result)
   return 0
 
 

@@ -63,21 +63,32 @@ def merge_runs(runs):
           "errors": [e for r in runs for e in r.get("errors", [])]}
 
 
+def from_files(p: argparse.ArgumentParser, fn, paths):
+  """fn(the run.py JSONs at `paths`); a file that is not one, a refusal (ValueError) or a row without
+  a field the peers need ends as a one-line usage error of `p` (exit 2)."""
+  try:
+    return fn([load_run(path) for path in paths])
+  except ValueError as e:
+    p.error(str(e))
+  except KeyError as e:
+    p.error(f"a row lacks the field {e} (not a run.py --suite peers JSON?)")
+
+
+def write_json(path: str, obj) -> None:
+  """`obj` as indented JSON at `path`, atomically (a .tmp beside it, then renamed)."""
+  tmp = path + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(obj, f, indent=1)
+  os.replace(tmp, path)
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("runs", nargs="+", help="run.py --json files")
   p.add_argument("--json", required=True, help="write the merged result here")
   a = p.parse_args(argv)
-  try:
-    merged = merge_runs([load_run(path) for path in a.runs])
-  except ValueError as e:
-    p.error(str(e))
-  except KeyError as e:
-    p.error(f"a row lacks the field {e} (not a run.py --suite peers JSON?)")
-  tmp = a.json + ".tmp"
-  with open(tmp, "w") as f:
-    json.dump(merged, f, indent=1)
-  os.replace(tmp, a.json)
+  merged = from_files(p, merge_runs, a.runs)
+  write_json(a.json, merged)
   from benchmarks.report import row_line
   for row in merged["rows"]:
     if row["row"] == "peer":

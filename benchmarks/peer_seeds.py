@@ -27,7 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
-from benchmarks.merge_peers import load_run, require_same  # noqa: E402
+from benchmarks.merge_peers import from_files, require_same, write_json  # noqa: E402
 from benchmarks.spread import censored, fmt  # noqa: E402
 
 OURS = "ours_td3"
@@ -123,18 +123,10 @@ def main(argv: Optional[List[str]] = None) -> int:
   p.add_argument("runs", nargs="+", help="run.py --suite peers --json files, one seed each")
   p.add_argument("--json", default=None, help="write the summary here too")
   a = p.parse_args(argv)
-  try:
-    out = summarize([load_run(path) for path in a.runs])
-  except ValueError as e:
-    p.error(str(e))
-  except KeyError as e:
-    p.error(f"a row lacks the field {e} (not a run.py --suite peers JSON?)")
+  out = from_files(p, summarize, a.runs)
   print("\n".join(out["text"]))
   if a.json:
-    tmp = a.json + ".tmp"
-    with open(tmp, "w") as f:
-      json.dump(dict(out, sources=a.runs), f, indent=1)
-    os.replace(tmp, a.json)
+    write_json(a.json, dict(out, sources=a.runs))
     print(f"wrote {a.json}")
   return 0
 

@@ -70,7 +70,7 @@ class Bench:
   def throughput(self, opts):
     """Each of THROUGHPUT_ROWS (or those of --rows) at each --num-envs, then --profile's pieces."""
     from benchmarks import breakdown, rows
-    only = getattr(self.args, "rows", None) or THROUGHPUT_ROWS
+    only = self.args.rows or THROUGHPUT_ROWS
     for n in sorted(self.args.num_envs):
       self.say(f"-- throughput, {n} robots")
       for name in THROUGHPUT_ROWS:
