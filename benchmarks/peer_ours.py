@@ -12,11 +12,13 @@ dropped: the budget and the evaluations govern.
 Ours' start-up (`start`, `run.py --peer-ours-start`; the clock starts before the trainer is
 built): 'train_first', the default on a GPU and in `smoke` runs (since GPU run 16, where its first
 trained eval came sooner: `benchmarks/RESULTS.md`), runs the step-0 eval in a thread while ours
-compiles its iteration and trains; 'eval_first', the default on a CPU, runs the step-0 eval first,
+compiles its iteration and trains (its first epoch lasting until that eval is done: GPU runs 16-17
+had the card idle 5-8 s waiting for it); 'eval_first', the default on a CPU, runs the step-0 eval first,
 compiling the iteration in a thread beside it on a GPU and in `smoke` runs (as `train.py` compiles
 its gait eval beside its first iteration), lazily on a CPU, where two compiles would share the cores.
 The curve's config records ours' recipe, its start mode, whether its iteration compiled ahead,
-and the start-up's parts (setup_s, iteration_compile_s).
+its XLA compile options (`train_overrides={"xla_options": ...}`, `run.py --peer-ours-xla-options`:
+its own jits only, `mjx_quad/xla_options.py`) and the start-up's parts (setup_s, iteration_compile_s).
 """
 from __future__ import annotations
 
@@ -26,7 +28,6 @@ import time
 from typing import Any, Callable, Dict, Optional, Tuple
 
 import jax
-import jax.numpy as jnp
 from brax import envs as brax_envs
 
 from benchmarks import peer_gait, timing
@@ -87,9 +88,10 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
   """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`.
   start: 'eval_first' runs the step-0 eval, then trains; compile_ahead: compile the training
   iteration in a thread during that eval (None: unless jax runs on the CPU, but in `smoke` runs).
-  'train_first' runs the step-0 eval in a thread, on a copy of the untrained policy, and trains
-  as soon as the iteration has compiled: the eval's compile and run overlap the first epoch, and
-  its point keeps the time it ended (the first epoch's eval waits for it). start None:
+  'train_first' runs the step-0 eval in a thread, on the untrained policy (`Trainer.initial_policy`,
+  from before `init` runs), and trains as soon as the iteration has compiled: the eval's compile
+  and run overlap init and the first epoch, its point keeps the time it ended, and the first epoch
+  trains on until that point is in. start None:
   'train_first' unless jax runs on the CPU (where the two compiles would share the cores), but in
   `smoke` runs."""
   start = start_mode(start, smoke)
@@ -108,13 +110,28 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
   if compile_ahead is None:
     compile_ahead = smoke or jax.default_backend() != "cpu"
   compile_ahead = compile_ahead and start == "eval_first"
-  curve.config.update(compile_ahead=compile_ahead, start=start)
+  curve.config.update(compile_ahead=compile_ahead, start=start, xla_options=list(tc.xla_options))
   evaluator = peer_gait.GaitEvaluator(
       brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
       lambda params: (lambda obs, key: (trainer.policy(params[1], params[0], obs), {})),
       num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
       key=jax.random.PRNGKey(seed + 7), gait=gait)
-  ts = trainer.init(jax.random.PRNGKey(seed))
+  beside = None  # train_first: the step-0 eval's thread, until its point is recorded
+
+  def eval_untrained(key):
+    m = evaluator.run_evaluation(trainer.initial_policy(key), {})
+    return time.perf_counter() - t0, m
+
+  if start == "train_first":
+    # the step-0 eval judges the policy `init` will hold (`Trainer.initial_policy`, its own arrays:
+    # the iteration donates ts), starting while `init` compiles and resets the robots
+    beside = background.Background(eval_untrained, jax.random.PRNGKey(seed))
+  try:
+    ts = trainer.init(jax.random.PRNGKey(seed))
+  except BaseException:  # an error or Ctrl-C here leaves no eval running behind it
+    if beside is not None:
+      beside.join()
+    raise
   curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, Trainer, evaluator, trainer.init
   steps_per_iter = n * tc.env_steps_per_iter
   it = 0
@@ -126,24 +143,14 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
     m = evaluator.run_evaluation(policy(ts), {})
     curve.record(time.perf_counter() - t0, it * steps_per_iter, m, say)
 
-  beside = None  # train_first: the step-0 eval's thread, until its point is recorded
-
-  def record_beside(wait: bool):
+  def record_beside():  # the step-0 eval's point, once its thread has ended
     nonlocal beside
-    if beside is not None and (wait or not beside.is_alive()):
+    if beside is not None and not beside.is_alive():
       t_end, m = beside.wait()
       curve.record(t_end, 0, m, say)
       beside = None
 
   if start == "train_first":
-    # the iteration donates ts: the eval reads its own copy of the untrained policy
-    untrained = jax.tree.map(jnp.copy, policy(ts))
-
-    def eval_untrained(params):
-      m = evaluator.run_evaluation(params, {})
-      return time.perf_counter() - t0, m
-
-    beside = background.Background(eval_untrained, untrained)
     try:
       step, compile_s = timing.compile_aot(trainer.iteration, ts)
     except BaseException:  # an error or Ctrl-C in the compile leaves no eval running behind it
@@ -175,14 +182,18 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
         ts, m = step(ts)
         it += 1
         jax.block_until_ready(m["episodes"])
-        record_beside(wait=False)
+        record_beside()
+        # an epoch lasts `every` (smoke: smoke_iters iterations), and train_first's first one trains
+        # on until the step-0 eval's point is in: its eval needs the evaluator that eval compiles,
+        # and the card would otherwise idle while it ends (GPU runs 16-17: 5-8 s)
+        if beside is not None:
+          continue
         if smoke:
           if it - it_epoch >= smoke_iters:
             break
         elif time.perf_counter() - t_epoch >= every:
           break
       curve.epoch_sps.append((it - it_epoch) * steps_per_iter / (time.perf_counter() - t_epoch))
-      record_beside(wait=True)
       evaluate()
       if smoke and len(curve.points) >= num_evals:
         curve.stop = "smoke evals done"

@@ -11,9 +11,9 @@ the two methods' times within one run (compile and evals inside each method's cl
 ours got there it is at most ours' time / the peer's whole run ("< x"), where only the peer did at
 least ours' whole run / the peer's time ("> x"); its median [min, max] is over the seeds where both
 got there.
-Refuses runs of different devices, sizes (--smoke) or options other than the seed, peer rows of
-different budgets, robot counts, targets or (ours) start modes, one method twice at one seed, and
-runs without a peer row (one-line errors).
+Refuses runs of different devices, sizes (--smoke), XLA_FLAGS or options other than the seed, peer
+rows of different budgets, robot counts, targets or (ours) start modes or XLA options, one method
+twice at one seed, and runs without a peer row (one-line errors).
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
   and their median over the seeds where both got there, "text": Markdown lines}."""
   if not runs:
     raise ValueError("no runs to summarise")
-  require_same(runs, (("device", "devices"), ("smoke", "sizes (--smoke)")))
+  require_same(runs, (("device", "devices"), ("smoke", "sizes (--smoke)"), ("xla_flags", "XLA_FLAGS")))
   strip = [dict(r, meta=dict(r["meta"], options={k: v for k, v in r["meta"].get("options", {}).items()
                                                   if k != "seed"})) for r in runs]
   require_same(strip, (("options", "env/benchmark options (other than --seed)"),))
@@ -80,8 +80,9 @@ def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
   if not rows:
     raise ValueError("none of the runs has a peer row")
   budget, n, target = (_one(rows, k) for k in ("budget_s", "num_envs", "target_return"))
-  for ms in by_method.values():  # ours' start mode (train_first / eval_first) sets its start-up
+  for ms in by_method.values():  # ours' start mode (train_first / eval_first) and XLA options set its start-up
     _one([{"start": row.get("config", {}).get("start")} for row in ms], "start")
+    _one([{"xla_options": row.get("config", {}).get("xla_options") or []} for row in ms], "xla_options")
   methods = {}
   text = [f"peers over seeds: {n} robots, {budget:.0f} s each, return target {target}",
           "| method | seeds | return target at | env steps to it | gait 95 % at |",

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from benchmarks import brax_compat, peer_gait
 from benchmarks.brax_compat import brax_env
@@ -143,8 +143,10 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
 def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
-            ours_start: Optional[str] = None, say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
-  """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows."""
+            ours_start: Optional[str] = None, ours_xla_options: Sequence[str] = (),
+            say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+  """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows.
+  ours_xla_options: ('name=value', ...), XLA compile options of ours' own jits (TrainConfig.xla_options)."""
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)
   curves = []
@@ -152,8 +154,9 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
     say(f"  peer {method} at {n} robots, budget {budget_s:g}s, gait eval {len(gait.cases)} cases x "
         f"{gait.episodes} starts")
     if method == "ours":
+      xla = tuple(ours_xla_options)
       curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, start=ours_start,
-                             say=say))
+                             train_overrides={"xla_options": xla} if xla else None, say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps
       curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, seed=seed, say=say))

@@ -32,6 +32,7 @@ if ROOT not in sys.path:
 
 from benchmarks.report import HEADER, row_line  # noqa: E402
 from benchmarks.suites import THROUGHPUT_ROWS, Bench  # noqa: E402
+from mjx_quad.train_flags import _xla_options  # noqa: E402
 
 SUITES = ("throughput", "scaling", "cpu", "peers", "gait")
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -65,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--peer-ours-start", default=None, choices=["eval_first", "train_first"],
                  help="peers: ours' step-0 eval before training (its iteration compiling beside it), or "
                       "beside the first epoch [train_first on a GPU and in --smoke runs, else eval_first]")
+  p.add_argument("--peer-ours-xla-options", default=(), type=_xla_options, metavar="NAME=VALUE,...",
+                 help="peers: XLA compile options of ours' own jits (train.py --xla-options; the Brax "
+                      "peers and the shared evaluator keep XLA's defaults) [none]")
   p.add_argument("--peer-budget", type=float, default=180.0,
                  help="peers: seconds of wall clock per method, compilation and evaluations included [180]")
   p.add_argument("--peer-gait-episodes", type=int, default=None,

@@ -141,7 +141,8 @@ class Bench:
       self.attempt(f"peers N={n}", peers.run_all, n, self.args.peer_budget, est_env, est_train,
                    num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
                    methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes,
-                   seed=opts.seed, ours_start=self.args.peer_ours_start, say=self.say)
+                   seed=opts.seed, ours_start=self.args.peer_ours_start,
+                   ours_xla_options=self.args.peer_ours_xla_options, say=self.say)
 
   def gait(self, opts):
     from benchmarks import gait

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Optional, Tuple
 
+from mjx_quad import xla_options
+
 
 @dataclasses.dataclass(frozen=True)
 class FaultConfig:
@@ -234,6 +236,9 @@ class TrainConfig:
     iteration's compile (runs bounded by time alone; see runner.py). 'auto' = on except on the CPU
     backend, where the two compiles share the cores and the first eval came 22-30 s later than
     compiled lazily (2-core CPU, CPU default, 2 A/B pairs).
+  xla_options: XLA compile options of the trainer's own jits ('name=value', e.g.
+    'xla_gpu_enable_triton_gemm=false'; mjx_quad/xla_options.py), where XLA_FLAGS would set them
+    for every function of the process. () = XLA's defaults.
   A run also stops at the step budget (total_steps, else max_episodes x 400;
   both 0 = no step budget).
   """
@@ -262,8 +267,11 @@ class TrainConfig:
   fault_balance: float = 0.0
   curriculum: bool = False
   eval_compile_ahead: str = "auto"
+  xla_options: Tuple[str, ...] = ()
 
   def __post_init__(self):
+    xla_options.parse(self.xla_options)  # the form; XLA checks names and values (Trainer)
+    object.__setattr__(self, "xla_options", tuple(self.xla_options))  # a list too: hashable
     if self.eval_compile_ahead not in ("auto", "on", "off"):
       raise ValueError(f"TrainConfig.eval_compile_ahead must be 'auto', 'on' or 'off', got {self.eval_compile_ahead!r}")
     if not 0.0 <= self.fault_balance <= 1.0:

@@ -165,9 +165,10 @@ def shard(trainer, mesh: Mesh):
   rep = replicated(mesh)
   # The minibatch [G, B, ...] stays split along B, as the rings it is drawn from are.
   trainer.batch_sharding = NamedSharding(mesh, P(None, AXIS))
-  trainer.init = jax.jit(trainer._init, out_shardings=shardings)
+  opts = trainer.compiler_options  # TrainConfig.xla_options, as the unsharded jits have them
+  trainer.init = jax.jit(trainer._init, out_shardings=shardings, compiler_options=opts)
   trainer.iteration = jax.jit(trainer._iteration, in_shardings=(shardings,),
-                              out_shardings=(shardings, rep), donate_argnums=0)
+                              out_shardings=(shardings, rep), donate_argnums=0, compiler_options=opts)
   trainer.mesh = mesh
   trainer.state_shardings = shardings
   return shardings

@@ -5,13 +5,13 @@ FaultConfig ('fault', the 'random' sampler), TD3Config ('td3') and TrainConfig (
 adds each as an argument (default None: unset, so the preset and the dataclass default show
 through) and fills the configs from those that were given. `BOOL_FIELDS` are the fields whose
 0/1 flag becomes a bool; `RESUMABLE` the TrainConfig fields a --resume may change. The argparse
-types (`_floats`, `_nonneg_int`, `_pos_int`, `_widths`) answer a bad value with a one-line usage error.
+types (`_floats`, `_nonneg_int`, `_pos_int`, `_widths`, `_xla_options`) answer a bad value with a one-line usage error.
 """
 from __future__ import annotations
 
 import argparse
 
-from mjx_quad import presets
+from mjx_quad import presets, xla_options
 
 
 def _floats(n):
@@ -43,6 +43,15 @@ def _pos_int(s):
   return v
 
 
+def _xla_options(s):
+  v = tuple(x.strip() for x in s.split(",") if x.strip())
+  try:
+    xla_options.parse(v)
+  except ValueError as e:
+    raise argparse.ArgumentTypeError(str(e))
+  return v
+
+
 def _widths(s):
   try:
     v = tuple(int(x) for x in s.split(","))
@@ -55,7 +64,7 @@ def _widths(s):
 
 # TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
 RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
-             "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps")
+             "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps", "xla_options")
 
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
@@ -158,6 +167,9 @@ FLAGS = [
     ("--eval-compile-ahead", "train", "eval_compile_ahead", str, "auto | on | off: compile the gait eval in a "
      "thread beside the first iteration (runs bounded by time alone; auto: on except on a CPU backend, "
      "where it delayed the first eval by 22-30 s on 2 cores)"),
+    ("--xla-options", "train", "xla_options", _xla_options, "comma-separated XLA compile options of the "
+     "trainer's own jits, name=value (e.g. xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=0; "
+     "mjx_quad/xla_options.py): unlike XLA_FLAGS, nothing else the process compiles gets them"),
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]

@@ -22,13 +22,14 @@ computes what a single run with its seed and hyperparameters computes.
 """
 from __future__ import annotations
 
+import functools
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state
+from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state, xla_options
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
@@ -88,14 +89,20 @@ class Trainer:
                                    train_config.eval_episodes)
     if self.mixing and tuple(self.gait.cases) != faults.condition_names():
       raise AssertionError("the fault mix reads the gait eval's cases as faults.condition_names()")
+    # XLA compile options of these jits alone (TrainConfig.xla_options; None: XLA's defaults)
+    self.compiler_options = xla_options.jit_options(train_config.xla_options)
+    jit = functools.partial(jax.jit, compiler_options=self.compiler_options)
+    # the policy `init` will hold, without its env reset and replay ring (the peers' step-0 eval
+    # starts on it while `init` compiles); one learner
+    self.initial_policy = jit(self._initial_policy)
     if self.population:
-      self.init = jax.jit(jax.vmap(self._init))
-      self.iteration = jax.jit(jax.vmap(self._iteration), donate_argnums=0)
-      self.evaluate = jax.jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)))
+      self.init = jit(jax.vmap(self._init))
+      self.iteration = jit(jax.vmap(self._iteration), donate_argnums=0)
+      self.evaluate = jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)))
     else:
-      self.init = jax.jit(self._init)
-      self.iteration = jax.jit(self._iteration, donate_argnums=0)
-      self.evaluate = jax.jit(self._evaluate)
+      self.init = jit(self._init)
+      self.iteration = jit(self._iteration, donate_argnums=0)
+      self.evaluate = jit(self._evaluate)
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
     self._evaluate_compiled = None  # compile_evaluation's executable, once it has run
 
@@ -171,7 +178,7 @@ class Trainer:
     k_agent, k_env, k_noise, k_rng = jax.random.split(key, 4)
     env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, tc.num_envs))
     return TrainState(
-        agent=td3.init(k_agent, self.obs_size, self.action_size, self.nets, self.td3_config),
+        agent=self._init_agent(k_agent),
         hp=hp,
         buffer=jax.vmap(lambda _: replay.init(self._example_transition(), tc.buffer_size // self.num_shards))(
             jnp.arange(self.num_shards)),
@@ -185,6 +192,13 @@ class Trainer:
         recent_returns=jnp.zeros((RECENT,), jnp.float32),
         recent_pos=jnp.int32(0), recent_count=jnp.int32(0),
     )
+
+  def _init_agent(self, k_agent: jax.Array) -> td3.TD3State:
+    return td3.init(k_agent, self.obs_size, self.action_size, self.nets, self.td3_config)
+
+  def _initial_policy(self, key: jax.Array):
+    """(obs_stats, policy params) of `_init(key)`'s state, from its agent key alone."""
+    return normalizer.init(self.obs_size), td3.policy_params(self._init_agent(jax.random.split(key, 4)[0]))
 
   def buffer_bytes(self) -> int:
     """Replay bytes on the device, all learners."""

@@ -85,7 +85,7 @@ def test_smoke_run_writes_every_row(tmp_path):
   out = tmp_path / "smoke.json"
   env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
   cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--smoke", "--suite", "all",
-         "--profile", "--seed", "3", "--json", str(out)]
+         "--profile", "--seed", "3", "--peer-ours-xla-options", "xla_gpu_autotune_level=0", "--json", str(out)]
   proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
   assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
   result = json.loads(out.read_text())
@@ -148,6 +148,7 @@ def _check_peer_gait(r):
     assert r["config"]["train_env"] == "FR_knee:free@0..12", r["config"]
     c = r["config"]  # smoke runs take the GPU's path: the step-0 eval beside the first epoch
     assert c["start"] == "train_first" and c["compile_ahead"] is False, c
+    assert c["xla_options"] == ["xla_gpu_autotune_level=0"], c  # run.py --peer-ours-xla-options reaches ours
     # the start-up's parts: setup before the step-0 eval, the iteration's compile beside it
     assert 0.0 < c["setup_s"] < r["curve"][0]["t"] and 0.0 < c["iteration_compile_s"] < r["wall_s"], c
 
@@ -296,6 +297,42 @@ def test_summarize_grid_counts_seeds_without_a_gait_as_later_than_the_run(tmp_pa
   assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_summarize_startup_reads_ours_start_up_from_a_peers_json(tmp_path):
+  import importlib.util
+  spec = importlib.util.spec_from_file_location("summarize_startup",
+                                                os.path.join(ROOT, "benchmarks/gpu/summarize_startup.py"))
+  ss = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(ss)
+  ours = {"row": "peer", "method": "ours_td3", "time_to_target_s": 80.4, "epoch_sps": [100.0, 300.0, 200.0],
+          "config": {"setup_s": 8.3, "iteration_compile_s": 46.5,
+                     "xla_options": ["xla_gpu_enable_triton_gemm=false", "xla_gpu_autotune_level=1"]},
+          "curve": [{"t": 75.0, "env_steps": 0, "eval_return": -261.6},
+                    {"t": 80.4, "env_steps": 1_736_704, "eval_return": 23.9}]}
+  f = tmp_path / "a.json"
+  f.write_text(json.dumps({"meta": {}, "rows": [{"row": "env"}, ours]}))
+  line = ss.row("notriton", str(f))
+  # training began at setup + compile = 54.8 s; the rate: the median 250 of the epochs after the
+  # first (300, 200), the first (100) trained beside the step-0 eval
+  assert line == ("| notriton | xla_gpu_enable_triton_gemm=false, xla_gpu_autotune_level=1 | 8.3 s | 46.5 s | "
+                  "54.8 s | 75.0 s | 80.4 s, 1.74 M, 23.90 | 80.4 s | 250 |")
+  one = dict(ours, epoch_sps=[100.0])
+  f.write_text(json.dumps({"rows": [one]}))
+  assert ss.row("one", str(f)).endswith("| 80.4 s | 100 * |")  # only the shared epoch: marked
+  plain = dict(ours, config={"setup_s": 8.3}, time_to_target_s=None, epoch_sps=[], curve=ours["curve"][:1])
+  f.write_text(json.dumps({"rows": [plain]}))
+  assert ss.row("d", str(f)) == "| d | (XLA defaults) | 8.3 s | - | - | 75.0 s | - | - | - |"
+  # a failed variant: a row saying so, with as many cells as the others, and the table goes on
+  f.write_text(json.dumps({"rows": [{"row": "peer", "method": "brax_ppo"}]}))
+  failed = ss.row("p", str(f))
+  assert "no ours_td3 peer row" in failed and failed.count("|") == line.count("|")
+  for text in ("[1]", "{not json"):
+    f.write_text(text)
+    assert "is not a run.py peers JSON" in ss.row("p", str(f))
+  assert "is not a run.py peers JSON" in ss.row("gone", str(tmp_path / "missing.json"))
+  with pytest.raises(SystemExit, match="NAME=JSON"):
+    ss.main([str(f)])
+
+
 def test_ours_start_mode_defaults_to_training_first_on_a_gpu_and_in_smoke_runs():
   from benchmarks import peer_ours
   assert peer_ours.start_mode(None, has_gpu=True) == "train_first"
@@ -346,17 +383,47 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
   """--peer-ours-start train_first: the step-0 eval runs in a thread while ours trains, yet it judges
   the untrained policy (the iteration donates the state it was read from): its return equals the
   eval_first run's step-0 return from the same seed, and its point comes first, at env step 0."""
-  from benchmarks import peer_gait, peer_ours
+  import threading
+  from benchmarks import peer_gait, peer_ours, timing
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=8)
   gait = peer_gait.make_gait(ec, 1)
-  runs = {start: peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0, start=start,
-                                    say=lambda line: None)
-          for start in peer_ours.START_MODES}
+  # train_first's step-0 eval (the one eval off the main thread) is held until ours has run 3 more
+  # iterations than an epoch's (or 60 s have passed): the first epoch must train on meanwhile
+  steps, more = [0], threading.Event()
+  smoke_iters = 2  # run_ours' max(2, ceil(batch 16 / (4 robots x 8 env steps)) + 1) at these sizes
+  real_compile, real_eval = timing.compile_aot, peer_gait.GaitEvaluator.run_evaluation
+
+  def counted_compile(fn, *args):
+    exe, s = real_compile(fn, *args)
+    def step(ts):
+      steps[0] += 1
+      if steps[0] >= smoke_iters + 3:
+        more.set()
+      return exe(ts)
+    return step, s
+
+  def held_eval(self, *args, **kw):
+    if threading.current_thread() is not threading.main_thread():
+      more.wait(60.0)
+    return real_eval(self, *args, **kw)
+
+  runs = {"eval_first": peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
+                                           start="eval_first", say=lambda line: None)}
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(timing, "compile_aot", counted_compile)
+    mp.setattr(peer_gait.GaitEvaluator, "run_evaluation", held_eval)
+    runs["train_first"] = peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
+                                             start="train_first", say=lambda line: None)
   first, beside = runs["eval_first"], runs["train_first"]
   assert beside.config["start"] == "train_first" and beside.config["compile_ahead"] is False
   assert first.config["start"] == "eval_first" and first.config["compile_ahead"] is True
   assert len(beside.points) == 3 and beside.points[0]["env_steps"] == 0 < beside.points[1]["env_steps"]
+  assert more.is_set()  # the step-0 eval was released by training, not by its 60-s timeout
+  # the first epoch trained on while the step-0 eval was held; the second is smoke_iters long
+  assert beside.points[1]["env_steps"] >= (smoke_iters + 3) * 4 * 8
+  assert first.points[1]["env_steps"] == smoke_iters * 4 * 8
+  assert beside.points[2]["env_steps"] - beside.points[1]["env_steps"] == smoke_iters * 4 * 8
   assert [p["t"] for p in beside.points] == sorted(p["t"] for p in beside.points)
   assert beside.points[0]["eval_return"] == pytest.approx(first.points[0]["eval_return"], rel=1e-5, abs=1e-6)
   assert 0.0 < beside.config["iteration_compile_s"] and beside.config["setup_s"] > 0.0
@@ -452,7 +519,10 @@ def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_pat
                        (lambda rs: rs[1]["meta"]["options"].update(impl="warp"), "options \\(other than --seed\\)"),
                        (lambda rs: rs[1]["rows"][1].update(seed=0), "ours_td3 appears twice at seed 0"),
                        (lambda rs: rs[2]["rows"][2].update(budget_s=150.0), "differ in budget_s"),
-                       (lambda rs: rs[1]["rows"][1]["config"].update(start="eval_first"), "differ in start")):
+                       (lambda rs: rs[1]["rows"][1]["config"].update(start="eval_first"), "differ in start"),
+                       (lambda rs: rs[1]["rows"][1]["config"].update(xla_options=["xla_gpu_autotune_level=0"]),
+                        "differ in xla_options"),
+                       (lambda rs: rs[2]["meta"].update(xla_flags="--xla_gpu_autotune_level=0"), "different XLA_FLAGS")):
     rs = json.loads(json.dumps(runs))
     bad(rs)
     with pytest.raises(ValueError, match=message):
@@ -610,7 +680,8 @@ def test_throughput_rows_flag_runs_only_the_rows_named(monkeypatch, capsys):
 @pytest.mark.parametrize("flags, message", [
     (["--num-envs", "64", "0"], "--num-envs 0 is not >= 1"), (["--peer-budget", "-5"], "--peer-budget -5 is not > 0"),
     (["--seed", "-1"], "--seed -1 is not >= 0"), (["--peer-evals", "1"], "--peer-evals 1 is not >= 2"),
-    (["--repeats", "0"], "--repeats 0 is not >= 1")])
+    (["--repeats", "0"], "--repeats 0 is not >= 1"),
+    (["--peer-ours-xla-options", "xla_gpu_autotune_level=0,autotune"], "'autotune': expected name=value")])
 def test_run_refuses_counts_and_budgets_below_their_least(flags, message, capsys):
   """benchmarks/run.py: a one-line usage error naming the flag and its value, before jax starts."""
   from benchmarks import run

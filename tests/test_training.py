@@ -56,6 +56,21 @@ def test_iteration_compiles_once_and_counts(tiny_trainer, trained_state):
       assert np.all(np.isfinite(v)) or k == "recent_return", k
 
 
+def test_initial_policy_is_the_policy_init_holds(tiny_trainer):
+  """Trainer.initial_policy(key) (what the peers' step-0 eval judges while init compiles) equals the
+  obs stats and policy params of init(key)'s state, leaf for leaf; another key gives another policy."""
+  from mjx_quad.agent import td3
+  key = jax.random.PRNGKey(3)
+  ts = tiny_trainer.init(key)
+  want = (ts.obs_stats, td3.policy_params(ts.agent))
+  got = tiny_trainer.initial_policy(key)
+  assert jax.tree.structure(got) == jax.tree.structure(want)
+  for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  other = tiny_trainer.initial_policy(jax.random.PRNGKey(4))[1]
+  assert any(not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(other), jax.tree.leaves(want[1])))
+
+
 def test_push_recent_keeps_last_finished_returns():
   ring = jnp.zeros(training.RECENT)
   vals = jnp.arange(8.0)
@@ -225,7 +240,8 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
 def test_train_cli_rejects_bad_input():
   for args, needle in ((["--fault", "XX_knee:free"], "XX_knee"), (["--num-envs", "-3"], "-3"),
                        (["--fault", "FR_knee:broken"], "broken"), (["--reward", "fancy"], "fancy"),
-                       (["--eval-every-steps", "-5"], "must be >= 0, got '-5'")):
+                       (["--eval-every-steps", "-5"], "must be >= 0, got '-5'"),
+                       (["--xla-options", "xla_gpu_autotune_level=0,autotune=1"], "'autotune=1'")):
     r = _train(*args, "--total-steps", "8", "--out", "/tmp/never", check=False)
     assert r.returncode == 2, (args, r.stderr[-500:])
     assert needle in r.stderr.strip().splitlines()[-1], (args, r.stderr[-500:])
