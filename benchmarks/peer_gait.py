@@ -7,7 +7,15 @@ gait eval (`mjx_quad.gait_eval.GaitEval`: `episodes` fixed starts per case of
 deterministic policy, `eval_policy_fn(params)`, and adds `gait/*` entries to the metrics:
   gait/success       `gait_eval.summary`'s min_success (the worst case: what the stop rule tests)
   gait/mean_success  mean over the cases; gait/speed: mean speed (m/s) of the robots up at T
-  gait/eval_s        seconds the gait eval took (its first call includes its compilation)
+  gait/eval_s        seconds the gait eval took (its first call includes its compilation, unless
+                     compiled beside the return eval)
+  gait/compile_s     compile_parts 'parallel', first eval only: seconds of the gait eval's compile,
+                     run in a thread beside Brax's return eval (its compile and run)
+`compile_parts` ('serial' | 'parallel', `run.py --peer-eval-compile`) is how the yardstick's first
+eval compiles its two parts: one after the other, as the return eval and then the gait eval are
+first called (GPU runs before 2026-12-24), or the gait eval ahead of time in a thread beside the
+return eval (XLA compiles outside the GIL: the two overlap on a host with spare cores). Every
+method of a run gets the same; the evals' values do not depend on it.
 Ours builds one directly; Brax's SAC and PPO build `acting.Evaluator` themselves and call
 `run_evaluation` right before every `progress_fn`, so `evaluators(...)` swaps the class for the
 duration of their `train()`: the gait eval then sees exactly the params the return eval judged.
@@ -30,13 +38,20 @@ from typing import Any, Callable, Dict, Iterator, List
 import jax
 from brax.training import acting
 
-from mjx_quad import gait_eval
+from mjx_quad import background, gait_eval
 from mjx_quad.config import EnvConfig, TrainConfig
 from mjx_quad.env import QuadrupedEnv
 
 GAIT_SUCCESS = TrainConfig().gait_success  # 0.95: "gait reached" (the training stop rule's level)
 METRICS = {"gait_success": "gait/success", "gait_mean_success": "gait/mean_success",
-           "gait_speed": "gait/speed", "gait_eval_s": "gait/eval_s"}
+           "gait_speed": "gait/speed", "gait_eval_s": "gait/eval_s", "gait_compile_s": "gait/compile_s"}
+COMPILE_PARTS = ("serial", "parallel")
+
+
+def check_compile_parts(compile_parts: str) -> str:
+  if compile_parts not in COMPILE_PARTS:
+    raise ValueError(f"compile_parts must be one of {COMPILE_PARTS}, got {compile_parts!r}")
+  return compile_parts
 
 
 def make_gait(env_config: EnvConfig, episodes: int) -> gait_eval.GaitEval:
@@ -48,7 +63,9 @@ class GaitEvaluator(acting.Evaluator):
   """`acting.Evaluator` + the gait eval of the same policy (module docstring)."""
 
   def __init__(self, eval_env, eval_policy_fn: Callable, num_eval_envs: int, episode_length: int,
-               action_repeat: int, key: jax.Array, *, gait: gait_eval.GaitEval):
+               action_repeat: int, key: jax.Array, *, gait: gait_eval.GaitEval,
+               compile_parts: str = "serial"):
+    self.compile_parts = check_compile_parts(compile_parts)
     super().__init__(eval_env, eval_policy_fn, num_eval_envs=num_eval_envs,
                      episode_length=episode_length, action_repeat=action_repeat, key=key)
     self.gait = gait
@@ -64,23 +81,41 @@ class GaitEvaluator(acting.Evaluator):
       return gait.run(lambda obs: policy(obs, unused_key)[0], inputs)
 
     self._gait_run = jax.jit(run)
+    self._gait_exe = None  # 'parallel': the gait eval's executable, compiled beside the first return eval
+
+  def compile_gait(self, params):
+    """The gait eval's executable for `params` (placed as run_evaluation places them)."""
+    return self._gait_run.lower(params, self.gait.inputs).compile()
 
   def run_evaluation(self, policy_params, training_metrics, aggregate_episodes: bool = True):
     # one placement for every call: Brax's params come with a SingleDeviceSharding at step 0 and a
     # 1-device NamedSharding after a pmapped epoch, which would compile the gait eval twice
     params = jax.device_put(policy_params, jax.local_devices()[0])
-    metrics = super().run_evaluation(params, training_metrics, aggregate_episodes)
+    ahead = None
+    if self.compile_parts == "parallel" and self._gait_exe is None:
+      ahead = background.Background(self.compile_gait, params)
+    try:
+      metrics = super().run_evaluation(params, training_metrics, aggregate_episodes)
+    finally:  # an error or Ctrl-C in the return eval leaves no compile running behind it
+      if ahead is not None:
+        ahead.join()
+    extra = {}
+    if ahead is not None:
+      self._gait_exe = ahead.wait()
+      extra["gait/compile_s"] = ahead.seconds
     t = time.perf_counter()
-    s = gait_eval.summary(jax.device_get(self._gait_run(params, self.gait.inputs)), self.gait.cases)
+    out = (self._gait_exe or self._gait_run)(params, self.gait.inputs)
+    s = gait_eval.summary(jax.device_get(out), self.gait.cases)
     return {**metrics, "gait/success": s["min_success"], "gait/mean_success": s["mean_success"],
-            "gait/speed": s["mean_speed"], "gait/eval_s": time.perf_counter() - t}
+            "gait/speed": s["mean_speed"], "gait/eval_s": time.perf_counter() - t, **extra}
 
 
 @contextlib.contextmanager
-def evaluators(gait: gait_eval.GaitEval) -> Iterator[None]:
+def evaluators(gait: gait_eval.GaitEval, compile_parts: str = "serial") -> Iterator[None]:
   """While active, `acting.Evaluator(...)` (as Brax's trainers call it) builds a GaitEvaluator."""
+  check_compile_parts(compile_parts)
   original = acting.Evaluator
-  acting.Evaluator = functools.partial(GaitEvaluator, gait=gait)
+  acting.Evaluator = functools.partial(GaitEvaluator, gait=gait, compile_parts=compile_parts)
   try:
     yield
   finally:

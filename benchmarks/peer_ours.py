@@ -12,13 +12,16 @@ dropped: the budget and the evaluations govern.
 Ours' start-up (`start`, `run.py --peer-ours-start`; the clock starts before the trainer is
 built): 'train_first', the default on a GPU and in `smoke` runs (since GPU run 16, where its first
 trained eval came sooner: `benchmarks/RESULTS.md`), runs the step-0 eval in a thread while ours
-compiles its iteration and trains (its first epoch lasting until that eval is done: GPU runs 16-17
-had the card idle 5-8 s waiting for it); 'eval_first', the default on a CPU, runs the step-0 eval first,
+initialises, compiles its iteration (in another thread, from init's shapes, beside init) and
+trains (its first epoch lasting until that eval is done: GPU runs 16-17 had the card idle 5-8 s
+waiting for it); 'eval_first', the default on a CPU, runs the step-0 eval first,
 compiling the iteration in a thread beside it on a GPU and in `smoke` runs (as `train.py` compiles
 its gait eval beside its first iteration), lazily on a CPU, where two compiles would share the cores.
 The curve's config records ours' recipe, its start mode, whether its iteration compiled ahead,
 its XLA compile options (`train_overrides={"xla_options": ...}`, `run.py --peer-ours-xla-options`:
-its own jits only, `mjx_quad/xla_options.py`) and the start-up's parts (setup_s, iteration_compile_s).
+its own jits only, `mjx_quad/xla_options.py`), the yardstick's `eval_compile` (`peer_gait`) and
+the start-up's parts (setup_s: up to init's end; iteration_compile_s, and train_first's
+iteration_compile_start_s: when that compile began).
 """
 from __future__ import annotations
 
@@ -84,16 +87,18 @@ def start_mode(start: Optional[str], smoke: bool = False, has_gpu: Optional[bool
 def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.GaitEval,
              num_evals: int = 10, smoke: bool = False, seed: int = 0,
              train_overrides: Optional[Dict[str, Any]] = None, compile_ahead: Optional[bool] = None,
-             start: Optional[str] = None, say: Callable[[str], None] = print) -> Curve:
+             start: Optional[str] = None, eval_compile: str = "serial",
+             say: Callable[[str], None] = print) -> Curve:
   """Ours trains on the default recipe's env (`ours_configs`); evaluated on `env_config`.
   start: 'eval_first' runs the step-0 eval, then trains; compile_ahead: compile the training
   iteration in a thread during that eval (None: unless jax runs on the CPU, but in `smoke` runs).
   'train_first' runs the step-0 eval in a thread, on the untrained policy (`Trainer.initial_policy`,
-  from before `init` runs), and trains as soon as the iteration has compiled: the eval's compile
-  and run overlap init and the first epoch, its point keeps the time it ended, and the first epoch
-  trains on until that point is in. start None:
+  from before `init` runs), compiles the iteration in another from init's shapes (`jax.eval_shape`),
+  and trains as soon as init has run and the iteration has compiled: the eval's compile and run
+  overlap init, the compile and the first epoch, its point keeps the time it ended, and the first
+  epoch trains on until that point is in. start None:
   'train_first' unless jax runs on the CPU (where the two compiles would share the cores), but in
-  `smoke` runs."""
+  `smoke` runs. eval_compile: the yardstick's `compile_parts` (`peer_gait.GaitEvaluator`)."""
   start = start_mode(start, smoke)
   t0 = time.perf_counter()
   train_env, td3_cfg, tc, recipe = ours_configs(env_config, n, seed, smoke)
@@ -110,27 +115,38 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
   if compile_ahead is None:
     compile_ahead = smoke or jax.default_backend() != "cpu"
   compile_ahead = compile_ahead and start == "eval_first"
-  curve.config.update(compile_ahead=compile_ahead, start=start, xla_options=list(tc.xla_options))
+  curve.config.update(compile_ahead=compile_ahead, start=start, xla_options=list(tc.xla_options),
+                      eval_compile=eval_compile)
   evaluator = peer_gait.GaitEvaluator(
       brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
       lambda params: (lambda obs, key: (trainer.policy(params[1], params[0], obs), {})),
       num_eval_envs=n if smoke else 128, episode_length=env_config.episode_steps, action_repeat=1,
-      key=jax.random.PRNGKey(seed + 7), gait=gait)
+      key=jax.random.PRNGKey(seed + 7), gait=gait, compile_parts=eval_compile)
   beside = None  # train_first: the step-0 eval's thread, until its point is recorded
 
   def eval_untrained(key):
     m = evaluator.run_evaluation(trainer.initial_policy(key), {})
     return time.perf_counter() - t0, m
 
+  ahead = None  # train_first: the iteration's compile, from init's shapes, beside init
   if start == "train_first":
     # the step-0 eval judges the policy `init` will hold (`Trainer.initial_policy`, its own arrays:
-    # the iteration donates ts), starting while `init` compiles and resets the robots
+    # the iteration donates ts), starting while `init` compiles and resets the robots; the
+    # iteration needs only the state's shapes to compile, so it compiles beside both
     beside = background.Background(eval_untrained, jax.random.PRNGKey(seed))
+    try:
+      shapes = jax.eval_shape(trainer.init, jax.random.PRNGKey(seed))
+      curve.config["iteration_compile_start_s"] = round(time.perf_counter() - t0, 2)
+      ahead = background.Background(timing.compile_aot, trainer.iteration, shapes)
+    except BaseException:
+      beside.join()
+      raise
   try:
     ts = trainer.init(jax.random.PRNGKey(seed))
-  except BaseException:  # an error or Ctrl-C here leaves no eval running behind it
-    if beside is not None:
-      beside.join()
+  except BaseException:  # an error or Ctrl-C here leaves no eval or compile running behind it
+    for th in (beside, ahead):
+      if th is not None:
+        th.join()
     raise
   curve.config["setup_s"] = round(time.perf_counter() - t0, 2)  # configs, Trainer, evaluator, trainer.init
   steps_per_iter = n * tc.env_steps_per_iter
@@ -152,7 +168,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
 
   if start == "train_first":
     try:
-      step, compile_s = timing.compile_aot(trainer.iteration, ts)
+      step, compile_s = ahead.wait()
     except BaseException:  # an error or Ctrl-C in the compile leaves no eval running behind it
       beside.join()
       raise

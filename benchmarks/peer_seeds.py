@@ -12,8 +12,9 @@ ours got there it is at most ours' time / the peer's whole run ("< x"), where on
 least ours' whole run / the peer's time ("> x"); its median [min, max] is over the seeds where both
 got there.
 Refuses runs of different devices, sizes (--smoke), XLA_FLAGS or options other than the seed, peer
-rows of different budgets, robot counts, targets or (ours) start modes or XLA options, one method
-twice at one seed, and runs without a peer row (one-line errors).
+rows of different budgets, robot counts, targets, yardstick compiles (`--peer-eval-compile`) or
+(ours) start modes or XLA options, one method twice at one seed, and runs without a peer row
+(one-line errors).
 """
 from __future__ import annotations
 
@@ -80,6 +81,8 @@ def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
   if not rows:
     raise ValueError("none of the runs has a peer row")
   budget, n, target = (_one(rows, k) for k in ("budget_s", "num_envs", "target_return"))
+  # the yardstick's first-eval compile (peer_gait compile_parts; rows from before it: serial)
+  _one([{"eval_compile": row.get("config", {}).get("eval_compile", "serial")} for row in rows], "eval_compile")
   for ms in by_method.values():  # ours' start mode (train_first / eval_first) and XLA options set its start-up
     _one([{"start": row.get("config", {}).get("start")} for row in ms], "start")
     _one([{"xla_options": row.get("config", {}).get("xla_options") or []} for row in ms], "xla_options")

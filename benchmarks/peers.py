@@ -106,7 +106,7 @@ def _num_timesteps(algo: str, kw: Dict[str, Any], est_sps: float, budget_s: floa
 # ----- Brax trainers -------------------------------------------------------------------
 def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps: float,
              gait: gait_eval.GaitEval, num_evals: int = 10, smoke: bool = False, seed: int = 0,
-             say: Callable[[str], None] = print) -> Curve:
+             eval_compile: str = "serial", say: Callable[[str], None] = print) -> Curve:
   if algo == "sac":
     from brax.training.agents.sac import train as trainer_mod
     kw = sac_kwargs(n, env_config.episode_steps, smoke)
@@ -118,7 +118,8 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
   assert kw["deterministic_eval"], "the gait eval judges the deterministic policy"
   num_timesteps = _num_timesteps(algo, kw, est_sps, budget_s, num_evals, smoke)
   curve = Curve(method=f"brax_{algo}", num_envs=n,
-                config=dict(kw, num_timesteps=num_timesteps, num_evals=num_evals, train_env=env_config.fault))
+                config=dict(kw, num_timesteps=num_timesteps, num_evals=num_evals, train_env=env_config.fault,
+                            eval_compile=eval_compile))
   t0 = time.perf_counter()
 
   def progress(step, metrics):
@@ -131,7 +132,7 @@ def run_brax(algo: str, env_config: EnvConfig, n: int, budget_s: float, est_sps:
 
   env = brax_env(env_config)
   try:
-    with peer_gait.evaluators(gait):  # Brax's own evaluator, plus the gait eval
+    with peer_gait.evaluators(gait, eval_compile):  # Brax's own evaluator, plus the gait eval
       trainer_mod.train(env, num_timesteps=num_timesteps, num_evals=num_evals, seed=seed,
                         progress_fn=progress, **kw)
     curve.stop = "all steps done"
@@ -144,9 +145,12 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
             ours_start: Optional[str] = None, ours_xla_options: Sequence[str] = (),
-            say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+            eval_compile: str = "serial", say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows.
-  ours_xla_options: ('name=value', ...), XLA compile options of ours' own jits (TrainConfig.xla_options)."""
+  ours_xla_options: ('name=value', ...), XLA compile options of ours' own jits (TrainConfig.xla_options).
+  eval_compile: how the yardstick's first eval compiles its two parts, alike for every method
+  ('serial' | 'parallel': `peer_gait.GaitEvaluator`'s compile_parts)."""
+  peer_gait.check_compile_parts(eval_compile)
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)
   curves = []
@@ -156,9 +160,11 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
     if method == "ours":
       xla = tuple(ours_xla_options)
       curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, start=ours_start,
-                             train_overrides={"xla_options": xla} if xla else None, say=say))
+                             train_overrides={"xla_options": xla} if xla else None,
+                             eval_compile=eval_compile, say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps
-      curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, seed=seed, say=say))
+      curves.append(run_brax(method, env_config, n, budget_s, est, gait, num_evals, smoke, seed=seed,
+                             eval_compile=eval_compile, say=say))
   target = DEFAULT_TARGET_RETURN[env_config.reward]
   return [dict(r, budget_s=budget_s, seed=seed) for r in compare(curves, target, gait)]

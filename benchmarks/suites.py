@@ -142,7 +142,8 @@ class Bench:
                    num_evals=3 if self.args.smoke else self.args.peer_evals, smoke=self.args.smoke,
                    methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes,
                    seed=opts.seed, ours_start=self.args.peer_ours_start,
-                   ours_xla_options=self.args.peer_ours_xla_options, say=self.say)
+                   ours_xla_options=self.args.peer_ours_xla_options,
+                   eval_compile=self.args.peer_eval_compile, say=self.say)
 
   def gait(self, opts):
     from benchmarks import gait

@@ -310,6 +310,30 @@ MUTATIONS: List[Mutation] = [
     Mutation("peers_drop_ours_xla_options", "benchmarks/peers.py",
              'train_overrides={"xla_options": xla} if xla else None', "train_overrides=None",
              ("tests/test_benchmarks.py::test_smoke_run_writes_every_row",)),
+    Mutation("peer_eval_gait_compiled_serially_anyway", "benchmarks/peer_gait.py",
+             'if self.compile_parts == "parallel" and self._gait_exe is None:',
+             'if False and self.compile_parts == "parallel" and self._gait_exe is None:',
+             ("tests/test_benchmarks.py::test_peer_evaluator_compiles_each_eval_once",)),
+    Mutation("peer_eval_gait_recompiled_after_its_parallel_compile", "benchmarks/peer_gait.py",
+             "out = (self._gait_exe or self._gait_run)(params, self.gait.inputs)",
+             "out = self._gait_run(params, self.gait.inputs)",
+             ("tests/test_benchmarks.py::test_peer_evaluator_compiles_each_eval_once",)),
+    Mutation("brax_peers_drop_the_eval_compile", "benchmarks/peers.py",
+             "with peer_gait.evaluators(gait, eval_compile):", "with peer_gait.evaluators(gait):",
+             ("tests/test_benchmarks.py::test_smoke_run_writes_every_row",)),
+    Mutation("peer_seeds_mix_eval_compiles", "benchmarks/peer_seeds.py",
+             '_one([{"eval_compile": row.get("config", {}).get("eval_compile", "serial")} for row in rows], "eval_compile")',
+             "pass",
+             ("tests/test_benchmarks.py::test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run",)),
+    Mutation("train_first_compiles_the_iteration_after_init", "benchmarks/peer_ours.py",
+             "      ahead = background.Background(timing.compile_aot, trainer.iteration, shapes)\n"
+             "    except BaseException:\n      beside.join()\n      raise\n"
+             "  try:\n    ts = trainer.init(jax.random.PRNGKey(seed))\n",
+             "    except BaseException:\n      beside.join()\n      raise\n"
+             "  try:\n    ts = trainer.init(jax.random.PRNGKey(seed))\n"
+             "    if start == \"train_first\":\n"
+             "      ahead = background.Background(timing.compile_aot, trainer.iteration, shapes)\n",
+             ("tests/test_benchmarks.py::test_ours_train_first_judges_the_untrained_policy_beside_training",)),
     Mutation("peer_eval_state_left_uncommitted", "benchmarks/peer_gait.py",
              "    self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, jax.local_devices()[0])\n",
              "", ("tests/test_benchmarks.py::test_peer_evaluator_compiles_each_eval_once",)),

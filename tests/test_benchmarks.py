@@ -85,7 +85,8 @@ def test_smoke_run_writes_every_row(tmp_path):
   out = tmp_path / "smoke.json"
   env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
   cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--smoke", "--suite", "all",
-         "--profile", "--seed", "3", "--peer-ours-xla-options", "xla_gpu_autotune_level=0", "--json", str(out)]
+         "--profile", "--seed", "3", "--peer-ours-xla-options", "xla_gpu_autotune_level=0", "--peer-eval-compile", "parallel",
+         "--json", str(out)]
   proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
   assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
   result = json.loads(out.read_text())
@@ -139,6 +140,10 @@ def _check_peer_gait(r):
   for p in r["curve"]:
     assert 0.0 <= p["gait_success"] <= p["gait_mean_success"] <= 1.0 and p["gait_eval_s"] > 0, p
     assert 0.0 < p["return_eval_s"] < p["t"], p  # Brax's return eval, timed inside the method's clock
+  # --peer-eval-compile parallel reaches every method's yardstick: the gait eval compiled once, beside
+  # the first return eval
+  assert r["config"]["eval_compile"] == "parallel", r["config"]
+  assert r["curve"][0]["gait_compile_s"] > 0 and not any("gait_compile_s" in p for p in r["curve"][1:]), r["curve"]
   assert 0.0 <= r["best_gait_success"] <= 1.0
   t = r["time_to_gait_s"]
   assert t is None or (0.0 <= t <= r["wall_s"] and t in [p["t"] for p in r["curve"]]), r
@@ -151,6 +156,7 @@ def _check_peer_gait(r):
     assert c["xla_options"] == ["xla_gpu_autotune_level=0"], c  # run.py --peer-ours-xla-options reaches ours
     # the start-up's parts: setup before the step-0 eval, the iteration's compile beside it
     assert 0.0 < c["setup_s"] < r["curve"][0]["t"] and 0.0 < c["iteration_compile_s"] < r["wall_s"], c
+    assert 0.0 < c["iteration_compile_start_s"] < c["setup_s"], c  # train_first: it compiles beside init
 
 
 def test_peer_time_to_gait_and_ours_recipe():
@@ -306,21 +312,33 @@ def test_summarize_startup_reads_ours_start_up_from_a_peers_json(tmp_path):
   ours = {"row": "peer", "method": "ours_td3", "time_to_target_s": 80.4, "epoch_sps": [100.0, 300.0, 200.0],
           "config": {"setup_s": 8.3, "iteration_compile_s": 46.5,
                      "xla_options": ["xla_gpu_enable_triton_gemm=false", "xla_gpu_autotune_level=1"]},
-          "curve": [{"t": 75.0, "env_steps": 0, "eval_return": -261.6},
+          "curve": [{"t": 75.0, "env_steps": 0, "eval_return": -261.6, "return_eval_s": 40.8, "gait_eval_s": 24.9},
                     {"t": 80.4, "env_steps": 1_736_704, "eval_return": 23.9}]}
   f = tmp_path / "a.json"
   f.write_text(json.dumps({"meta": {}, "rows": [{"row": "env"}, ours]}))
   line = ss.row("notriton", str(f))
-  # training began at setup + compile = 54.8 s; the rate: the median 250 of the epochs after the
-  # first (300, 200), the first (100) trained beside the step-0 eval
+  # training began at setup + compile = 54.8 s (the compile after init: run 17); the rate: the median
+  # 250 of the epochs after the first (300, 200), the first (100) trained beside the step-0 eval
   assert line == ("| notriton | xla_gpu_enable_triton_gemm=false, xla_gpu_autotune_level=1 | 8.3 s | 46.5 s | "
-                  "54.8 s | 75.0 s | 80.4 s, 1.74 M, 23.90 | 80.4 s | 250 |")
+                  "54.8 s | 75.0 s | 40.8 s, 24.9 s | 80.4 s, 1.74 M, 23.90 | 80.4 s | 250 |")
+  # train_first compiles beside init (from 5.0 s: training from 51.5 s), the gait eval beside the
+  # return eval; where the compile ends before init does, init's end
+  beside = dict(ours, config=dict(ours["config"], iteration_compile_start_s=5.0, eval_compile="parallel"),
+                curve=[dict(ours["curve"][0], gait_eval_s=2.4, gait_compile_s=21.0)] + ours["curve"][1:])
+  f.write_text(json.dumps({"rows": [beside]}))
+  assert ss.row("b", str(f)) == (
+      "| b | xla_gpu_enable_triton_gemm=false, xla_gpu_autotune_level=1; eval compile parallel | 8.3 s | "
+      "46.5 s | 51.5 s | 75.0 s | 40.8 s, 2.4 s (its compile 21.0 s beside) | 80.4 s, 1.74 M, 23.90 | 80.4 s | 250 |")
+  beside["config"].update(iteration_compile_s=2.0)
+  f.write_text(json.dumps({"rows": [beside]}))
+  assert "| 8.3 s | 2.0 s | 8.3 s |" in ss.row("b", str(f))
   one = dict(ours, epoch_sps=[100.0])
   f.write_text(json.dumps({"rows": [one]}))
   assert ss.row("one", str(f)).endswith("| 80.4 s | 100 * |")  # only the shared epoch: marked
-  plain = dict(ours, config={"setup_s": 8.3}, time_to_target_s=None, epoch_sps=[], curve=ours["curve"][:1])
+  plain = dict(ours, config={"setup_s": 8.3}, time_to_target_s=None, epoch_sps=[],
+               curve=[{"t": 75.0, "env_steps": 0, "eval_return": -261.6}])
   f.write_text(json.dumps({"rows": [plain]}))
-  assert ss.row("d", str(f)) == "| d | (XLA defaults) | 8.3 s | - | - | 75.0 s | - | - | - |"
+  assert ss.row("d", str(f)) == "| d | (XLA defaults) | 8.3 s | - | - | 75.0 s | - | - | - | - |"
   # a failed variant: a row saying so, with as many cells as the others, and the table goes on
   f.write_text(json.dumps({"rows": [{"row": "peer", "method": "brax_ppo"}]}))
   failed = ss.row("p", str(f))
@@ -349,8 +367,13 @@ def test_peer_evaluator_swap_is_undone():
   original = acting.Evaluator
   with pytest.raises(RuntimeError):
     with peer_gait.evaluators(gait="G"):
-      assert acting.Evaluator.func is peer_gait.GaitEvaluator and acting.Evaluator.keywords == {"gait": "G"}
+      assert acting.Evaluator.func is peer_gait.GaitEvaluator
+      assert acting.Evaluator.keywords == {"gait": "G", "compile_parts": "serial"}
       raise RuntimeError
+  assert acting.Evaluator is original
+  with pytest.raises(ValueError, match="compile_parts must be one of .*'sideways'"):
+    with peer_gait.evaluators(gait="G", compile_parts="sideways"):
+      pass
   assert acting.Evaluator is original
 
 
@@ -358,32 +381,66 @@ def test_peer_evaluator_swap_is_undone():
 def test_peer_evaluator_compiles_each_eval_once():
   """The yardstick costs the same at every eval: Brax's eval unroll and the gait eval compile at the
   first eval only, although Brax's first eval state is built from an uncommitted key and every later
-  one comes out of an eval on committed params (the second eval compiled again before)."""
+  one comes out of an eval on committed params (the second eval compiled again before); compiled
+  one part after the other or the gait eval beside the return eval, it gives the same values."""
+  import threading
   import jax
   import jax.numpy as jnp
   from brax import envs as brax_envs
+  from brax.training import acting
   from benchmarks import brax_compat, peer_gait
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=8)
   gait = peer_gait.make_gait(ec, 1)
   wrapped = brax_envs.training.wrap(brax_compat.brax_env(ec), episode_length=ec.episode_steps)
-  ev = peer_gait.GaitEvaluator(wrapped, lambda p: (lambda obs, key: (p * jnp.ones(obs.shape[:-1] + (12,)), {})),
-                               num_eval_envs=2, episode_length=ec.episode_steps, action_repeat=1,
-                               key=jax.random.PRNGKey(1), gait=gait)
+  def make(compile_parts):
+    return peer_gait.GaitEvaluator(
+        wrapped, lambda p: (lambda obs, key: (p * jnp.ones(obs.shape[:-1] + (12,)), {})),
+        num_eval_envs=2, episode_length=ec.episode_steps, action_repeat=1, key=jax.random.PRNGKey(1),
+        gait=gait, compile_parts=compile_parts)
+  # 'parallel': the gait eval compiles in a thread while the first return eval runs. The return eval
+  # is held until that compile has returned (60 s at most), so a serial compile would miss it
+  compiled, overlapped = threading.Event(), []
+  real_parent, real_compile = acting.Evaluator.run_evaluation, peer_gait.GaitEvaluator.compile_gait
+
+  def held_parent(self, *args, **kw):
+    if self.compile_parts == "parallel" and not compiled.is_set():
+      overlapped.append(compiled.wait(60.0))
+    return real_parent(self, *args, **kw)
+
+  def signalling_compile(self, params):
+    exe = real_compile(self, params)
+    compiled.set()
+    return exe
+
   dev = jax.local_devices()[0]
-  for scale in (0.0, 0.1, 0.2):  # params as a method hands them over: uncommitted, then committed
-    params = jnp.float32(scale) if scale == 0.0 else jax.device_put(jnp.float32(scale), dev)
-    m = ev.run_evaluation(params, {})
-    assert 0.0 <= m["gait/success"] <= 1.0
-  assert ev._generate_eval_unroll._cache_size() == 1 and ev._gait_run._cache_size() == 1
+  got = {}
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(acting.Evaluator, "run_evaluation", held_parent)
+    mp.setattr(peer_gait.GaitEvaluator, "compile_gait", signalling_compile)
+    for mode in ("serial", "parallel"):
+      ev, got[mode] = make(mode), []
+      for scale in (0.0, 0.1, 0.2):  # params as a method hands them over: uncommitted, then committed
+        params = jnp.float32(scale) if scale == 0.0 else jax.device_put(jnp.float32(scale), dev)
+        m = ev.run_evaluation(params, {})
+        assert 0.0 <= m["gait/success"] <= 1.0
+        assert ("gait/compile_s" in m) == (mode == "parallel" and scale == 0.0), (mode, scale, m)
+        got[mode].append({k: float(m[k]) for k in ("eval/episode_reward", "gait/success", "gait/speed")})
+      assert ev._generate_eval_unroll._cache_size() == 1
+      # serial: the jit compiled once; parallel: its one executable serves every eval
+      assert ev._gait_run._cache_size() == (1 if mode == "serial" else 0)
+  assert overlapped == [True]  # one first eval in parallel mode, its gait compile done beside it
+  assert got["parallel"] == got["serial"]  # the same yardstick either way
 
 
 @pytest.mark.slow
 def test_ours_train_first_judges_the_untrained_policy_beside_training():
   """--peer-ours-start train_first: the step-0 eval runs in a thread while ours trains, yet it judges
   the untrained policy (the iteration donates the state it was read from): its return equals the
-  eval_first run's step-0 return from the same seed, and its point comes first, at env step 0."""
+  eval_first run's step-0 return from the same seed, and its point comes first, at env step 0; the
+  iteration compiles from init's shapes, beside init."""
   import threading
+  import jax
   from benchmarks import peer_gait, peer_ours, timing
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=8)
@@ -396,6 +453,7 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
 
   def counted_compile(fn, *args):
     exe, s = real_compile(fn, *args)
+    compiled.set()
     def step(ts):
       steps[0] += 1
       if steps[0] >= smoke_iters + 3:
@@ -408,11 +466,27 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
       more.wait(60.0)
     return real_eval(self, *args, **kw)
 
+  # train_first compiles the iteration from init's shapes beside init: init (run, not traced) is held
+  # until that compile has returned (60 s at most), which a compile begun after init would miss
+  compiled, init_waits = threading.Event(), []
+
+  class HeldInit(peer_ours.Trainer):
+    def __init__(self, *args, **kw):
+      super().__init__(*args, **kw)
+      real_init = self.init
+
+      def init(key):
+        if not isinstance(key, jax.core.Tracer):
+          init_waits.append(compiled.wait(60.0))
+        return real_init(key)
+      self.init = init
+
   runs = {"eval_first": peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
                                            start="eval_first", say=lambda line: None)}
   with pytest.MonkeyPatch.context() as mp:
     mp.setattr(timing, "compile_aot", counted_compile)
     mp.setattr(peer_gait.GaitEvaluator, "run_evaluation", held_eval)
+    mp.setattr(peer_ours, "Trainer", HeldInit)
     runs["train_first"] = peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
                                              start="train_first", say=lambda line: None)
   first, beside = runs["eval_first"], runs["train_first"]
@@ -420,6 +494,8 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
   assert first.config["start"] == "eval_first" and first.config["compile_ahead"] is True
   assert len(beside.points) == 3 and beside.points[0]["env_steps"] == 0 < beside.points[1]["env_steps"]
   assert more.is_set()  # the step-0 eval was released by training, not by its 60-s timeout
+  assert init_waits == [True]  # init ran once, after the iteration had compiled beside it
+  assert 0.0 < beside.config["iteration_compile_start_s"] < beside.config["setup_s"]
   # the first epoch trained on while the step-0 eval was held; the second is smoke_iters long
   assert beside.points[1]["env_steps"] >= (smoke_iters + 3) * 4 * 8
   assert first.points[1]["env_steps"] == smoke_iters * 4 * 8
@@ -522,11 +598,15 @@ def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_pat
                        (lambda rs: rs[1]["rows"][1]["config"].update(start="eval_first"), "differ in start"),
                        (lambda rs: rs[1]["rows"][1]["config"].update(xla_options=["xla_gpu_autotune_level=0"]),
                         "differ in xla_options"),
-                       (lambda rs: rs[2]["meta"].update(xla_flags="--xla_gpu_autotune_level=0"), "different XLA_FLAGS")):
+                       (lambda rs: rs[2]["meta"].update(xla_flags="--xla_gpu_autotune_level=0"), "different XLA_FLAGS"),
+                       (lambda rs: rs[2]["rows"][2]["config"].update(eval_compile="parallel"), "differ in eval_compile")):
     rs = json.loads(json.dumps(runs))
     bad(rs)
     with pytest.raises(ValueError, match=message):
       peer_seeds.summarize(rs)
+  rs = json.loads(json.dumps(runs))  # rows from before eval_compile was recorded compiled serially
+  rs[0]["rows"][1]["config"]["eval_compile"] = "serial"
+  assert peer_seeds.summarize(rs)["ratios"] == out["ratios"]
   with pytest.raises(ValueError, match="none of the runs has a peer row"):
     peer_seeds.summarize([{"meta": runs[0]["meta"], "rows": [{"row": "env"}]}])
   paths = []
