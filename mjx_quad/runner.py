@@ -31,6 +31,14 @@ from mjx_quad.config_json import configs_dict
 from mjx_quad.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
 
 
+def compiles_beside_init(multi_process: bool, resume: bool, num_devices: int) -> bool:
+  """Whether the run compiles its iteration from the state's shapes (`jax.eval_shape`) in a thread
+  beside init: a fresh run on one device, off the CPU backend (GPU train.py runs spent 5-6 s in
+  init before the first iteration's compile began; on a CPU the two compiles would share the cores).
+  Otherwise the first iteration compiles when it is first called."""
+  return not (multi_process or resume or num_devices > 1) and jax.default_backend() != "cpu"
+
+
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
         resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False,
         devices: Union[str, int] = 1, members: Optional[Sequence[training.Member]] = None,
@@ -92,13 +100,21 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   t0 = time.perf_counter()
   if multi_process and trainer.mixing:
     raise ValueError("--fault-balance / --curriculum run in one process (the fault mix is set from the host)")
-  if multi_process:  # a global (replicated) key, the same on every process
-    ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))
-  else:
-    ts = trainer.initial_state()
-  if resume:
-    ts, _ = restore(trainer, ts, ckpt_dir, configs, say)
-  jax.block_until_ready(ts)
+  early = None  # the iteration's executable, compiled beside init (compiles_beside_init)
+  if compiles_beside_init(multi_process, resume, mesh.size):
+    early = background.Background(lambda s: trainer.iteration.lower(s).compile(), trainer.state_shapes())
+  try:
+    if multi_process:  # a global (replicated) key, the same on every process
+      ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))
+    else:
+      ts = trainer.initial_state()
+    if resume:
+      ts, _ = restore(trainer, ts, ckpt_dir, configs, say)
+    jax.block_until_ready(ts)
+  except BaseException:  # an error or Ctrl-C in init leaves no compile running behind it
+    if early is not None:
+      early.join()
+    raise
   init_s = time.perf_counter() - t0
 
   log = run_log.RunLog(out_dir, enabled=main_process)
@@ -203,16 +219,21 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   last_log_t = last_eval_t = last_log_it = None
   last_ckpt_t = time.perf_counter()
   last_rec: Dict[str, Any] = {}
+  step = trainer.iteration
   try:
+    if early is not None:
+      step = early.wait()
     while True:
       t_it = time.perf_counter()
-      ts, m = trainer.iteration(ts)
+      ts, m = step(ts)
       it += 1
       if compile_s is None:
         jax.block_until_ready(m)
-        compile_s = time.perf_counter() - t_it
+        # the first iteration's compile and run: from init's start where it compiled beside init
+        compile_s = time.perf_counter() - (t_it if early is None else t0)
         cache = compile_cache.current()
-        say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s; "
+        say(f"  init {init_s:.1f}s, first iteration (compile + run) {compile_s:.1f}s"
+            + (" (its compile beside init)" if early is not None else "") + "; "
             + (f"compile cache {cache}" if cache else "compile cache off")
             + (f", Warp kernels in {compile_cache.warp_dir() or '~/.cache/warp'}"
                if env_config.impl == "warp" else ""))

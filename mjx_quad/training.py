@@ -106,12 +106,19 @@ class Trainer:
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
     self._evaluate_compiled = None  # compile_evaluation's executable, once it has run
 
+  def _init_args(self) -> tuple:  # one learner: PRNGKey(seed); a population: each member's, and its hp
+    if not self.population:
+      return (jax.random.PRNGKey(self.train_config.seed),)
+    return jnp.stack([jax.random.PRNGKey(m.seed) for m in self.members]), self.member_hp
+
+  def state_shapes(self):
+    """`initial_state()`'s shapes and dtypes (jax.ShapeDtypeStruct; its fault mix keeps init's),
+    without running init: what the iteration can compile for while init runs (runner.py)."""
+    return jax.eval_shape(self.init, *self._init_args())
+
   def initial_state(self) -> "TrainState":
     """The run's first state: one learner from PRNGKey(seed), or every member from its own."""
-    if not self.population:
-      ts = self.init(jax.random.PRNGKey(self.train_config.seed))
-    else:
-      ts = self.init(jnp.stack([jax.random.PRNGKey(m.seed) for m in self.members]), self.member_hp)
+    ts = self.init(*self._init_args())
     if self.mixing:  # the first faults follow the sampler's law; the mix applies from each reset on
       tc = self.train_config
       w, scale = fault_mix.initial(self.env_config.fault_sampler, tc.fault_balance, tc.curriculum)

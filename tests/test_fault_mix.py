@@ -127,10 +127,13 @@ def test_curriculum_level_share_and_onset_scale():
 
 
 @pytest.mark.slow
-def test_runner_steers_the_robots_fault_mix_from_each_eval(tmp_path):
+def test_runner_steers_the_robots_fault_mix_from_each_eval(tmp_path, monkeypatch):
   """A tiny 'random' run with balance and curriculum: after every eval the robots' weights and
-  onset scale are fault_mix.update of that eval's per-case success (recomputed here)."""
+  onset scale are fault_mix.update of that eval's per-case success (recomputed here). Its fresh
+  run takes a GPU's start (the iteration compiled from `Trainer.state_shapes()` beside init, then
+  fed the states that the mix rewrites); the resumed one compiles when first called."""
   from mjx_quad import runner
+  monkeypatch.setattr(runner, "compiles_beside_init", lambda multi_process, resume, n: not resume)
   from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
   fc = FaultConfig(healthy_prob=0.1, onset_range_s=(0.0, 0.2))
   env = EnvConfig(fault="random", fault_sampler=fc, episode_steps=6, target_speed=0.0)

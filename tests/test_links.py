@@ -373,6 +373,52 @@ def test_time_bounded_run_compiles_the_gait_eval_ahead(tmp_path, use_trainer):
   assert len(evals) == 1 and s["iterations"] == 1
 
 
+def test_compile_beside_init_is_for_fresh_one_device_runs_off_the_cpu(monkeypatch):
+  assert not runner.compiles_beside_init(False, False, 1)  # this CPU backend: compiled when first called
+  monkeypatch.setattr(runner.jax, "default_backend", lambda: "gpu")
+  assert runner.compiles_beside_init(False, False, 1)
+  assert not any(runner.compiles_beside_init(*a) for a in ((True, False, 1), (False, True, 1), (False, False, 2)))
+
+
+@pytest.mark.slow
+def test_iteration_compiled_beside_init_trains_as_compiled_when_first_called(tmp_path, monkeypatch, use_trainer):
+  """A GPU run compiles its iteration from the state's shapes in a thread beside init: init (run, not
+  traced) is held until that compile has returned (60 s at most), which a compile begun after init
+  would miss, and the run's states and records equal the lazily compiled run's."""
+  import threading
+  tc = dataclasses.replace(TRAIN_CFG, target_return=1e9, total_steps=4 * N)
+  use_trainer()  # the lazy run: the shared link trainer (TRAIN_CFG), compiled when first called
+  lazy = runner.run(ENV_CFG, TD3_CFG, tc, str(tmp_path / "lazy"), quiet=True, max_time_s=600)
+  monkeypatch.undo()  # a fresh Trainer of the same configs for the early run
+  compiled, init_waits, calls = threading.Event(), [], []
+  real_compile, real_initial = jax.stages.Lowered.compile, training.Trainer.initial_state
+
+  def signalling_compile(self, *a, **k):
+    exe = real_compile(self, *a, **k)
+    compiled.set()
+    return exe
+
+  def held_initial(self):
+    calls.append(1)
+    init_waits.append(compiled.wait(60.0))
+    return real_initial(self)
+
+  monkeypatch.setattr(runner, "compiles_beside_init", lambda *a: True)
+  monkeypatch.setattr(jax.stages.Lowered, "compile", signalling_compile)
+  monkeypatch.setattr(training.Trainer, "initial_state", held_initial)
+  lines = []
+  monkeypatch.setattr("builtins.print", lambda *a, **k: lines.append(" ".join(map(str, a))))
+  early = runner.run(ENV_CFG, TD3_CFG, tc, str(tmp_path / "early"), quiet=False, max_time_s=600)
+  assert init_waits == [True] and len(calls) == 1
+  assert any("(its compile beside init)" in line for line in lines), lines
+  assert early["iterations"] == lazy["iterations"] == 4 and early["stop_reason"] == lazy["stop_reason"]
+  for x, y in zip(jax.tree.leaves(early["state"]), jax.tree.leaves(lazy["state"])):
+    np.testing.assert_array_equal(_np(x), _np(y))
+  drop = ("wall_s", "env_steps_per_s", "compile_s")  # times; the rest is what training computed
+  assert ([{k: v for k, v in r.items() if k not in drop} for r in _records(str(tmp_path / "early"))]
+          == [{k: v for k, v in r.items() if k not in drop} for r in _records(str(tmp_path / "lazy"))])
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_saves_checkpoint_and_policy(tmp_path, use_trainer, sig):
   leaked = []

@@ -42,6 +42,10 @@ def _single(member):
 def test_population_members_equal_single_runs(tmp_path):
   trainer = training.Trainer(ENV, TD3, TrainConfig(**TINY), members=MEMBERS)
   ts = trainer.initial_state()
+  # what a GPU run compiles its iteration for beside init (runner.py): the state's every leaf
+  shapes = trainer.state_shapes()
+  assert jax.tree.structure(shapes) == jax.tree.structure(ts)
+  assert [(x.shape, x.dtype) for x in jax.tree.leaves(shapes)] == [(x.shape, x.dtype) for x in jax.tree.leaves(ts)]
   for _ in range(ITERS):
     ts, m = trainer.iteration(ts)
   assert np.shape(m["reward/total"]) == (2,)
