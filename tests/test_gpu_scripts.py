@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -135,3 +136,64 @@ def test_common_sh_ends_with_status_0_so_that_the_work_after_it_runs(tmp_path, w
                      env=dict(os.environ, PATH=f"{stubs}:{os.environ['PATH']}", LOG=str(log)))
   assert r.returncode == 0, r.stdout + r.stderr
   assert log.read_text().splitlines() == (["stash called: stash"] if with_part else []) + ["work ran"]
+
+
+def _stub_run_py(tmp_path):
+  """A scratch copy's benchmarks/run.py that logs its arguments (one line per call, to $LOG) and
+  writes a peers JSON without rows where --json says (a run.py that failed for seed 3)."""
+  bench = tmp_path / "benchmarks"
+  (bench / "gpu").mkdir(parents=True, exist_ok=True)
+  (bench / "run.py").write_text(
+      "import json, os, sys\n"
+      "a = sys.argv[1:]\n"
+      "open(os.environ['LOG'], 'a').write(' '.join(a) + '\\n')\n"
+      "json.dump({'meta': {}, 'rows': []}, open(a[a.index('--json') + 1], 'w'))\n"
+      "sys.exit(3 if a[a.index('--seed') + 1] == '3' else 0)\n")
+  return dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
+              MJX_QUAD_TINY="1", LOG=str(tmp_path / "calls.txt"), OUT=str(tmp_path / "out"))
+
+
+def test_peers_seed_runs_ours_and_ppo_cold_at_its_seed_with_the_extra_arguments(tmp_path):
+  env = _stub_run_py(tmp_path)
+  shutil.copy(os.path.join(ROOT, "benchmarks", "gpu", "peers_seed.sh"), tmp_path / "benchmarks" / "gpu")
+  cache = "/tmp/peers_cache_s2"
+  os.makedirs(os.path.join(cache, "stale"), exist_ok=True)  # an earlier run's compiles: emptied
+  r = subprocess.run(["bash", "benchmarks/gpu/peers_seed.sh", "--peer-eval-compile", "parallel"], cwd=tmp_path,
+                     capture_output=True, text=True, env=dict(env, SEED="2"))
+  assert r.returncode == 0, r.stdout + r.stderr
+  out = tmp_path / "out"
+  assert (tmp_path / "calls.txt").read_text().splitlines() == [
+      f"--suite peers --peer-methods ours ppo --smoke --seed 2 --cache-dir {cache} --peer-eval-compile parallel "
+      f"--json {out}/peers_s2.json"]
+  assert not os.path.exists(os.path.join(cache, "stale")) and (out / "peers_s2.json").exists()
+  r = subprocess.run(["bash", "benchmarks/gpu/peers_seed.sh"], cwd=tmp_path, capture_output=True, text=True,
+                     env=dict(env, SEED="3", METHODS="ours"))
+  assert "peers seed 3: rc 3" in r.stdout, r.stdout + r.stderr  # a failed run says so
+  assert (tmp_path / "calls.txt").read_text().splitlines()[-1].startswith("--suite peers --peer-methods ours --smoke")
+
+
+def test_startup_sweep_gives_each_variant_its_options_and_a_row(tmp_path):
+  """startup_xla_options.sh's default variants, each one ours-only peers run with its XLA options
+  and run.py arguments (the third field), then summarize_startup's table with a row per variant."""
+  env = _stub_run_py(tmp_path)
+  for name in ("startup_xla_options.sh", "summarize_startup.py"):
+    shutil.copy(os.path.join(ROOT, "benchmarks", "gpu", name), tmp_path / "benchmarks" / "gpu")
+  r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
+                     text=True, env=env)
+  assert r.returncode == 0, r.stdout + r.stderr
+  out, llvm = tmp_path / "out", ("xla_gpu_enable_llvm_module_compilation_parallelism=true,"
+                                 "xla_gpu_force_compilation_parallelism=16")
+  base = "--suite peers --peer-methods ours --smoke --seed 1 --cache-dir /tmp/startup_cache_"
+  assert (tmp_path / "calls.txt").read_text().splitlines() == [
+      f"{base}default --json {out}/startup_default.json",
+      f"{base}eval_parallel --peer-eval-compile parallel --json {out}/startup_eval_parallel.json",
+      f"{base}parallel_llvm --peer-ours-xla-options {llvm} --json {out}/startup_parallel_llvm.json",
+      f"{base}both --peer-ours-xla-options {llvm} --peer-eval-compile parallel --json {out}/startup_both.json"]
+  table = (out / "startup.md").read_text().splitlines()
+  assert [line.split(" | ")[0] for line in table[2:]] == ["| default", "| eval_parallel", "| parallel_llvm", "| both"]
+  (tmp_path / "calls.txt").unlink()
+  r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
+                     text=True, env=dict(env, VARIANTS="no_triton_gemm"))
+  assert (tmp_path / "calls.txt").read_text().splitlines() == [
+      f"{base}no_triton_gemm --peer-ours-xla-options xla_gpu_enable_triton_gemm=false "
+      f"--json {out}/startup_no_triton_gemm.json"]
