@@ -33,7 +33,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import time
-from typing import Any, Callable, Dict, Iterator, List
+from typing import Any, Callable, Dict, Iterator, List, Optional
 
 import jax
 from brax.training import acting
@@ -49,9 +49,20 @@ COMPILE_PARTS = ("serial", "parallel")
 
 
 def check_compile_parts(compile_parts: str) -> str:
+  """`compile_parts` itself; one not in COMPILE_PARTS is a one-line ValueError."""
   if compile_parts not in COMPILE_PARTS:
     raise ValueError(f"compile_parts must be one of {COMPILE_PARTS}, got {compile_parts!r}")
   return compile_parts
+
+
+def default_compile_parts(compile_parts: Optional[str] = None, has_gpu: Optional[bool] = None) -> str:
+  """`compile_parts`, or where None 'parallel' on a GPU (GPU run 18, H100: ours' step-0 eval ended
+  at 35.7 s instead of 53.3 s, the gait eval's 15.9-s compile beside the return eval) and 'serial'
+  on the CPU (there the two compiles would share its cores)."""
+  if compile_parts is None:
+    has_gpu = jax.default_backend() != "cpu" if has_gpu is None else has_gpu
+    return "parallel" if has_gpu else "serial"
+  return check_compile_parts(compile_parts)
 
 
 def make_gait(env_config: EnvConfig, episodes: int) -> gait_eval.GaitEval:

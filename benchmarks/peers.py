@@ -145,12 +145,13 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
             ours_start: Optional[str] = None, ours_xla_options: Sequence[str] = (),
-            eval_compile: str = "serial", say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+            eval_compile: Optional[str] = None, say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows.
   ours_xla_options: ('name=value', ...), XLA compile options of ours' own jits (TrainConfig.xla_options).
   eval_compile: how the yardstick's first eval compiles its two parts, alike for every method
-  ('serial' | 'parallel': `peer_gait.GaitEvaluator`'s compile_parts)."""
-  peer_gait.check_compile_parts(eval_compile)
+  ('serial' | 'parallel': `peer_gait.GaitEvaluator`'s compile_parts; None: parallel on a GPU,
+  serial on the CPU, `peer_gait.default_compile_parts`)."""
+  eval_compile = peer_gait.default_compile_parts(eval_compile)
   env_config = env_config or (EnvConfig(episode_steps=50) if smoke else EnvConfig())
   gait = peer_gait.make_gait(env_config, gait_episodes)
   curves = []

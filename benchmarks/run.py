@@ -69,10 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--peer-ours-xla-options", default=(), type=_xla_options, metavar="NAME=VALUE,...",
                  help="peers: XLA compile options of ours' own jits (train.py --xla-options; the Brax "
                       "peers and the shared evaluator keep XLA's defaults) [none]")
-  p.add_argument("--peer-eval-compile", default="serial", choices=["serial", "parallel"],
+  p.add_argument("--peer-eval-compile", default=None, choices=["serial", "parallel"],
                  help="peers: the yardstick's first eval compiles its return eval and its gait eval one "
                       "after the other, or the gait eval in a thread beside the return eval; alike for "
-                      "every method [serial]")
+                      "every method [parallel on a GPU, serial on the CPU]")
   p.add_argument("--peer-budget", type=float, default=180.0,
                  help="peers: seconds of wall clock per method, compilation and evaluations included [180]")
   p.add_argument("--peer-gait-episodes", type=int, default=None,

@@ -361,6 +361,16 @@ def test_ours_start_mode_defaults_to_training_first_on_a_gpu_and_in_smoke_runs()
     peer_ours.start_mode("sideways")
 
 
+def test_yardstick_compiles_its_parts_in_parallel_by_default_on_a_gpu_only():
+  from benchmarks import peer_gait
+  assert peer_gait.default_compile_parts(None, has_gpu=True) == "parallel"
+  assert peer_gait.default_compile_parts(None, has_gpu=False) == "serial"  # the CPU's cores: one at a time
+  assert peer_gait.default_compile_parts("serial", has_gpu=True) == "serial"  # named, it stays
+  assert peer_gait.default_compile_parts("parallel", has_gpu=False) == "parallel"
+  with pytest.raises(ValueError, match="compile_parts must be one of .*'sideways'"):
+    peer_gait.default_compile_parts("sideways", has_gpu=True)
+
+
 def test_peer_evaluator_swap_is_undone():
   from brax.training import acting
   from benchmarks import peer_gait

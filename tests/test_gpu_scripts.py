@@ -181,19 +181,16 @@ def test_startup_sweep_gives_each_variant_its_options_and_a_row(tmp_path):
   r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
                      text=True, env=env)
   assert r.returncode == 0, r.stdout + r.stderr
-  out, llvm = tmp_path / "out", ("xla_gpu_enable_llvm_module_compilation_parallelism=true,"
-                                 "xla_gpu_force_compilation_parallelism=16")
+  out = tmp_path / "out"
   base = "--suite peers --peer-methods ours --smoke --seed 1 --cache-dir /tmp/startup_cache_"
   assert (tmp_path / "calls.txt").read_text().splitlines() == [
       f"{base}default --json {out}/startup_default.json",
-      f"{base}eval_parallel --peer-eval-compile parallel --json {out}/startup_eval_parallel.json",
-      f"{base}parallel_llvm --peer-ours-xla-options {llvm} --json {out}/startup_parallel_llvm.json",
-      f"{base}both --peer-ours-xla-options {llvm} --peer-eval-compile parallel --json {out}/startup_both.json"]
-  table = (out / "startup.md").read_text().splitlines()
-  assert [line.split(" | ")[0] for line in table[2:]] == ["| default", "| eval_parallel", "| parallel_llvm", "| both"]
-  (tmp_path / "calls.txt").unlink()
-  r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
-                     text=True, env=dict(env, VARIANTS="no_triton_gemm"))
-  assert (tmp_path / "calls.txt").read_text().splitlines() == [
       f"{base}no_triton_gemm --peer-ours-xla-options xla_gpu_enable_triton_gemm=false "
       f"--json {out}/startup_no_triton_gemm.json"]
+  table = (out / "startup.md").read_text().splitlines()
+  assert [line.split(" | ")[0] for line in table[2:]] == ["| default", "| no_triton_gemm"]
+  (tmp_path / "calls.txt").unlink()
+  r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
+                     text=True, env=dict(env, VARIANTS="eval_serial"))
+  assert (tmp_path / "calls.txt").read_text().splitlines() == [
+      f"{base}eval_serial --peer-eval-compile serial --json {out}/startup_eval_serial.json"]

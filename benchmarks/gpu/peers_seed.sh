@@ -3,7 +3,7 @@
 # `peer_seeds.py` can take ours / PPO within each run over the seeds of consecutive calls
 # (GPU runs 16-17). Extra run.py arguments (ours' XLA options, the yardstick's eval compile)
 # follow the seed as they are, e.g.
-#   SEED=2 bash benchmarks/gpu/peers_seed.sh --peer-eval-compile parallel
+#   SEED=2 bash benchmarks/gpu/peers_seed.sh --peer-eval-compile serial  (default on a GPU: parallel)
 # METHODS (default "ours ppo"), ROW_TIMEOUT (default 560 s). Results: $OUT/peers_s<SEED>.{json,txt}
 # and its tail on stdout; then, here: python benchmarks/peer_seeds.py <the calls' JSONs>.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/peers_seed.sh

@@ -6,14 +6,16 @@
 # ends at its first eval past 96 s, two or three trained evals in, so at least one epoch after the
 # first, which shares the card with the step-0 eval, gives the training's own rate). The shared
 # evaluator keeps XLA's defaults, so the step-0 eval's compile is the same work in every variant.
-# Default variants (about 110-125 s each, ~500 s with the wheels' install: one device call):
-#   default         as the peers suite runs now
-#   eval_parallel   the yardstick compiles its gait eval beside its return eval (run 17: the two
-#                   took 38-43 s and 24-25 s one after the other at ours' step 0)
-#   parallel_llvm   XLA splits each of ours' compiles' LLVM module over 16 threads (off by default)
-#   both            eval_parallel and parallel_llvm
-# By name only (VARIANTS="..."): no_triton_autotune0, no_triton_autotune1, no_triton_gemm,
-# autotune1 (run 17's process-wide autotune 0 cut the compile by 16 s but ran training 3.2x slower).
+# Default variants (about 110-125 s each, ~270 s with the wheels' install):
+#   default         as the peers suite runs now: on a GPU the yardstick compiles its gait eval beside
+#                   its return eval (GPU run 18, H100, seed 1: ours' step-0 eval ended at 35.7 s
+#                   against 53.3 s with the two compiled one after the other)
+#   no_triton_gemm  ours' jits use cuBLAS, not Triton, for their GEMMs (run 9: Triton's GEMMs off
+#                   gave the TD3 update's best share of the peak)
+# (Run 18: `xla_gpu_enable_llvm_module_compilation_parallelism`, valid in jaxlib 0.10.2, is no
+# compile option of jaxlib 0.11.2, the device's; TrainConfig.xla_options refused it in one line.)
+# By name only (VARIANTS="..."): eval_serial (the yardstick's two compiles one after the other, as
+# before run 18), no_triton_autotune0, no_triton_autotune1, autotune1 (run 17's process-wide autotune 0 cut the compile by 16 s but ran training 3.2x slower).
 # SEED (default 1), ROW_TIMEOUT (default 140 s) per variant; VARIANTS="name ..." runs those only.
 # Results: $OUT/startup_<variant>.{json,txt} and $OUT/startup.md (summarize_startup.py's table).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/startup_xla_options.sh
@@ -27,7 +29,7 @@ fi
 mkdir -p $OUT
 args=()
 while IFS='|' read -r name opts extra; do
-  case " ${VARIANTS:-default eval_parallel parallel_llvm both} " in
+  case " ${VARIANTS:-default no_triton_gemm} " in
     *" $name "*) ;; *) continue ;; esac
   echo "== $name: ours' XLA options '$opts' $extra"
   rm -rf /tmp/startup_cache_$name $OUT/startup_$name.json  # cold: no compile of an earlier run
@@ -38,9 +40,7 @@ while IFS='|' read -r name opts extra; do
   args+=("$name=$OUT/startup_$name.json")  # a failed variant's row says so
 done <<'LIST'
 default||
-eval_parallel||--peer-eval-compile parallel
-parallel_llvm|xla_gpu_enable_llvm_module_compilation_parallelism=true,xla_gpu_force_compilation_parallelism=16|
-both|xla_gpu_enable_llvm_module_compilation_parallelism=true,xla_gpu_force_compilation_parallelism=16|--peer-eval-compile parallel
+eval_serial||--peer-eval-compile serial
 no_triton_autotune0|xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=0|
 no_triton_autotune1|xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=1|
 no_triton_gemm|xla_gpu_enable_triton_gemm=false|
