@@ -33,7 +33,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 import jax
 from brax import envs as brax_envs
 
-from benchmarks import peer_gait, timing
+from benchmarks import peer_gait
 from benchmarks.brax_compat import brax_env
 from benchmarks.peer_curves import Curve
 from mjx_quad import background, gait_eval, hparams, presets
@@ -116,6 +116,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
     compile_ahead = smoke or jax.default_backend() != "cpu"
   compile_ahead = compile_ahead and start == "eval_first"
   curve.config.update(compile_ahead=compile_ahead, start=start, xla_options=list(tc.xla_options),
+                      split_iteration=tc.split_iteration,
                       eval_compile=eval_compile)
   evaluator = peer_gait.GaitEvaluator(
       brax_envs.training.wrap(brax_env(env_config), episode_length=env_config.episode_steps),
@@ -137,7 +138,7 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
     try:
       shapes = jax.eval_shape(trainer.init, jax.random.PRNGKey(seed))
       curve.config["iteration_compile_start_s"] = round(time.perf_counter() - t0, 2)
-      ahead = background.Background(timing.compile_aot, trainer.iteration, shapes)
+      ahead = background.Background(trainer.compile_iteration, shapes)
     except BaseException:
       beside.join()
       raise
@@ -168,14 +169,14 @@ def run_ours(env_config: EnvConfig, n: int, budget_s: float, gait: gait_eval.Gai
 
   if start == "train_first":
     try:
-      step, compile_s = ahead.wait()
+      step, compile_s = ahead.wait(), ahead.seconds
     except BaseException:  # an error or Ctrl-C in the compile leaves no eval running behind it
       beside.join()
       raise
     after = "); training"
   else:
     # the AOT executable keeps the jit's donation of the state; it reads ts, which the eval only reads
-    ahead = background.Background(lambda s: trainer.iteration.lower(s).compile(), ts) if compile_ahead else None
+    ahead = background.Background(trainer.compile_iteration, ts) if compile_ahead else None
     try:
       evaluate()
     finally:  # an error or Ctrl-C in the eval leaves no compile running behind it

@@ -83,9 +83,10 @@ def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
   budget, n, target = (_one(rows, k) for k in ("budget_s", "num_envs", "target_return"))
   # the yardstick's first-eval compile (peer_gait compile_parts; rows from before it: serial)
   _one([{"eval_compile": row.get("config", {}).get("eval_compile", "serial")} for row in rows], "eval_compile")
-  for ms in by_method.values():  # ours' start mode (train_first / eval_first) and XLA options set its start-up
+  for ms in by_method.values():  # ours' start mode, XLA options and split iteration set its start-up
     _one([{"start": row.get("config", {}).get("start")} for row in ms], "start")
     _one([{"xla_options": row.get("config", {}).get("xla_options") or []} for row in ms], "xla_options")
+    _one([{"split_iteration": bool(row.get("config", {}).get("split_iteration"))} for row in ms], "split_iteration")
   methods = {}
   text = [f"peers over seeds: {n} robots, {budget:.0f} s each, return target {target}",
           "| method | seeds | return target at | env steps to it | gait 95 % at |",

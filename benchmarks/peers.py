@@ -145,9 +145,11 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
             num_evals: int = 10, smoke: bool = False, methods=("ours", "sac", "ppo"),
             env_config: Optional[EnvConfig] = None, gait_episodes: int = 16, seed: int = 0,
             ours_start: Optional[str] = None, ours_xla_options: Sequence[str] = (),
-            eval_compile: Optional[str] = None, say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
+            ours_split_iteration: bool = False, eval_compile: Optional[str] = None,
+            say: Callable[[str], None] = print) -> List[Dict[str, Any]]:
   """Each of `methods` for `budget_s` at `n` robots, trained from `seed`; the compared rows.
   ours_xla_options: ('name=value', ...), XLA compile options of ours' own jits (TrainConfig.xla_options).
+  ours_split_iteration: ours' iteration as two jits compiled side by side (TrainConfig.split_iteration).
   eval_compile: how the yardstick's first eval compiles its two parts, alike for every method
   ('serial' | 'parallel': `peer_gait.GaitEvaluator`'s compile_parts; None: parallel on a GPU,
   serial on the CPU, `peer_gait.default_compile_parts`)."""
@@ -160,8 +162,9 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
         f"{gait.episodes} starts")
     if method == "ours":
       xla = tuple(ours_xla_options)
+      train = dict({"xla_options": xla} if xla else {}, **({"split_iteration": True} if ours_split_iteration else {}))
       curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, start=ours_start,
-                             train_overrides={"xla_options": xla} if xla else None,
+                             train_overrides=train or None,
                              eval_compile=eval_compile, say=say))
     else:
       est = est_train_sps if method == "sac" else est_env_sps

@@ -69,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--peer-ours-xla-options", default=(), type=_xla_options, metavar="NAME=VALUE,...",
                  help="peers: XLA compile options of ours' own jits (train.py --xla-options; the Brax "
                       "peers and the shared evaluator keep XLA's defaults) [none]")
+  p.add_argument("--peer-ours-split-iteration", action="store_true",
+                 help="peers: ours' iteration as two jits compiled side by side (train.py --split-iteration 1)")
   p.add_argument("--peer-eval-compile", default=None, choices=["serial", "parallel"],
                  help="peers: the yardstick's first eval compiles its return eval and its gait eval one "
                       "after the other, or the gait eval in a thread beside the return eval; alike for "

@@ -143,6 +143,7 @@ class Bench:
                    methods=self.args.peer_methods, gait_episodes=self.args.peer_gait_episodes,
                    seed=opts.seed, ours_start=self.args.peer_ours_start,
                    ours_xla_options=self.args.peer_ours_xla_options,
+                   ours_split_iteration=self.args.peer_ours_split_iteration,
                    eval_compile=self.args.peer_eval_compile, say=self.say)
 
   def gait(self, opts):

@@ -239,6 +239,9 @@ class TrainConfig:
   xla_options: XLA compile options of the trainer's own jits ('name=value', e.g.
     'xla_gpu_enable_triton_gemm=false'; mjx_quad/xla_options.py), where XLA_FLAGS would set them
     for every function of the process. () = XLA's defaults.
+  split_iteration: the iteration as two jits, `collect` (the K env steps) and `learn` (the G
+    updates), called one after the other, which `Trainer.compile_iteration` compiles side by side
+    in two threads (a GPU host's spare cores; one device only). The same computation as the one jit.
   A run also stops at the step budget (total_steps, else max_episodes x 400;
   both 0 = no step budget).
   """
@@ -268,6 +271,7 @@ class TrainConfig:
   curriculum: bool = False
   eval_compile_ahead: str = "auto"
   xla_options: Tuple[str, ...] = ()
+  split_iteration: bool = False
 
   def __post_init__(self):
     xla_options.parse(self.xla_options)  # the form; XLA checks names and values (Trainer)

@@ -102,7 +102,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     raise ValueError("--fault-balance / --curriculum run in one process (the fault mix is set from the host)")
   early = None  # the iteration's executable, compiled beside init (compiles_beside_init)
   if compiles_beside_init(multi_process, resume, mesh.size):
-    early = background.Background(lambda s: trainer.iteration.lower(s).compile(), trainer.state_shapes())
+    early = background.Background(trainer.compile_iteration, trainer.state_shapes())
   try:
     if multi_process:  # a global (replicated) key, the same on every process
       ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))

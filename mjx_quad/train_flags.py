@@ -64,7 +64,8 @@ def _widths(s):
 
 # TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
 RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
-             "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps", "xla_options")
+             "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps", "xla_options",
+             "split_iteration")
 
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
@@ -167,10 +168,13 @@ FLAGS = [
     ("--eval-compile-ahead", "train", "eval_compile_ahead", str, "auto | on | off: compile the gait eval in a "
      "thread beside the first iteration (runs bounded by time alone; auto: on except on a CPU backend, "
      "where it delayed the first eval by 22-30 s on 2 cores)"),
+    ("--split-iteration", "train", "split_iteration", int, "1: the iteration as two jits (the env steps, the "
+     "updates) that compile side by side in two threads, then run one after the other (one device)"),
     ("--xla-options", "train", "xla_options", _xla_options, "comma-separated XLA compile options of the "
      "trainer's own jits, name=value (e.g. xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=0; "
      "mjx_quad/xla_options.py): unlike XLA_FLAGS, nothing else the process compiles gets them"),
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
-BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum")
+BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
+               "split_iteration")

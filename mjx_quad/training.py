@@ -2,6 +2,9 @@
 
     TrainState --iteration--> TrainState, metrics       (one jax.jit, state donated)
 
+(TrainConfig.split_iteration: the same as two donated jits, `collect` (1.) then `learn` (2.),
+which `Trainer.compile_iteration` compiles side by side.)
+
 One iteration:
   1. lax.scan over K control steps: actor(normalised obs) + exploration noise
      (uniform random actions during warm-up) -> vmapped env.step with
@@ -23,13 +26,13 @@ computes what a single run with its seed and hyperparameters computes.
 from __future__ import annotations
 
 import functools
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state, xla_options
+from mjx_quad import background, fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state, xla_options
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
@@ -95,16 +98,31 @@ class Trainer:
     # the policy `init` will hold, without its env reset and replay ring (the peers' step-0 eval
     # starts on it while `init` compiles); one learner
     self.initial_policy = jit(self._initial_policy)
-    if self.population:
-      self.init = jit(jax.vmap(self._init))
-      self.iteration = jit(jax.vmap(self._iteration), donate_argnums=0)
-      self.evaluate = jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)))
-    else:
-      self.init = jit(self._init)
-      self.iteration = jit(self._iteration, donate_argnums=0)
-      self.evaluate = jit(self._evaluate)
+    members_of = jax.vmap if self.population else (lambda f: f)  # a population: over its member axis
+    self.init = jit(members_of(self._init))
+    self.iteration = jit(members_of(self._iteration), donate_argnums=0)
+    self.evaluate = jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)) if self.population else self._evaluate)
+    if train_config.split_iteration:  # the same iteration as two jits (`compile_iteration`)
+      if num_shards > 1:
+        raise ValueError(f"split_iteration runs on one device, not {num_shards} (--devices 1)")
+      self.collect = jit(members_of(self._traced_collect), donate_argnums=0)
+      self.learn = jit(members_of(self._learn), donate_argnums=0)
+      self.iteration = self._split_iteration
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
     self._evaluate_compiled = None  # compile_evaluation's executable, once it has run
+
+  def compile_iteration(self, shapes) -> Callable:
+    """The iteration compiled ahead for states of `shapes` (`state_shapes()`, or a state): the
+    one jit's executable, or with split_iteration `collect`'s and `learn`'s, compiled side by side
+    in two threads (XLA compiles outside the GIL) and called one after the other."""
+    if not self.train_config.split_iteration:
+      return self.iteration.lower(shapes).compile()
+    learn = background.Background(lambda s: self.learn.lower(s).compile(), shapes)  # learn takes
+    try:                                                    # what collect returns: the same shapes
+      collect = self.collect.lower(shapes).compile()
+    finally:  # an error or Ctrl-C here leaves no compile running behind it
+      learn.join()
+    return functools.partial(_run_parts, collect, learn.wait())
 
   def _init_args(self) -> tuple:  # one learner: PRNGKey(seed); a population: each member's, and its hp
     if not self.population:
@@ -290,9 +308,24 @@ class Trainer:
 
   def _iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
     self.num_traces += 1
+    return _run_parts(self._collect, self._learn, ts)
+
+  def _split_iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
+    return _run_parts(self.collect, self.learn, ts)
+
+  def _traced_collect(self, ts: TrainState):  # split_iteration: a trace of collect is one of the iteration
+    self.num_traces += 1
+    return self._collect(ts)
+
+  def _collect(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
+    """The iteration's K env steps of all robots (their metrics averaged over the steps)."""
+    ts, step_m = jax.lax.scan(self._env_step, ts, jnp.arange(self.train_config.env_steps_per_iter))
+    return ts, jax.tree.map(jnp.mean, step_m)
+
+  def _learn(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
+    """The iteration's G updates (once the rings hold a minibatch) and its counters."""
     tc = self.train_config
-    ts, step_m = jax.lax.scan(self._env_step, ts, jnp.arange(tc.env_steps_per_iter))
-    metrics = jax.tree.map(jnp.mean, step_m)
+    metrics = {}
 
     def skip(ts):
       zeros = jax.eval_shape(lambda t: self._updates(t)[1], ts)
@@ -319,3 +352,11 @@ class Trainer:
 
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
     return train_state.from_checkpoint_tree(ts, tree)
+
+
+def _run_parts(collect: Callable, learn: Callable, ts: TrainState):
+  """One iteration from its two parts: collect's step metrics and learn's, in the key order a jit's
+  output dict has (sorted), whichever way it ran."""
+  ts, metrics = collect(ts)
+  ts, learned = learn(ts)
+  return ts, dict(sorted({**metrics, **learned}.items()))

@@ -86,6 +86,7 @@ def test_smoke_run_writes_every_row(tmp_path):
   env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
   cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--smoke", "--suite", "all",
          "--profile", "--seed", "3", "--peer-ours-xla-options", "xla_gpu_autotune_level=0", "--peer-eval-compile", "parallel",
+         "--peer-ours-split-iteration",
          "--json", str(out)]
   proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
   assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
@@ -154,6 +155,7 @@ def _check_peer_gait(r):
     c = r["config"]  # smoke runs take the GPU's path: the step-0 eval beside the first epoch
     assert c["start"] == "train_first" and c["compile_ahead"] is False, c
     assert c["xla_options"] == ["xla_gpu_autotune_level=0"], c  # run.py --peer-ours-xla-options reaches ours
+    assert c["split_iteration"] is True, c  # and --peer-ours-split-iteration: two jits, compiled side by side
     # the start-up's parts: setup before the step-0 eval, the iteration's compile beside it
     assert 0.0 < c["setup_s"] < r["curve"][0]["t"] and 0.0 < c["iteration_compile_s"] < r["wall_s"], c
     assert 0.0 < c["iteration_compile_start_s"] < c["setup_s"], c  # train_first: it compiles beside init
@@ -329,6 +331,10 @@ def test_summarize_startup_reads_ours_start_up_from_a_peers_json(tmp_path):
   assert ss.row("b", str(f)) == (
       "| b | xla_gpu_enable_triton_gemm=false, xla_gpu_autotune_level=1; eval compile parallel | 8.3 s | "
       "46.5 s | 51.5 s | 75.0 s | 40.8 s, 2.4 s (its compile 21.0 s beside) | 80.4 s, 1.74 M, 23.90 | 80.4 s | 250 |")
+  beside["config"].update(split_iteration=True)
+  f.write_text(json.dumps({"rows": [beside]}))
+  assert "| b | xla_gpu_enable_triton_gemm=false, xla_gpu_autotune_level=1; eval compile parallel; split iteration |" \
+      in ss.row("b", str(f))
   beside["config"].update(iteration_compile_s=2.0)
   f.write_text(json.dumps({"rows": [beside]}))
   assert "| 8.3 s | 2.0 s | 8.3 s |" in ss.row("b", str(f))
@@ -451,7 +457,7 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
   iteration compiles from init's shapes, beside init."""
   import threading
   import jax
-  from benchmarks import peer_gait, peer_ours, timing
+  from benchmarks import peer_gait, peer_ours
   from mjx_quad.config import EnvConfig
   ec = EnvConfig(episode_steps=8)
   gait = peer_gait.make_gait(ec, 1)
@@ -459,17 +465,7 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
   # iterations than an epoch's (or 60 s have passed): the first epoch must train on meanwhile
   steps, more = [0], threading.Event()
   smoke_iters = 2  # run_ours' max(2, ceil(batch 16 / (4 robots x 8 env steps)) + 1) at these sizes
-  real_compile, real_eval = timing.compile_aot, peer_gait.GaitEvaluator.run_evaluation
-
-  def counted_compile(fn, *args):
-    exe, s = real_compile(fn, *args)
-    compiled.set()
-    def step(ts):
-      steps[0] += 1
-      if steps[0] >= smoke_iters + 3:
-        more.set()
-      return exe(ts)
-    return step, s
+  real_eval = peer_gait.GaitEvaluator.run_evaluation
 
   def held_eval(self, *args, **kw):
     if threading.current_thread() is not threading.main_thread():
@@ -491,10 +487,20 @@ def test_ours_train_first_judges_the_untrained_policy_beside_training():
         return real_init(key)
       self.init = init
 
+    def compile_iteration(self, shapes):  # the executable the run trains with, its calls counted
+      exe = super().compile_iteration(shapes)
+      compiled.set()
+
+      def step(ts):
+        steps[0] += 1
+        if steps[0] >= smoke_iters + 3:
+          more.set()
+        return exe(ts)
+      return step
+
   runs = {"eval_first": peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
                                            start="eval_first", say=lambda line: None)}
   with pytest.MonkeyPatch.context() as mp:
-    mp.setattr(timing, "compile_aot", counted_compile)
     mp.setattr(peer_gait.GaitEvaluator, "run_evaluation", held_eval)
     mp.setattr(peer_ours, "Trainer", HeldInit)
     runs["train_first"] = peer_ours.run_ours(ec, 4, 0.0, gait, num_evals=3, smoke=True, seed=0,
@@ -608,6 +614,7 @@ def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_pat
                        (lambda rs: rs[1]["rows"][1]["config"].update(start="eval_first"), "differ in start"),
                        (lambda rs: rs[1]["rows"][1]["config"].update(xla_options=["xla_gpu_autotune_level=0"]),
                         "differ in xla_options"),
+                       (lambda rs: rs[1]["rows"][1]["config"].update(split_iteration=True), "differ in split_iteration"),
                        (lambda rs: rs[2]["meta"].update(xla_flags="--xla_gpu_autotune_level=0"), "different XLA_FLAGS"),
                        (lambda rs: rs[2]["rows"][2]["config"].update(eval_compile="parallel"), "differ in eval_compile")):
     rs = json.loads(json.dumps(runs))

@@ -185,10 +185,11 @@ def test_startup_sweep_gives_each_variant_its_options_and_a_row(tmp_path):
   base = "--suite peers --peer-methods ours --smoke --seed 1 --cache-dir /tmp/startup_cache_"
   assert (tmp_path / "calls.txt").read_text().splitlines() == [
       f"{base}default --json {out}/startup_default.json",
+      f"{base}split --peer-ours-split-iteration --json {out}/startup_split.json",
       f"{base}no_triton_gemm --peer-ours-xla-options xla_gpu_enable_triton_gemm=false "
       f"--json {out}/startup_no_triton_gemm.json"]
   table = (out / "startup.md").read_text().splitlines()
-  assert [line.split(" | ")[0] for line in table[2:]] == ["| default", "| no_triton_gemm"]
+  assert [line.split(" | ")[0] for line in table[2:]] == ["| default", "| split", "| no_triton_gemm"]
   (tmp_path / "calls.txt").unlink()
   r = subprocess.run(["bash", "benchmarks/gpu/startup_xla_options.sh"], cwd=tmp_path, capture_output=True,
                      text=True, env=dict(env, VARIANTS="eval_serial"))

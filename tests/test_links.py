@@ -419,6 +419,72 @@ def test_iteration_compiled_beside_init_trains_as_compiled_when_first_called(tmp
           == [{k: v for k, v in r.items() if k not in drop} for r in _records(str(tmp_path / "lazy"))])
 
 
+@pytest.mark.slow
+def test_split_iteration_compiles_its_parts_side_by_side_and_trains_as_the_one_jit(tmp_path, monkeypatch,
+                                                                                   use_trainer):
+  """split_iteration (train.py --split-iteration 1): the iteration's two jits compile at once, in two
+  threads (each compile waits, 60 s at most, until the other has begun, which one after the other
+  would miss), beside init; the run's states and records equal the one-jit run's."""
+  import threading
+  tc = dataclasses.replace(TRAIN_CFG, target_return=1e9, total_steps=4 * N)
+  use_trainer()  # the one-jit run: the shared link trainer (TRAIN_CFG), compiled when first called
+  fused = runner.run(ENV_CFG, TD3_CFG, tc, str(tmp_path / "fused"), quiet=True, max_time_s=600)
+  monkeypatch.undo()
+  both_began, threads = threading.Barrier(2, timeout=60.0), []
+  real_compile = jax.stages.Lowered.compile
+
+  def meeting_compile(self, *a, **k):
+    threads.append(threading.get_ident())
+    if len(threads) <= 2:
+      both_began.wait()  # raises BrokenBarrierError where the other compile does not begin meanwhile
+    return real_compile(self, *a, **k)
+
+  monkeypatch.setattr(runner, "compiles_beside_init", lambda *a: True)
+  monkeypatch.setattr(jax.stages.Lowered, "compile", meeting_compile)
+  split = runner.run(ENV_CFG, TD3_CFG, dataclasses.replace(tc, split_iteration=True), str(tmp_path / "split"),
+                     quiet=True, max_time_s=600)
+  assert len(threads) == 2 and threads[0] != threads[1], threads  # collect's and learn's, nothing after
+  assert split["trainer"].num_traces == 1  # collect traced once: no recompile
+  assert split["iterations"] == fused["iterations"] == 4 and split["stop_reason"] == fused["stop_reason"]
+  for x, y in zip(jax.tree.leaves(split["state"]), jax.tree.leaves(fused["state"])):
+    np.testing.assert_allclose(_np(x), _np(y), rtol=1e-6, atol=1e-7)
+  drop = ("wall_s", "env_steps_per_s", "compile_s")
+  strip = lambda rs: [{k: v for k, v in r.items() if k not in drop} for r in rs]
+  got, want = strip(_records(str(tmp_path / "split"))), strip(_records(str(tmp_path / "fused")))
+  assert [sorted(r) for r in got] == [sorted(r) for r in want]  # every metric, in each record
+  for g, w in zip(got, want):
+    for k, v in w.items():
+      if isinstance(v, float):
+        assert g[k] == pytest.approx(v, rel=1e-5, abs=1e-6, nan_ok=True), k
+      else:
+        assert g[k] == v, k
+
+
+@pytest.mark.slow
+def test_split_iteration_called_lazily_computes_the_one_jit_for_a_population():
+  """Compiled when first called (the CPU, a resume), the split iteration of a population of two
+  (each part vmapped over the members) gives the one jit's states and metrics."""
+  members = [training.Member(0), training.Member(1, (("gamma", 0.9),))]
+  tc = dataclasses.replace(TRAIN_CFG, warmup_steps=0)
+  fused = training.Trainer(ENV_CFG, TD3_CFG, tc, members=members)
+  split = training.Trainer(ENV_CFG, TD3_CFG, dataclasses.replace(tc, split_iteration=True), members=members)
+  a, b = fused.initial_state(), split.initial_state()
+  for _ in range(3):  # the third has a minibatch in the rings: updates run
+    (a, ma), (b, mb) = fused.iteration(a), split.iteration(b)
+    assert list(ma) == list(mb)
+    for k in ma:
+      np.testing.assert_allclose(np.asarray(mb[k]), np.asarray(ma[k]), rtol=1e-5, atol=1e-6, err_msg=k)
+  assert float(np.max(np.abs(np.asarray(mb["td3/critic_loss"])))) > 0  # the updates ran
+  for x, y in zip(jax.tree.leaves(b), jax.tree.leaves(a)):  # XLA fuses the two programs differently:
+    np.testing.assert_allclose(_np(x), _np(y), rtol=1e-4, atol=1e-6)  # float rounding (seen: 2e-5)
+  assert split.num_traces == 1
+
+
+def test_split_iteration_is_for_one_device():
+  with pytest.raises(ValueError, match="split_iteration runs on one device, not 2"):
+    training.Trainer(ENV_CFG, TD3_CFG, dataclasses.replace(TRAIN_CFG, split_iteration=True), num_shards=2)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_saves_checkpoint_and_policy(tmp_path, use_trainer, sig):
   leaked = []

@@ -6,10 +6,13 @@
 # ends at its first eval past 96 s, two or three trained evals in, so at least one epoch after the
 # first, which shares the card with the step-0 eval, gives the training's own rate). The shared
 # evaluator keeps XLA's defaults, so the step-0 eval's compile is the same work in every variant.
-# Default variants (about 110-125 s each, ~270 s with the wheels' install):
+# Default variants (about 110-125 s each, ~390 s with the wheels' install):
 #   default         as the peers suite runs now: on a GPU the yardstick compiles its gait eval beside
 #                   its return eval (GPU run 18, H100, seed 1: ours' step-0 eval ended at 35.7 s
 #                   against 53.3 s with the two compiled one after the other)
+#   split           ours' iteration as two jits, the env steps and the updates, compiled side by side
+#                   (`--peer-ours-split-iteration`; on an H100 the rollout row compiled in 11-15 s,
+#                   runs 8 and 12, of ours' 30-33 s iteration compile)
 #   no_triton_gemm  ours' jits use cuBLAS, not Triton, for their GEMMs (run 9: Triton's GEMMs off
 #                   gave the TD3 update's best share of the peak)
 # (Run 18: `xla_gpu_enable_llvm_module_compilation_parallelism`, valid in jaxlib 0.10.2, is no
@@ -29,7 +32,7 @@ fi
 mkdir -p $OUT
 args=()
 while IFS='|' read -r name opts extra; do
-  case " ${VARIANTS:-default no_triton_gemm} " in
+  case " ${VARIANTS:-default split no_triton_gemm} " in
     *" $name "*) ;; *) continue ;; esac
   echo "== $name: ours' XLA options '$opts' $extra"
   rm -rf /tmp/startup_cache_$name $OUT/startup_$name.json  # cold: no compile of an earlier run
@@ -40,6 +43,7 @@ while IFS='|' read -r name opts extra; do
   args+=("$name=$OUT/startup_$name.json")  # a failed variant's row says so
 done <<'LIST'
 default||
+split||--peer-ours-split-iteration
 eval_serial||--peer-eval-compile serial
 no_triton_autotune0|xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=0|
 no_triton_autotune1|xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=1|

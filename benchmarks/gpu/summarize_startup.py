@@ -4,7 +4,8 @@ benchmarks/gpu/startup_xla_options.sh (a `run.py --suite peers --peer-methods ou
   python benchmarks/gpu/summarize_startup.py NAME=JSON [NAME=JSON ...]
 
 Per variant, from ours' peer row: its XLA options (`--peer-ours-xla-options`) and the yardstick's
-eval compile where not serial (`--peer-eval-compile`), setup (up to init's end), the iteration's
+eval compile where not serial (`--peer-eval-compile`), a split iteration
+(`--peer-ours-split-iteration`), setup (up to init's end), the iteration's
 compile and when training began (init run and the iteration compiled; train_first compiles it
 beside init, from iteration_compile_start_s), when the step-0 eval (in its thread) ended and its
 two parts' seconds (Brax's return eval, the gait eval: each with its compile), the first
@@ -51,6 +52,8 @@ def row(name, path):
   opts = ", ".join(c.get("xla_options") or []) or "(XLA defaults)"
   if c.get("eval_compile", "serial") != "serial":
     opts += f"; eval compile {c['eval_compile']}"
+  if c.get("split_iteration"):
+    opts += "; split iteration"
   parts = "-"  # the step-0 eval's two parts: Brax's return eval, then (or beside it) the gait eval
   if step0 and "return_eval_s" in step0:
     parts = f"{step0['return_eval_s']:.1f} s, {step0.get('gait_eval_s', float('nan')):.1f} s"
