@@ -161,8 +161,11 @@ def run_all(n: int, budget_s: float, est_env_sps: float, est_train_sps: float,
     say(f"  peer {method} at {n} robots, budget {budget_s:g}s, gait eval {len(gait.cases)} cases x "
         f"{gait.episodes} starts")
     if method == "ours":
-      xla = tuple(ours_xla_options)
-      train = dict({"xla_options": xla} if xla else {}, **({"split_iteration": True} if ours_split_iteration else {}))
+      train = {}  # ours' TrainConfig overrides
+      if ours_xla_options:
+        train["xla_options"] = tuple(ours_xla_options)
+      if ours_split_iteration:
+        train["split_iteration"] = True
       curves.append(run_ours(env_config, n, budget_s, gait, num_evals, smoke, seed=seed, start=ours_start,
                              train_overrides=train or None,
                              eval_compile=eval_compile, say=say))

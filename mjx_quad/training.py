@@ -100,7 +100,6 @@ class Trainer:
     self.initial_policy = jit(self._initial_policy)
     members_of = jax.vmap if self.population else (lambda f: f)  # a population: over its member axis
     self.init = jit(members_of(self._init))
-    self.iteration = jit(members_of(self._iteration), donate_argnums=0)
     self.evaluate = jit(jax.vmap(self._evaluate, in_axes=(0, 0, None)) if self.population else self._evaluate)
     if train_config.split_iteration:  # the same iteration as two jits (`compile_iteration`)
       if num_shards > 1:
@@ -108,6 +107,8 @@ class Trainer:
       self.collect = jit(members_of(self._traced_collect), donate_argnums=0)
       self.learn = jit(members_of(self._learn), donate_argnums=0)
       self.iteration = self._split_iteration
+    else:
+      self.iteration = jit(members_of(self._iteration), donate_argnums=0)
     self.num_traces = 0  # incremented when `iteration` is traced (recompile detector)
     self._evaluate_compiled = None  # compile_evaluation's executable, once it has run
 
@@ -325,7 +326,6 @@ class Trainer:
   def _learn(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
     """The iteration's G updates (once the rings hold a minibatch) and its counters."""
     tc = self.train_config
-    metrics = {}
 
     def skip(ts):
       zeros = jax.eval_shape(lambda t: self._updates(t)[1], ts)
@@ -333,7 +333,7 @@ class Trainer:
 
     ready = jnp.min(ts.buffer.size) >= tc.batch_size // self.num_shards
     ts, upd_m = jax.lax.cond(ready, self._updates, skip, ts)
-    metrics.update({f"td3/{k}": v for k, v in upd_m.items()})
+    metrics = {f"td3/{k}": v for k, v in upd_m.items()}
     ts = ts.replace(iteration=ts.iteration + 1)
     metrics["recent_return"] = jnp.where(
         ts.recent_count > 0,
