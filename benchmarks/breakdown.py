@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from benchmarks import timing
 from benchmarks.rows import Options, tree_mib, ceiling, env, rollout, training
-from mjx_quad import normalizer, replay
+from mjx_quad import collect_learn, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.config import TD3Config
 from mjx_quad.training import Trainer
@@ -118,7 +118,7 @@ def profile(n: int, opts: Options, known: Optional[Dict[str, Dict[str, Any]]] = 
   # updates: G TD3 updates on minibatches sampled from a (filled) buffer
   ts = ts.replace(buffer=ts.buffer.replace(
       size=jnp.full_like(ts.buffer.size, ts.buffer.capacity)))
-  upd = jax.jit(lambda ts: trainer._updates(ts)[0], donate_argnums=0)
+  upd = jax.jit(lambda ts: collect_learn.updates(trainer, ts)[0], donate_argnums=0)
   piece("update_scan", f"sample [G={opts.updates_per_iter}, B={opts.batch_size}] + G TD3 updates",
         timing.measure(upd, ts, repeats=opts.repeats, min_repeat_s=opts.min_repeat_s))
 

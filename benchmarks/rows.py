@@ -20,13 +20,14 @@ training: once per K steps.
             ceiling_hold's physics load, so env_hold / ceiling_hold is the env's own overhead
             (PD, fault masks, lock brakes, reward, observation, auto-reset), and env / env_hold
             what random faults and random actions add to the physics itself.
-  rollout   `Trainer._env_step` scanned K times: env + actor (normalised obs) + exploration
+  rollout   `collect_learn.env_step` scanned K times: env + actor (normalised obs) + exploration
             noise + replay insert + running obs statistics (no TD3 update).
   training  `Trainer.iteration`: the rollout above plus G TD3 updates of batch B.
 """
 from __future__ import annotations
 
 import contextlib
+import functools
 import dataclasses
 import math
 from typing import Any, Dict, Optional
@@ -36,6 +37,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from benchmarks import timing
+from mjx_quad import collect_learn
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.auto_reset import AutoReset
 from mjx_quad.env import QuadrupedEnv
@@ -172,7 +174,7 @@ def rollout_fn(trainer: Trainer):
   k = trainer.train_config.env_steps_per_iter
 
   def chunk(ts):
-    return jax.lax.scan(trainer._env_step, ts, jnp.arange(k))[0]
+    return jax.lax.scan(functools.partial(collect_learn.env_step, trainer), ts, jnp.arange(k))[0]
 
   return jax.jit(chunk, donate_argnums=0)
 

@@ -2,17 +2,9 @@
 
     TrainState --iteration--> TrainState, metrics       (one jax.jit, state donated)
 
-(TrainConfig.split_iteration: the same as two donated jits, `collect` (1.) then `learn` (2.),
-which `Trainer.compile_iteration` compiles side by side.)
-
-One iteration:
-  1. lax.scan over K control steps: actor(normalised obs) + exploration noise
-     (uniform random actions during warm-up) -> vmapped env.step with
-     auto-reset -> Transition(obs, action, reward, final_obs, terminated,
-     truncated) inserted into the device ring buffer; noise reset for finished
-     robots; running observation statistics updated.
-  2. lax.scan over G TD3 updates on minibatches sampled as one [G, B] block,
-     observations normalised with the current statistics.
+One iteration is (1.) `collect`, K control steps of every robot into the device ring buffer, then
+(2.) `learn`, G TD3 updates: mjx_quad/collect_learn.py. With TrainConfig.split_iteration the two
+are donated jits of their own, which `Trainer.compile_iteration` compiles side by side.
 The state itself and its checkpoint tree are mjx_quad/train_state.py. The Python
 loop outside (mjx_quad/runner.py) only logs, evaluates, checkpoints and tests the
 stop rule; nothing here syncs with the host.
@@ -32,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import background, fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state, xla_options
+from mjx_quad import background, collect_learn, fault_mix, faults, gait_eval, hparams, normalizer, replay, train_state, xla_options
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
@@ -123,7 +115,7 @@ class Trainer:
       collect = self.collect.lower(shapes).compile()
     finally:  # an error or Ctrl-C here leaves no compile running behind it
       learn.join()
-    return functools.partial(_run_parts, collect, learn.wait())
+    return functools.partial(collect_learn.run_parts, collect, learn.wait())
 
   def _init_args(self) -> tuple:  # one learner: PRNGKey(seed); a population: each member's, and its hp
     if not self.population:
@@ -242,108 +234,23 @@ class Trainer:
   def _evaluate(self, actor_params, stats, inputs) -> Dict[str, jax.Array]:
     return self.gait.run(lambda obs: self.policy(actor_params, stats, obs), inputs)
 
-  # ----- one iteration --------------------------------------------------------
-  def _env_step(self, ts: TrainState, k: jax.Array):
-    tc, cfg = self.train_config, self.td3_config
-    rng, k_noise, k_rand, k_reset = jax.random.split(ts.rng, 4)
-    obs = ts.env_state.obs
-    noise_state, eps = noise_lib.sample(ts.noise, k_noise, cfg, ts.hp)
-    action = jnp.clip(self.policy(ts.agent.actor_params, ts.obs_stats, obs) + eps, -1.0, 1.0)
-    env_steps_so_far = (ts.iteration * tc.env_steps_per_iter + k) * tc.num_envs
-    warm = env_steps_so_far < tc.warmup_steps
-    action = jnp.where(warm, jax.random.uniform(k_rand, action.shape, minval=-1.0, maxval=1.0), action)
-    nxt = jax.vmap(self.env.step)(ts.env_state, action)
-    done = nxt.done > 0
-    trunc = nxt.info["truncation"]
-    # the learner's fall penalty, reward weights and kernel widths replace the env config's (equal
-    # unless a population varies them; each acts on its own term, where the reward variant has it)
-    reward = hparams.learner_reward(nxt.reward, nxt.metrics, ts.hp, self._config_hp,
-                                    self.env_config.reward_weights[3])
-    trans = replay.Transition(obs=obs, action=action, reward=reward,
-                              next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),
-                              truncated=trunc)
-    # returns as this learner is paid them (the env's own episode return is the config's reward)
-    ep_return = ts.learner_return + reward
-    ring, pos, count = push_recent(ts.recent_returns, ts.recent_pos, ts.recent_count, ep_return, done)
-    obs_stats = normalizer.update(ts.obs_stats, obs) if tc.normalize_obs else ts.obs_stats
-    # robots [N] -> [S, N/S]: shard s owns robots s*N/S ... (s+1)*N/S - 1 and ring s
-    trans = jax.tree.map(lambda x: x.reshape((self.num_shards, -1) + x.shape[1:]), trans)
-    ts = ts.replace(
-        buffer=jax.vmap(replay.insert)(ts.buffer, trans), env_state=nxt,
-        noise=noise_lib.reset(noise_state, done, k_reset, cfg, ts.hp), obs_stats=obs_stats, rng=rng,
-        episodes=ts.episodes + jnp.sum(done).astype(jnp.int32),
-        falls=ts.falls + jnp.sum(nxt.metrics["fell"]).astype(jnp.int32),
-        nonfinite=ts.nonfinite + jnp.sum(nxt.metrics["nonfinite"]).astype(jnp.int32),
-        learner_return=jnp.where(done, 0.0, ep_return),
-        recent_returns=ring, recent_pos=pos, recent_count=count)
-    step_metrics = {f"reward/{k}": jnp.mean(v) for k, v in nxt.metrics.items()
-                    if k not in ("fell", "nonfinite")}
-    step_metrics["reward/total"] = jnp.mean(nxt.reward)
-    step_metrics["fall_rate"] = jnp.mean(nxt.metrics["fell"])
-    step_metrics["speed"] = jnp.mean(nxt.pipeline_state.qvel[:, 0])
-    return ts, step_metrics
-
-  def _sample(self, buffer: replay.ReplayBuffer, hp: hparams.HParams, key: jax.Array) -> replay.Transition:
-    """One iteration's G minibatches [G, B, ...] from the S shards' rings (B/S from each); with
-    `n_step` > 1 as n-step returns under the learner's own gamma."""
-    tc = self.train_config
-    S, G = self.num_shards, tc.updates_per_iter
-    n, shape = self.td3_config.n_step, (G, tc.batch_size // S)
-    if n == 1:
-      draw = lambda b, k: replay.sample(b, k, shape)
-    else:  # a shard's ring gets its num_envs / S robots' rows in each insert
-      draw = lambda b, k: replay.sample_nstep(b, k, shape, n, tc.num_envs // S, hp.gamma)
-    per_shard = jax.vmap(draw)(buffer, jax.random.split(key, S))   # [S, G, B/S, ...]
-    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((G, tc.batch_size) + x.shape[3:]),
-                        per_shard)
-
-  def _updates(self, ts: TrainState):
-    rng, k_sample, k_upd = jax.random.split(ts.rng, 3)
-    batches = self._sample(ts.buffer, ts.hp, k_sample)                # [G, B, ...]
-    if self.batch_sharding is not None:
-      batches = jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, self.batch_sharding), batches)
-    batches = batches.replace(obs=self.normalize(ts.obs_stats, batches.obs),
-                              next_obs=self.normalize(ts.obs_stats, batches.next_obs))
-    agent, m = td3.updates_scan(ts.agent, batches, k_upd, self.nets, self.td3_config, ts.hp)
-    return ts.replace(agent=agent, rng=rng), m
-
+  # ----- one iteration (its two parts: mjx_quad/collect_learn.py) -----------
   def _iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
     self.num_traces += 1
-    return _run_parts(self._collect, self._learn, ts)
+    return collect_learn.run_parts(self._collect, self._learn, ts)
 
   def _split_iteration(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
-    return _run_parts(self.collect, self.learn, ts)
+    return collect_learn.run_parts(self.collect, self.learn, ts)
 
   def _traced_collect(self, ts: TrainState):  # split_iteration: a trace of collect is one of the iteration
     self.num_traces += 1
     return self._collect(ts)
 
   def _collect(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
-    """The iteration's K env steps of all robots (their metrics averaged over the steps)."""
-    ts, step_m = jax.lax.scan(self._env_step, ts, jnp.arange(self.train_config.env_steps_per_iter))
-    return ts, jax.tree.map(jnp.mean, step_m)
+    return collect_learn.collect(self, ts)
 
   def _learn(self, ts: TrainState) -> Tuple[TrainState, Dict[str, jax.Array]]:
-    """The iteration's G updates (once the rings hold a minibatch) and its counters."""
-    tc = self.train_config
-
-    def skip(ts):
-      zeros = jax.eval_shape(lambda t: self._updates(t)[1], ts)
-      return ts, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), zeros)
-
-    ready = jnp.min(ts.buffer.size) >= tc.batch_size // self.num_shards
-    ts, upd_m = jax.lax.cond(ready, self._updates, skip, ts)
-    metrics = {f"td3/{k}": v for k, v in upd_m.items()}
-    ts = ts.replace(iteration=ts.iteration + 1)
-    metrics["recent_return"] = jnp.where(
-        ts.recent_count > 0,
-        jnp.sum(jnp.where(jnp.arange(RECENT) < ts.recent_count, ts.recent_returns, 0.0))
-        / jnp.maximum(ts.recent_count, 1), jnp.nan)
-    metrics["episodes"] = ts.episodes
-    metrics["falls"] = ts.falls
-    metrics["nonfinite"] = ts.nonfinite
-    metrics["buffer_size"] = jnp.sum(ts.buffer.size)
-    return ts, metrics
+    return collect_learn.learn(self, ts)
 
   # ----- checkpointable part -------------------------------------------------
   def checkpoint_tree(self, ts: TrainState) -> Dict[str, Any]:
@@ -353,10 +260,3 @@ class Trainer:
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
     return train_state.from_checkpoint_tree(ts, tree)
 
-
-def _run_parts(collect: Callable, learn: Callable, ts: TrainState):
-  """One iteration from its two parts: collect's step metrics and learn's, in the key order a jit's
-  output dict has (sorted), whichever way it ran."""
-  ts, metrics = collect(ts)
-  ts, learned = learn(ts)
-  return ts, dict(sorted({**metrics, **learned}.items()))

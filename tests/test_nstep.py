@@ -5,13 +5,14 @@ over a made-up history whose observations name (robot, step)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import replay, training
+from mjx_quad import collect_learn, replay, training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from nstep_reference import history, nstep_return
 
@@ -35,7 +36,7 @@ def test_trainer_samples_each_robots_own_next_steps_under_its_learners_gamma(sha
                               next_obs=nxt, terminated=term[t], truncated=trunc[t])
     trans = jax.tree.map(lambda x: jnp.asarray(x).reshape((shards, -1) + x.shape[1:]), trans)
     buf = jax.vmap(replay.insert)(buf, trans)
-  b = jax.jit(tr._sample)(buf, hp, jax.random.PRNGKey(1))
+  b = jax.jit(functools.partial(collect_learn.sample, tr))(buf, hp, jax.random.PRNGKey(1))
   assert b.obs.shape == (2, 64, D) and b.steps.shape == (2, 64)
   obs, steps = np.asarray(b.obs).reshape(-1, D), np.asarray(b.steps).reshape(-1)
   got, nxt = np.asarray(b.reward).reshape(-1), np.asarray(b.next_obs).reshape(-1, D)
