@@ -12,7 +12,8 @@
 #                   against 53.3 s with the two compiled one after the other)
 #   split           ours' iteration as two jits, the env steps and the updates, compiled side by side
 #                   (`--peer-ours-split-iteration`; on an H100 the rollout row compiled in 11-15 s,
-#                   runs 8 and 12, of ours' 30-33 s iteration compile)
+#                   runs 8 and 12, of ours' 30-33 s iteration compile; run 19, H100: training
+#                   from 49.8 s against 59.3-62.7 s, the return 20 later, 87.7 s against 76-80 s)
 #   no_triton_gemm  ours' jits use cuBLAS, not Triton, for their GEMMs (run 9: Triton's GEMMs off
 #                   gave the TD3 update's best share of the peak)
 # (Run 18: `xla_gpu_enable_llvm_module_compilation_parallelism`, valid in jaxlib 0.10.2, is no
