@@ -27,8 +27,8 @@ training: once per K steps.
 from __future__ import annotations
 
 import contextlib
-import functools
 import dataclasses
+import functools
 import math
 from typing import Any, Dict, Optional
 

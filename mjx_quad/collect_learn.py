@@ -44,7 +44,7 @@ def env_step(t, ts: TrainState, k: jax.Array) -> Tuple[TrainState, Metrics]:
   trunc = nxt.info["truncation"]
   # the learner's fall penalty, reward weights and kernel widths replace the env config's (equal
   # unless a population varies them; each acts on its own term, where the reward variant has it)
-  reward = hparams.learner_reward(nxt.reward, nxt.metrics, ts.hp, t._config_hp,
+  reward = hparams.learner_reward(nxt.reward, nxt.metrics, ts.hp, t.config_hp,
                                   t.env_config.reward_weights[3])
   trans = replay.Transition(obs=obs, action=action, reward=reward,
                             next_obs=nxt.info["final_obs"], terminated=nxt.done * (1.0 - trunc),

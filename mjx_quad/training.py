@@ -30,7 +30,7 @@ from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.auto_reset import AutoReset
 from mjx_quad.env import QuadrupedEnv
-from mjx_quad.train_state import (RECENT, Member, TrainState, push_recent, step_budget,  # noqa: F401
+from mjx_quad.train_state import (RECENT, Member, TrainState, step_budget,  # noqa: F401
                                   target_return)
 
 
@@ -79,7 +79,7 @@ class Trainer:
     hps = [hparams.make(env_config, td3_config, dict(m.overrides)) for m in self.members]
     self.hp = hps[0]  # the single learner's (population: member 0's)
     self.member_hp = hparams.stack(hps)
-    self._config_hp = hparams.defaults(env_config, td3_config)  # Python floats: what the env pays
+    self.config_hp = hparams.defaults(env_config, td3_config)  # Python floats: what the env pays
     self.gait = gait_eval.GaitEval(self.base_env, gait_eval.cases_for(env_config),
                                    train_config.eval_episodes)
     if self.mixing and tuple(self.gait.cases) != faults.condition_names():
@@ -259,4 +259,3 @@ class Trainer:
 
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
     return train_state.from_checkpoint_tree(ts, tree)
-
