@@ -10,7 +10,8 @@ A seed whose method never got there counts as later than its run's end (`benchma
 the two methods' times within one run (compile and evals inside each method's clock); where only
 ours got there it is at most ours' time / the peer's whole run ("< x"), where only the peer did at
 least ours' whole run / the peer's time ("> x"); its median [min, max] is over the seeds where both
-got there.
+got there, and its median over every seed is given where the bounds decide it (`median_bounds`:
+seed 1 0.64, seed 2 < 0.32, seed 3 0.59 have the median 0.59), else as the range they leave.
 Refuses runs of different devices, sizes (--smoke), XLA_FLAGS or options other than the seed, peer
 rows of different budgets, robot counts, targets, yardstick compiles (`--peer-eval-compile`) or
 (ours) start modes or XLA options, one method twice at one seed, and runs without a peer row
@@ -23,6 +24,8 @@ import json
 import os
 import sys
 from typing import Any, Dict, List, Optional
+
+import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
@@ -54,6 +57,27 @@ def ratio(ours: Dict[str, Any], peer: Dict[str, Any], key: str) -> Dict[str, Any
   if b is not None:
     return {"value": ours["wall_s"] / b, "bound": ">"}
   return {"value": None, "bound": None}
+
+
+def median_bounds(seeds: List[Dict[str, Any]]) -> Dict[str, float]:
+  """The lowest and highest median over every seed that the per-seed `ratio`s allow: '<' x is in
+  [0, x], '>' x in [x, inf), a seed where neither got there in [0, inf); the median is monotone in
+  each value, so putting every seed at its low (high) end gives the low (high) median. Equal ends:
+  the median is known exactly though some seeds are bounds only."""
+  if not seeds:
+    raise ValueError("no seeds to take a median over")
+  lo = [x["value"] if x["bound"] in ("=", ">") else 0.0 for x in seeds]
+  hi = [x["value"] if x["bound"] in ("=", "<") else np.inf for x in seeds]
+  return {"low": float(np.median(lo)), "high": float(np.median(hi)), "n": len(seeds)}
+
+
+def _median_text(b: Dict[str, float]) -> str:
+  lo, hi, n = b["low"], b["high"], b["n"]
+  if lo == hi:
+    return f"median over all {n} seeds {lo:.2f}"
+  if not np.isfinite(hi):
+    return f"median over all {n} seeds > {lo:.2f}" if lo > 0 else f"median over all {n} seeds unknown"
+  return f"median over all {n} seeds < {hi:.2f}" if lo == 0 else f"median over all {n} seeds in [{lo:.2f}, {hi:.2f}]"
 
 
 def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
@@ -113,12 +137,13 @@ def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
     for key, r in by_key.items():
       both = [x["value"] for x in r["seeds"] if x["bound"] == "="]
       r["both"] = censored(both) if both else None
+      r["all"] = median_bounds(r["seeds"])
       each = ", ".join(f"seed {x['seed']}: " + ("-" if x["value"] is None else
                                                   f"{'' if x['bound'] == '=' else x['bound'] + ' '}{x['value']:.2f}")
                        for x in r["seeds"])
       med = (f"{fmt(r['both'], 1, '', '.2f', 0.0)} over the {len(both)} seed(s) where both got there"
              if both else "no seed where both got there")
-      text.append(f"ours / {m}, {key}: {med} ({each})")
+      text.append(f"ours / {m}, {key}: {med}; {_median_text(r['all'])} ({each})")
   return {"budget_s": budget, "num_envs": n, "target_return": target, "methods": methods,
           "ratios": ratios, "text": text}
 

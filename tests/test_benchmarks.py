@@ -603,9 +603,19 @@ def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_pat
   assert r["both"]["median"] == 0.5 and r["both"]["n"] == 1  # only seed 0 has both
   g = out["ratios"]["brax_ppo"]["time_to_gait_s"]
   assert [x["bound"] for x in g["seeds"]] == ["<", "<", ">"] and g["both"] is None
+  # over every seed: 0.5, (< 0.30) and (> 1.27) have the median 0.5 whatever the bounds hide;
+  # gait (< 0.20), (< 0.30), (> 1.06) leave it in [0, 0.30]
+  assert r["all"] == {"low": 0.5, "high": 0.5, "n": 3}
+  assert g["all"]["low"] == 0.0 and g["all"]["high"] == pytest.approx(0.3)
+  mb = peer_seeds.median_bounds
+  assert mb([{"value": 0.4, "bound": "="}, {"value": None, "bound": None}]) == {"low": 0.2, "high": float("inf"), "n": 2}
+  assert mb([{"value": 0.7, "bound": ">"}, {"value": 0.5, "bound": "="}, {"value": 0.9, "bound": "="}])["low"] == 0.7
+  with pytest.raises(ValueError, match="no seeds"):
+    mb([])
   text = "\n".join(out["text"])
   assert "| ours_td3 | 3 (0, 1, 2) | 60.0 s [50.0 s, > 190.0 s] | 0.06 M [0.05 M, > 0.19 M] |" in text
   assert "seed 1: < 0.30" in text and "seed 2: > 1.27" in text and "0.50 [0.50, 0.50] over the 1 seed(s)" in text
+  assert "median over all 3 seeds 0.50 (seed 0" in text and "median over all 3 seeds < 0.30 (seed 0" in text
   # refusals: one-line errors naming what differs
   for bad, message in ((lambda rs: rs[1]["meta"].update(device="NVIDIA H200"), "different devices"),
                        (lambda rs: rs[1]["meta"]["options"].update(impl="warp"), "options \\(other than --seed\\)"),

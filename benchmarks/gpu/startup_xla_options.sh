@@ -19,7 +19,10 @@
 # (Run 18: `xla_gpu_enable_llvm_module_compilation_parallelism`, valid in jaxlib 0.10.2, is no
 # compile option of jaxlib 0.11.2, the device's; TrainConfig.xla_options refused it in one line.)
 # By name only (VARIANTS="..."): eval_serial (the yardstick's two compiles one after the other, as
-# before run 18), no_triton_autotune0, no_triton_autotune1, autotune1 (run 17's process-wide autotune 0 cut the compile by 16 s but ran training 3.2x slower).
+# before run 18), no_triton_autotune0, no_triton_autotune1, autotune1 (run 17's process-wide autotune 0 cut the compile by 16 s but ran training 3.2x slower;
+# run 20, H100, seed 1: autotune1 46.9 s of compile against the default's 48.4 s, no_triton_autotune1 36.0 s
+# at a 2.9 % lower rate, the return 20 at 54.9 s against 67.3 s, but in the peers run at seed 2 later, 67.6 s
+# against 62.5 s: not the default).
 # SEED (default 1), ROW_TIMEOUT (default 140 s) per variant; VARIANTS="name ..." runs those only.
 # Results: $OUT/startup_<variant>.{json,txt} and $OUT/startup.md (summarize_startup.py's table).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/startup_xla_options.sh
