@@ -610,6 +610,7 @@ def test_peer_seeds_gives_each_methods_spread_and_ratios_within_each_run(tmp_pat
   mb = peer_seeds.median_bounds
   assert mb([{"value": 0.4, "bound": "="}, {"value": None, "bound": None}]) == {"low": 0.2, "high": float("inf"), "n": 2}
   assert mb([{"value": 0.7, "bound": ">"}, {"value": 0.5, "bound": "="}, {"value": 0.9, "bound": "="}])["low"] == 0.7
+  assert mb([{"value": 0.4, "bound": "="}, {"value": 0.6, "bound": ">"}])["high"] == float("inf")  # > 0.6: no upper end
   with pytest.raises(ValueError, match="no seeds"):
     mb([])
   text = "\n".join(out["text"])
