@@ -82,7 +82,8 @@ def _median_text(b: Dict[str, float]) -> str:
 
 def summarize(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
   """{"methods": per method its seeds and censored times, "ratios": per peer its per-seed ratios
-  and their median over the seeds where both got there, "text": Markdown lines}."""
+  and their median over the seeds where both got there ("both") and over every seed ("all",
+  `median_bounds`), "text": Markdown lines}."""
   if not runs:
     raise ValueError("no runs to summarise")
   require_same(runs, (("device", "devices"), ("smoke", "sizes (--smoke)"), ("xla_flags", "XLA_FLAGS")))
