@@ -20,14 +20,14 @@ else seed-sim.
 --matrix runs healthy + every single-joint fault (12 joints x free/locked) over --episodes random
 starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and matrix.png.
 --double runs healthy + every pair of joints on two different legs x free/locked each (216 double
-faults, mjx_quad/eval_pairs.py) over --episodes starts (default 4), and writes EVALDIR/double.json:
+faults, mjx_quad/evaluate/pairs.py) over --episodes starts (default 4), and writes EVALDIR/double.json:
 success per pair and per pair class (front / rear / side / diagonal legs x the two kinds).
 
---detect measures the fault detector (mjx_quad/detect.py, docs/detector.md) on rollouts: every
+--detect measures the fault detector (mjx_quad/detect/detector.py, docs/detector.md) on rollouts: every
 single-joint fault x --episodes (default 4) with its onset drawn uniformly in --onset (default
 0.5..5 s), plus --healthy-episodes healthy robots (default 32), each --duration long, in one batch
 on --backend; writes EVALDIR/detect.json (accuracy overall, per kind and per condition, delay after
-the onset, false alarms per healthy robot-hour; mjx_quad/detect_eval.py defines them). --matrix,
+the onset, false alarms per healthy robot-hour; mjx_quad/detect/measure.py defines them). --matrix,
 --double and --detect combine with each other and with a scenario run; each writes its own files.
 
 COM = subtree_com of the torso body (the whole robot's centre of mass). Bad input (a missing or
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--policy", required=True, metavar="DIR", help="exported policy directory")
   p.add_argument("--scenario", default=None, help="seed-sim | seed-onset | healthy")
   p.add_argument("--fault", default=None, metavar="SPEC",
-                 help="fault spec (grammar of mjx_quad/faults.py: FR_knee:free, FR_knee:free@0.2, "
+                 help="fault spec (grammar of mjx_quad/sim/faults.py: FR_knee:free, FR_knee:free@0.2, "
                       "RL_hip:locked=0.6@1.5, 'random', ...); a distribution is sampled per episode")
   p.add_argument("--matrix", action="store_true", help="the fault-tolerance matrix (25 scenarios)")
   p.add_argument("--double", action="store_true",
@@ -100,8 +100,10 @@ def _err(msg: str) -> int:
 
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
-  from mjx_quad import evaluation as ev
-  from mjx_quad import compile_cache, faults, plots
+  from mjx_quad import evaluate as ev
+  from mjx_quad.train import compile_cache
+  from mjx_quad.sim import faults
+  from mjx_quad.evaluate import plots
   say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
   try:
     compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
@@ -141,7 +143,7 @@ def main(argv=None) -> int:
     if args.detector_weights and not args.detect:
       raise ev.EvalError(f"--detector-weights {args.detector_weights} needs --detect")
     if args.detect:
-      from mjx_quad import detect, detect_eval
+      from mjx_quad.detect import detector as detect, measure as detect_eval
       det_config = detect.DetectorConfig(weights=args.detector_weights or detect.weights_for(lp.path))
       detect.Detector(lp.meta, det_config)  # a policy it cannot read (not PD control) or bad weights fail here
       det_onset = detect_eval.DEFAULT_ONSET_S if args.onset is None else (parts[0], parts[-1])
@@ -216,7 +218,7 @@ def main(argv=None) -> int:
       say(ev.matrix_table(m))
       say(f"wrote {out}/matrix.json and matrix.png ({m['rollout_s']:.1f} s rollout incl. compile)")
     if args.double:
-      from mjx_quad import eval_pairs
+      from mjx_quad.evaluate import pairs as eval_pairs
       E = args.episodes or 4
       n = (1 + len(eval_pairs.pair_conditions())) * E
       say(f"eval: double-fault matrix, healthy + 216 pairs x {E} starts x {steps * lp.control_dt:g} s = "

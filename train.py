@@ -7,7 +7,7 @@
   python train.py --sweep "tau=0.005,0.05;gamma=0.97,0.99" --seeds 3   # 12 learners in one jit
   python train.py --resume runs/random                   # continue from the latest checkpoint
 
-Recipes (--preset, mjx_quad/presets.py): 'fast' (default) is a FastTD3-style recipe (large
+Recipes (--preset, mjx_quad/train/presets.py): 'fast' (default) is a FastTD3-style recipe (large
 batches, many updates per step, fast target updates, per-robot noise scales, a fall penalty) on
 the track reward (the seed reward's terms, speed weight K1 = 5, the movement incentive paid on
 the path x = v_target*t, sway term -5) with the path error observed and no fault flags; on a GPU
@@ -35,9 +35,9 @@ import os
 import sys
 import time
 
-from mjx_quad import presets
+from mjx_quad.train import presets
 from mjx_quad.config import EnvConfig, FaultConfig, TD3Config, TrainConfig
-from mjx_quad.train_flags import BOOL_FIELDS, FLAGS, RESUMABLE, _pos_int
+from mjx_quad.train.flags import BOOL_FIELDS, FLAGS, RESUMABLE, _pos_int
 
 
 def _shown(v):
@@ -117,7 +117,7 @@ def _without_inert_terms(args, env: EnvConfig) -> EnvConfig:
   kernel, sway and offset terms under 'seed'): a typed value that would act is an error (it would
   be ignored); a preset's (`fast`'s track kernel and sway term) is reset with the reward it was
   set for."""
-  from mjx_quad import hparams
+  from mjx_quad.agent import hparams
   inert = {}
   for field, term in hparams.inert_env_fields(env).items():
     typed, default = getattr(args, field), getattr(EnvConfig, field)
@@ -130,10 +130,11 @@ def _without_inert_terms(args, env: EnvConfig) -> EnvConfig:
 
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
-  from mjx_quad import distributed
+  from mjx_quad.train import distributed
   distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
-  from mjx_quad import checkpoint, compile_cache, faults, final_eval, run_dir, runner
+  from mjx_quad.train import checkpoint, compile_cache, final_eval, run_dir, runner
+  from mjx_quad.sim import faults
   has_gpu = jax.default_backend() == "gpu"
   try:
     compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
@@ -169,7 +170,7 @@ def main(argv=None) -> int:
 
 
 def _members(args, seed: int):
-  from mjx_quad import population
+  from mjx_quad.train import population
   if args.sweep and args.population:
     raise ValueError("give --population (seeds of one configuration) or --sweep, not both")
   if args.sweep:

@@ -24,7 +24,7 @@ import numpy as np
 from brax.envs.base import Wrapper
 
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 
 def device_put_replicated(tree: Any, devices: Sequence[jax.Device]) -> Any:

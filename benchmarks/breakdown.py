@@ -18,10 +18,11 @@ import jax.numpy as jnp
 
 from benchmarks import timing
 from benchmarks.rows import Options, tree_mib, ceiling, env, rollout, training
-from mjx_quad import collect_learn, normalizer, replay
+from mjx_quad.train import iteration as collect_learn
+from mjx_quad.agent import normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.config import TD3Config
-from mjx_quad.training import Trainer
+from mjx_quad.train.trainer import Trainer
 
 
 def _insert(buf, trans):

@@ -1,6 +1,6 @@
-"""Fault detector benchmark: accuracy, delay and false alarms of `mjx_quad.detect` on rollouts.
+"""Fault detector benchmark: accuracy, delay and false alarms of `mjx_quad.detect.detector` on rollouts.
 
-A thin CLI over `mjx_quad.detect_eval` (which `eval.py --detect` uses too). Rollouts are native
+A thin CLI over `mjx_quad.detect.measure` (which `eval.py --detect` uses too). Rollouts are native
 MuJoCo (`evaluation.rollout_native`, CPU; `--backend mjx`: one batched MJX rollout, for a GPU) of a
 shipped policy: every single-joint fault (12 joints x free/locked) with its onset drawn uniformly
 in [0.5, 5] s, 6 s each, and healthy 10 s episodes. The detector sees only what a robot computer
@@ -35,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mjx_quad import detect_eval  # noqa: E402
-from mjx_quad.detect_eval import conditions, evaluate, table  # noqa: E402,F401
+from mjx_quad.detect import measure as detect_eval  # noqa: E402
+from mjx_quad.detect.measure import conditions, evaluate, table  # noqa: E402,F401
 
 
 def generate(policy: str, seed: int, episodes: int, healthy: int, cache: str, backend: str = "mujoco",
@@ -52,7 +52,7 @@ def generate(policy: str, seed: int, episodes: int, healthy: int, cache: str, ba
       if got != key:
         raise SystemExit(f"error: cache {cache} holds other rollouts: {got}; wanted {key}; delete it or give --cache")
       return {k: d[k] for k in d.files if k != "cache_key"}
-  from mjx_quad import evaluation as ev
+  from mjx_quad import evaluate as ev
   res = detect_eval.generate(ev.load(policy), conditions(seed, episodes), healthy, seed=seed, backend=backend,
                              fault_s=fault_s, healthy_s=healthy_s, batch=batch,
                              log=lambda m: print(m, file=sys.stderr, flush=True))

@@ -23,7 +23,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _PROGRESS = re.compile(r"^\[\s*[0-9.]+s\] steps ")
 _COMPILE = re.compile(r"init ([0-9.]+)s, first iteration \(compile \+ run\) ([0-9.]+)s")
-RECENT = 100  # mjx_quad.training.RECENT (not imported: keep jax out of this process's start)
+RECENT = 100  # mjx_quad.train.trainer.RECENT (not imported: keep jax out of this process's start)
 
 
 def smoke_args() -> List[str]:
@@ -87,7 +87,7 @@ def run(num_envs: int, budget_s: float, target: Optional[float] = None,
     raise RuntimeError(f"train.py exited {rc} with {len(recs)} records; last output:\n" + "\n".join(tail))
   if target is None:
     from mjx_quad.config import EnvConfig
-    from mjx_quad.rewards import DEFAULT_TARGET_RETURN
+    from mjx_quad.sim.rewards import DEFAULT_TARGET_RETURN
     target = DEFAULT_TARGET_RETURN[EnvConfig().reward]
   curve = []
   for i, r in enumerate(recs):

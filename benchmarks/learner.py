@@ -59,7 +59,7 @@ def row(batch: int, width: int, dtype: str, repeats: int, min_repeat_s: float, u
   from benchmarks import timing
   from mjx_quad.agent import td3
   from mjx_quad.config import TD3Config
-  from mjx_quad.replay import Transition
+  from mjx_quad.agent.replay import Transition
 
   cfg = TD3Config(actor_hidden=(width, width), critic_hidden=(width, width), compute_dtype=dtype)
   nets = td3.make_networks(ACT, cfg)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Weak scaling of the training iteration over devices (mjx_quad.distributed, GSPMD).
+"""Weak scaling of the training iteration over devices (mjx_quad.train.distributed, GSPMD).
 
 For N = 1, 2, 4, ... up to jax.device_count() (or --devices 1,2,8): one Trainer of
 N x --robots-per-device robots, N x --batch-per-device minibatch and N x --buffer-per-device
@@ -78,7 +78,7 @@ def device_counts(spec, available: int):
 def one_row(n: int, args, base_rate=None, sharded: bool = True):
   import jax
   from benchmarks import timing
-  from mjx_quad import distributed, training
+  from mjx_quad.train import distributed, trainer as training
   from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
   mesh = distributed.make_mesh(n)
@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={args.cpu_devices}"])
     os.environ["JAX_PLATFORMS"] = "cpu"
   sys.path.insert(0, ROOT)
-  from mjx_quad import distributed
+  from mjx_quad.train import distributed
   distributed.maybe_initialize_distributed()
   import jax
   from benchmarks import timing

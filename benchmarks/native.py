@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from mjx_quad import world
+from mjx_quad.sim import world
 from mjx_quad.config import EnvConfig
 
 

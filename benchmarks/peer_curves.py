@@ -11,7 +11,7 @@ from typing import Any, Callable, Dict, List
 import numpy as np
 
 from benchmarks import peer_gait
-from mjx_quad import gait_eval
+from mjx_quad.evaluate import gait as gait_eval
 
 
 @dataclasses.dataclass

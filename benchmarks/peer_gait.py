@@ -2,7 +2,7 @@
 
 `GaitEvaluator` is Brax's `acting.Evaluator` (deterministic actions, `num_eval_envs` robots, one
 episode each: `eval/episode_reward`) whose `run_evaluation(params, ...)` then runs the project's
-gait eval (`mjx_quad.gait_eval.GaitEval`: `episodes` fixed starts per case of
+gait eval (`mjx_quad.evaluate.gait.GaitEval`: `episodes` fixed starts per case of
 `gait_eval.cases_for(env_config)`, one whole episode, no noise, no auto-reset) on the SAME
 deterministic policy, `eval_policy_fn(params)`, and adds `gait/*` entries to the metrics:
   gait/success       `gait_eval.summary`'s min_success (the worst case: what the stop rule tests)
@@ -38,9 +38,10 @@ from typing import Any, Callable, Dict, Iterator, List, Optional
 import jax
 from brax.training import acting
 
-from mjx_quad import background, gait_eval
+from mjx_quad.train import background
+from mjx_quad.evaluate import gait as gait_eval
 from mjx_quad.config import EnvConfig, TrainConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 GAIT_SUCCESS = TrainConfig().gait_success  # 0.95: "gait reached" (the training stop rule's level)
 METRICS = {"gait_success": "gait/success", "gait_mean_success": "gait/mean_success",

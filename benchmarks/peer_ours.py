@@ -2,7 +2,7 @@
 its training run, judged by the peers' yardstick (`run_ours`; `benchmarks/peers.py` runs it beside
 Brax's SAC and PPO).
 
-Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/presets.py`): its GPU form
+Ours trains as `train.py` does by default, `--preset fast` (`mjx_quad/train/presets.py`): its GPU form
 when jax's backend is not the CPU, else its CPU form, with N robots. The preset's env overrides
 (K1 = 5 speed weight, fall penalty, FR knee faults with onsets over 0..12 s, whatever the common
 env's fault; its observation fields give way to the common env's, and its track reward with them
@@ -36,10 +36,12 @@ from brax import envs as brax_envs
 from benchmarks import peer_gait
 from benchmarks.brax_compat import brax_env
 from benchmarks.peer_curves import Curve
-from mjx_quad import background, gait_eval, hparams, presets
+from mjx_quad.train import background, presets
+from mjx_quad.evaluate import gait as gait_eval
+from mjx_quad.agent import hparams
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.training import Trainer
+from mjx_quad.train.trainer import Trainer
 
 # the preset's fields about how long a train.py run lasts and how it evaluates: the peers' budget
 # and evaluations govern here instead (and N is the peers' robot count)

@@ -9,7 +9,7 @@ Brax ships them. Brax SAC and PPO train on the common env (the seed scenario unl
 Every method is judged on the common env by one yardstick (`peer_gait.GaitEvaluator`), every
 `budget_s / (num_evals - 1)` s: Brax's `acting.Evaluator` (deterministic actions, `num_eval_envs`
 fresh robots, one episode each of at most `episode_steps` steps; eval_return = mean episode
-return), then the project's gait eval of the same deterministic policy (`mjx_quad.gait_eval`:
+return), then the project's gait eval of the same deterministic policy (`mjx_quad.evaluate.gait`:
 `gait_episodes` fixed starts per case, the seed fault from t = 0 and the healthy robot; success =
 the worst case's share of robots still up after the whole episode and within +-20 % of the target
 speed, the training stop rule's test). Both evals' time counts inside every method's budget alike;
@@ -45,9 +45,9 @@ from benchmarks import brax_compat, peer_gait
 from benchmarks.brax_compat import brax_env
 from benchmarks.peer_curves import Curve, compare
 from benchmarks.peer_ours import run_ours
-from mjx_quad import gait_eval
+from mjx_quad.evaluate import gait as gait_eval
 from mjx_quad.config import EnvConfig, TrainConfig
-from mjx_quad.rewards import DEFAULT_TARGET_RETURN
+from mjx_quad.sim.rewards import DEFAULT_TARGET_RETURN
 
 brax_compat.install()
 

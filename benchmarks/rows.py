@@ -37,11 +37,11 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from benchmarks import timing
-from mjx_quad import collect_learn
+from mjx_quad.train import iteration as collect_learn
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.auto_reset import AutoReset
-from mjx_quad.env import QuadrupedEnv
-from mjx_quad.training import Trainer
+from mjx_quad.sim.auto_reset import AutoReset
+from mjx_quad.sim.env import QuadrupedEnv
+from mjx_quad.train.trainer import Trainer
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,7 +32,7 @@ if ROOT not in sys.path:
 
 from benchmarks.report import HEADER, row_line  # noqa: E402
 from benchmarks.suites import THROUGHPUT_ROWS, Bench  # noqa: E402
-from mjx_quad.train_flags import _xla_options  # noqa: E402
+from mjx_quad.train.flags import _xla_options  # noqa: E402
 
 SUITES = ("throughput", "scaling", "cpu", "peers", "gait")
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"

@@ -65,7 +65,7 @@ def matrix_rows(m: Dict[str, Any]) -> List[str]:
 
 def double_rows(d: Dict[str, Any]) -> List[str]:
   """The pair-class table of an eval.py double.json: success (and the worst pair's) per class."""
-  from mjx_quad.eval_pairs import KIND_PAIRS, RELATIONS
+  from mjx_quad.evaluate.pairs import KIND_PAIRS, RELATIONS
   out = [f"216 double faults (two joints on different legs) x {d['episodes']} starts, onset {d['onset_s']} s, "
          f"backend {d['backend']}: success {d['success_rate']:.1%} over all pairs; per pair class (worst pair):", "",
          "| legs | " + " | ".join(KIND_PAIRS) + " |", "| --- |" + " ---: |" * len(KIND_PAIRS)]
@@ -128,7 +128,7 @@ def main(argv=None) -> int:
                          "--json", os.path.join(a.dest, "learning_curve.json"), "--title", a.title])
   sweep = _load(os.path.join(a.run, "sweep.json")) if os.path.exists(os.path.join(a.run, "sweep.json")) else None
   lines = [f"# {os.path.basename(os.path.normpath(a.dest))}: {a.title}", "",
-           "Exported TD3 actor (`actor.npz`, `actor.onnx`, `policy.json`: format in `mjx_quad/export.py`); "
+           "Exported TD3 actor (`actor.npz`, `actor.onnx`, `policy.json`: format in `mjx_quad/deploy/export.py`); "
            f"trained fault spec `{meta.get('fault')}`, observation {meta['observation'].get('size', '?')} numbers"
            f"{' with fault flags' if meta['env_config'].get('observe_fault') else ' without fault flags'}"
            f"{', history ' + str(meta['env_config'].get('history')) if meta['env_config'].get('history') else ''}.",

@@ -1,4 +1,4 @@
-"""Trains the fault detector's classifier (mjx_quad/detect_net.py) on cached rollouts.
+"""Trains the fault detector's classifier (mjx_quad/detect/net.py) on cached rollouts.
 
 Data: `benchmarks/detector.py --seed S --cache FILE` npz files (native MuJoCo rollouts of
 policies/random_faults). Never the test seed (2). Labels per joint and control sample k:
@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mjx_quad import detect, detect_features as F, detect_net  # noqa: E402
+from mjx_quad.detect import detector as detect, features as F, net as detect_net  # noqa: E402
 
 
 def load(path):

@@ -36,7 +36,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from jax.sharding import PartitionSpec as P  # noqa: E402
 
-from mjx_quad import distributed, training  # noqa: E402
+from mjx_quad.train import distributed, trainer as training  # noqa: E402
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig  # noqa: E402
 
 TIGHT = (1e-5, 1e-4)    # atol, rtol

@@ -38,10 +38,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from mjx_quad import faults, robot  # noqa: E402
-from mjx_quad.auto_reset import AutoReset  # noqa: E402
+from mjx_quad.sim import faults, robot  # noqa: E402
+from mjx_quad.sim.auto_reset import AutoReset  # noqa: E402
 from mjx_quad.config import EnvConfig, FaultConfig  # noqa: E402
-from mjx_quad.env import QuadrupedEnv  # noqa: E402
+from mjx_quad.sim.env import QuadrupedEnv  # noqa: E402
 
 NBATCH = 4  # robots per batched call in every test (one compile per function)
 NJ = robot.NUM_JOINTS

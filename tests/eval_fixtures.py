@@ -13,7 +13,8 @@ import os
 import jax
 import numpy as np
 
-from mjx_quad import export, normalizer
+from mjx_quad.deploy import export
+from mjx_quad.agent import normalizer
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config
 
@@ -24,7 +25,7 @@ FIXTURE_NOTE = "test fixture: untrained actor"
 
 
 def make_fixture_policy(path: str, seed: int = 0, env_config: EnvConfig = EnvConfig()) -> str:
-  from mjx_quad.env import QuadrupedEnv
+  from mjx_quad.sim.env import QuadrupedEnv
   env = QuadrupedEnv(env_config)
   obs_size = env.observation_size
   cfg = TD3Config()

@@ -1,11 +1,11 @@
-"""mjx_quad.background.Background: the value, the error re-raised where awaited, and how long it ran."""
+"""mjx_quad.train.background.Background: the value, the error re-raised where awaited, and how long it ran."""
 from __future__ import annotations
 
 import time
 
 import pytest
 
-from mjx_quad.background import Background
+from mjx_quad.train.background import Background
 
 
 def test_value_error_and_seconds():

@@ -163,7 +163,7 @@ def _check_peer_gait(r):
 
 def test_peer_time_to_gait_and_ours_recipe():
   from benchmarks import peer_gait, peer_ours
-  from mjx_quad import presets
+  from mjx_quad.train import presets
   from mjx_quad.config import EnvConfig
   class G:  # what summary reads of a GaitEval
     cases, episodes = ["FR_knee:free", "none"], 16

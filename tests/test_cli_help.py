@@ -39,8 +39,8 @@ def test_every_script_prints_its_help():
   for flag in ("--curriculum", "--fault-balance", "--population", "--sweep", "--preset", "--stop-on", "--impl"):
     assert flag in help_train, flag
   # --sweep's help lists the per-learner fields by hand (train.py --help imports no jax): every
-  # field of mjx_quad/hparams.py must be named there
-  from mjx_quad import hparams
+  # field of mjx_quad/agent/hparams.py must be named there
+  from mjx_quad.agent import hparams
   sweep_help = " ".join(help_train.rsplit("--sweep SPEC", 1)[1].split("--seeds", 1)[0].split())
   for name in hparams.NAMES:
     assert f" {name} " in sweep_help, name

@@ -13,7 +13,7 @@ import pytest
 
 import train
 from eval_fixtures import load_eval_cli
-from mjx_quad import compile_cache
+from mjx_quad.train import compile_cache
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -64,7 +64,7 @@ def test_unwritable_default_leaves_the_cache_off_with_a_note(monkeypatch, tmp_pa
 
 _PROBE = """
 import sys
-from mjx_quad import compile_cache
+from mjx_quad.train import compile_cache
 print(compile_cache.enable(sys.argv[1]))
 import jax, jax.numpy as jnp
 print(compile_cache.current())
@@ -92,7 +92,8 @@ def test_jax_writes_entries_to_the_named_directory_only(tmp_path, off):
 
 _WARP_PROBE = """
 import sys
-from mjx_quad import compile_cache, quiet_import
+from mjx_quad.train import compile_cache
+from mjx_quad.sim import quiet_import
 print(compile_cache.enable(sys.argv[1]))
 import warp as wp
 quiet_import.warp_init(wp)

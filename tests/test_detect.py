@@ -1,4 +1,4 @@
-"""The fault detector (mjx_quad.detect) on synthetic joint signals and on short native-MuJoCo
+"""The fault detector (mjx_quad.detect.detector) on synthetic joint signals and on short native-MuJoCo
 rollouts of the shipped policy (CPU, ~15 s).
 
 Synthetic: twelve independent joints follow the detector's own one-joint PD model at the physics
@@ -18,7 +18,7 @@ import os
 import numpy as np
 import pytest
 
-from mjx_quad import detect
+from mjx_quad.detect import detector as detect
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 with open(os.path.join(ROOT, "policies", "random_faults", "policy.json")) as f:
@@ -103,7 +103,9 @@ FAULTS = (("FR_hip", "free", 1.2), ("RR_knee", "locked", 1.5), ("FL_knee", "free
 def rollouts():
   """4 fault episodes (3 s) and 4 healthy ones (5 s) of policies/random_faults, native MuJoCo,
   seed 7 (neither a training/calibration seed 1, 3, 4 nor the benchmark's test seed 2)."""
-  from mjx_quad import detect_eval, evaluation as ev, robot
+  from mjx_quad.detect import measure as detect_eval
+  from mjx_quad import evaluate as ev
+  from mjx_quad.sim import robot
   conds = [{"spec": f"{n}:{k}@{t:g}", "joint": robot.JOINT_NAMES.index(n), "kind": k, "onset": t}
            for n, k, t in FAULTS]
   return detect_eval.generate(ev.load(os.path.join(ROOT, "policies", "random_faults")), conds, 4,

@@ -1,4 +1,4 @@
-"""Measuring the fault detector (mjx_quad.detect_eval, `eval.py --detect`).
+"""Measuring the fault detector (mjx_quad.detect.measure, `eval.py --detect`).
 
 * `score` on hand-made detections whose right answer is worked out below;
 * `evaluate` on test_detect's synthetic one-joint signals (numpy, < 1 s);
@@ -16,7 +16,8 @@ import sys
 import numpy as np
 import pytest
 
-from mjx_quad import detect, detect_eval, robot
+from mjx_quad.detect import detector as detect, measure as detect_eval
+from mjx_quad.sim import robot
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_fixtures import load_eval_cli, policy_dir  # noqa: E402
@@ -196,7 +197,7 @@ def test_a_policys_own_detector_weights_are_used(detect_policy_dir, tmp_path, ca
   with alarm levels no log-odds reach, so nothing is flagged, which the shipped levels would not
   give on 24 fault episodes; --detector-weights names a file explicitly."""
   import shutil
-  from mjx_quad import detect_net
+  from mjx_quad.detect import net as detect_net
   pol = str(tmp_path / "pol")
   shutil.copytree(detect_policy_dir, pol)
   own = os.path.join(pol, detect.POLICY_WEIGHTS)

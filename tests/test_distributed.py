@@ -1,4 +1,4 @@
-"""Multi-device training (mjx_quad.distributed) on 4 fake CPU devices.
+"""Multi-device training (mjx_quad.train.distributed) on 4 fake CPU devices.
 
 The fake devices need XLA_FLAGS=--xla_force_host_platform_device_count=4 before jax starts,
 so everything that uses them runs in subprocesses; this process (and the rest of the suite)
@@ -54,7 +54,7 @@ def test_train_cli_on_4_devices_resumes_on_1(tmp_path, equality_check):
   out = str(tmp_path / "run4")
   r = _train("--devices", "4", *TINY, "--total-steps", "32", "--out", out, devices=4)
   assert "devices: 4 of 4 cpu device(s)" in r.stdout, r.stdout
-  from mjx_quad import checkpoint  # noqa: E402  (jax in this process: 1 device, unaffected)
+  from mjx_quad.train import checkpoint  # noqa: E402  (jax in this process: 1 device, unaffected)
   assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 2
   lines = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
   assert lines[-1]["env_steps"] == 32 and lines[-1]["iteration"] == 2

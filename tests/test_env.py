@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import faults
+from mjx_quad.sim import faults
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 HOME_QPOS = np.array([0, 0, 0.283, 1, 0, 0, 0] + [0.0, 0.9, -1.8] * 4)
 HOME_JOINTS = HOME_QPOS[7:]

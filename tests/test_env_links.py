@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from brax.envs import base as brax_base
 
-from mjx_quad import faults
+from mjx_quad.sim import faults
 from mjx_quad.config import EnvConfig, FaultConfig
-from mjx_quad.auto_reset import AutoReset
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.auto_reset import AutoReset
+from mjx_quad.sim.env import QuadrupedEnv
 
 H = 0.005        # physics timestep of the MJCF
 DT = 0.025       # control period

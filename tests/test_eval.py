@@ -25,9 +25,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import evaluation as ev
-from mjx_quad import faults, robot
-from mjx_quad.env import quat_to_rpy
+from mjx_quad import evaluate as ev
+from mjx_quad.sim import faults, robot
+from mjx_quad.sim.env import quat_to_rpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_fixtures import FIXTURE_NOTE, REPO, load_eval_cli, make_fixture_policy, policy_dir  # noqa: E402

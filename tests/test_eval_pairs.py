@@ -1,4 +1,4 @@
-"""The double-fault matrix (mjx_quad/eval_pairs.py, `eval.py --double`).
+"""The double-fault matrix (mjx_quad/evaluate/pairs.py, `eval.py --double`).
 
 Counts by hand: 12 joints, 3 per leg; pairs of joints on different legs = (12 * 9) / 2 = 54, x 2 x 2
 kinds = 216. Leg pairs: front (FR, FL) 1, rear (RR, RL) 1, side 2, diagonal 2; each leg pair holds
@@ -14,7 +14,8 @@ import os
 import numpy as np
 import pytest
 
-from mjx_quad import eval_pairs, faults, robot
+from mjx_quad.evaluate import pairs as eval_pairs
+from mjx_quad.sim import faults, robot
 from eval_fixtures import load_eval_cli, policy_dir
 
 DT = 0.025

@@ -8,7 +8,8 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_quad import fault_mix, faults
+from mjx_quad.train import fault_mix
+from mjx_quad.sim import faults
 from mjx_quad.config import FaultConfig
 
 N = 24_000
@@ -35,7 +36,7 @@ def _condition_shares(f):
 
 
 def test_condition_names_are_the_matrix_order():
-  from mjx_quad.evaluation import matrix_specs
+  from mjx_quad.evaluate import matrix_specs
   assert NAMES == tuple(matrix_specs()) and len(NAMES) == faults.NUM_CONDITIONS == 25
 
 
@@ -132,7 +133,7 @@ def test_runner_steers_the_robots_fault_mix_from_each_eval(tmp_path, monkeypatch
   onset scale are fault_mix.update of that eval's per-case success (recomputed here). Its fresh
   run takes a GPU's start (the iteration compiled from `Trainer.state_shapes()` beside init, then
   fed the states that the mix rewrites); the resumed one compiles when first called."""
-  from mjx_quad import runner
+  from mjx_quad.train import runner
   monkeypatch.setattr(runner, "compiles_beside_init", lambda multi_process, resume, n: not resume)
   from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
   fc = FaultConfig(healthy_prob=0.1, onset_range_s=(0.0, 0.2))

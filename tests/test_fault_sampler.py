@@ -18,7 +18,7 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_quad import faults
+from mjx_quad.sim import faults
 from mjx_quad.config import FaultConfig
 
 N = 20000

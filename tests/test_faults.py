@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import faults, robot
+from mjx_quad.sim import faults, robot
 from mjx_quad.config import EnvConfig, FaultConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 # joint indices written out by hand from the JOINT_NAMES order FR FL RR RL x abd hip knee
 FR_ABD, FR_HIP, FR_KNEE = 0, 1, 2

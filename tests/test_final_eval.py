@@ -11,7 +11,7 @@ import shutil
 import numpy as np
 import pytest
 
-from mjx_quad import final_eval
+from mjx_quad.train import final_eval
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHIPPED = os.path.join(REPO, "policies", "fr_knee_free")

@@ -13,9 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import gait_eval, stopping
+from mjx_quad.evaluate import gait as gait_eval
+from mjx_quad.train import stopping
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 
 def S(min_s, mean_s=None):

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from eval_fixtures import make_fixture_policy
-from mjx_quad import evaluation as ev
-from mjx_quad import faults
+from mjx_quad import evaluate as ev
+from mjx_quad.sim import faults
 from mjx_quad.config import EnvConfig
-from mjx_quad.auto_reset import AutoReset
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.auto_reset import AutoReset
+from mjx_quad.sim.env import QuadrupedEnv
 
 H = 2
 CFG = EnvConfig(fault="FR_knee:free@0.05", observe_fault=False, history=H, episode_steps=3)

@@ -22,7 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import checkpoint, hparams, run_dir, runner, training
+from mjx_quad.train import checkpoint, run_dir, runner, trainer as training
+from mjx_quad.agent import hparams
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.config_json import configs_dict
 

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_quad import robot
+from mjx_quad.sim import robot
 from mjx_quad.config import EnvConfig
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import normalizer
+from mjx_quad.agent import normalizer
 
 
 def test_init():

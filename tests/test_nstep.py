@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import collect_learn, replay, training
+from mjx_quad.train import iteration as collect_learn, trainer as training
+from mjx_quad.agent import replay
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from nstep_reference import history, nstep_return
 

@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import export, normalizer
+from mjx_quad.deploy import export
+from mjx_quad.agent import normalizer
 
 ort = pytest.importorskip("onnxruntime")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from eval_fixtures import make_fixture_policy
-from mjx_quad import evaluation as ev
-from mjx_quad import faults
+from mjx_quad import evaluate as ev
+from mjx_quad.sim import faults
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 V = 0.3  # not the default 0.2: the term must use the configured target speed
 CFG = EnvConfig(fault="FR_knee:free@0.05", reward="track", observe_path=True, target_speed=V,

@@ -15,7 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import hparams, population, rewards, run_dir, training
+from mjx_quad.agent import hparams
+from mjx_quad.train import population, run_dir, trainer as training
+from mjx_quad.sim import rewards
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,

@@ -113,12 +113,12 @@ def test_eval_every_steps_flag_reaches_the_train_config(train_cli):
   assert train.eval_every_steps == 0 and train.eval_every_s == 20.0  # the clock by default
   _, _, train = _configs(train_cli, ["--eval-every-steps", "524288"], True)
   assert train.eval_every_steps == 524288
-  from mjx_quad import train_flags
+  from mjx_quad.train import flags as train_flags
   assert "eval_every_steps" in train_flags.RESUMABLE  # a --resume may change when it evaluates
 
 
 def test_split_iteration_flag_reaches_the_train_config(train_cli):
   assert _configs(train_cli, [], True)[2].split_iteration is False  # one jit unless asked
   assert _configs(train_cli, ["--split-iteration", "1"], True)[2].split_iteration is True
-  from mjx_quad import train_flags
+  from mjx_quad.train import flags as train_flags
   assert "split_iteration" in train_flags.RESUMABLE  # a --resume may change how it compiles

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import replay
+from mjx_quad.agent import replay
 from nstep_reference import history, nstep_return
 
 OBS, ACT = 3, 2

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mjx_quad import rewards
+from mjx_quad.sim import rewards
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import quat_to_rpy
+from mjx_quad.sim.env import quat_to_rpy
 
 K = (1.0, -20.0, -50.0, 25.0)
 

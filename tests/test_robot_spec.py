@@ -18,10 +18,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_quad import evaluation as ev
-from mjx_quad import export, faults, robot, robot_spec, world
+from mjx_quad import evaluate as ev
+from mjx_quad.deploy import export
+from mjx_quad.sim import faults, robot, robot_spec, world
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv
+from mjx_quad.sim.env import QuadrupedEnv
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GO2_DIR = os.path.join(robot.MODEL_DIR, "go2")

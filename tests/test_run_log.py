@@ -1,9 +1,9 @@
-"""The progress lines a user reads (mjx_quad.run_log)."""
+"""The progress lines a user reads (mjx_quad.train.run_log)."""
 from __future__ import annotations
 
 import math
 
-from mjx_quad import run_log
+from mjx_quad.train import run_log
 
 
 def test_eval_line_says_all_fell_instead_of_a_nan_speed():

@@ -19,7 +19,9 @@ import os
 import numpy as np
 import pytest
 
-from mjx_quad import detect, evaluation as ev, export
+from mjx_quad.detect import detector as detect
+from mjx_quad import evaluate as ev
+from mjx_quad.deploy import export
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 POLICIES = os.path.join(ROOT, "policies")

@@ -11,7 +11,7 @@ import optax
 
 from mjx_quad.agent import networks, td3
 from mjx_quad.config import TD3Config
-from mjx_quad.replay import Transition
+from mjx_quad.agent.replay import Transition
 
 OBS, ACT, B = 3, 2, 5
 CFG = TD3Config(actor_hidden=(4, 3), critic_hidden=(6,), gamma=0.9, tau=0.1, policy_delay=2,

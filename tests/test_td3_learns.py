@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad import replay
+from mjx_quad.agent import replay
 from mjx_quad.agent import noise, td3
 from mjx_quad.config import TD3Config
 

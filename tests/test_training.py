@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import checkpoint, export, train_state, training
+from mjx_quad.train import checkpoint, state as train_state, trainer as training
+from mjx_quad.deploy import export
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -122,7 +123,7 @@ def test_export_matches_actor_and_loads_without_jax(tmp_path, tiny_trainer, trai
   assert names[:3] == ["height", "lateral", "quat"] and meta["observation"]["size"] == obs.shape[1]
   assert meta["model"]["sha256"] == tiny_trainer.base_env.robot.model_sha256
   assert meta["action"]["torque_limit"] == 25.0 and meta["control_dt"] == 0.025
-  code = (f"import sys, numpy as np; from mjx_quad.export import load_policy; "
+  code = (f"import sys, numpy as np; from mjx_quad.deploy.export import load_policy; "
           f"p = load_policy({path!r}); a = p(np.zeros((3, {obs.shape[1]}), np.float32)); "
           f"assert a.shape == (3, 12); assert 'jax' not in sys.modules, 'jax was imported'; print('ok')")
   r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
@@ -265,9 +266,9 @@ def test_eval_compile_ahead_takes_auto_on_off():
 
 def test_onnx_export_matches_numpy_policy(tmp_path):
   ort = pytest.importorskip("onnxruntime")
-  from mjx_quad import normalizer
+  from mjx_quad.agent import normalizer
   from mjx_quad.agent import td3
-  from mjx_quad.env import QuadrupedEnv
+  from mjx_quad.sim.env import QuadrupedEnv
   env = QuadrupedEnv(EnvConfig())
   nets = td3.make_networks(12, TD3Config())
   st = td3.init(jax.random.PRNGKey(3), env.observation_size, 12, nets, TD3Config())

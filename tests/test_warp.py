@@ -12,9 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_quad import robot
+from mjx_quad.sim import robot
 from mjx_quad.config import EnvConfig
-from mjx_quad.env import QuadrupedEnv, check_impl
+from mjx_quad.sim.env import QuadrupedEnv, check_impl
 
 
 def test_impl_is_checked():
@@ -32,7 +32,7 @@ def test_warp_missing_gives_one_line_error(monkeypatch):
 
 def test_native_stderr_filter_drops_only_the_named_line(capfd):
   import os
-  from mjx_quad import quiet_import
+  from mjx_quad.sim import quiet_import
   quiet_import._filter_fd2(lambda: os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA "
                                                b"driver. GPU ...\nsomething else\n"), quiet_import.WARP_NO_DRIVER)
   assert capfd.readouterr().err == "something else\n"
@@ -49,7 +49,7 @@ def test_warp_start_prints_nothing():
   import subprocess
   pytest.importorskip("warp")
   ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  r = subprocess.run([sys.executable, "-c", "from mjx_quad.env import check_impl; check_impl('warp'); "
+  r = subprocess.run([sys.executable, "-c", "from mjx_quad.sim.env import check_impl; check_impl('warp'); "
                       "import warp; print(warp.is_cuda_available())"], capture_output=True, text=True,
                      env=dict(os.environ, PYTHONPATH=ROOT), cwd=ROOT)
   assert r.returncode == 0, r.stderr
@@ -91,9 +91,9 @@ def test_warp_env_matches_jax_env(capfd):
 def test_warp_auto_reset_and_training_iteration():
   """AutoReset on warp (its buffers are not selected, the rest is) and one jitted TD3 iteration."""
   pytest.importorskip("warp")
-  from mjx_quad import training
+  from mjx_quad.train import trainer as training
   from mjx_quad.config import TD3Config, TrainConfig
-  from mjx_quad.auto_reset import AutoReset
+  from mjx_quad.sim.auto_reset import AutoReset
   env = AutoReset(QuadrupedEnv(EnvConfig(fault="FR_knee:free", impl="warp", episode_steps=3, warp_worlds=4)))
   s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
   step = jax.jit(jax.vmap(env.step))
@@ -116,7 +116,7 @@ def test_warp_auto_reset_and_training_iteration():
 
 def test_checkpoints_from_before_impl_still_match_the_configs():
   """A saved config without the fields added since (impl, warp_worlds) compares equal at defaults."""
-  from mjx_quad import run_dir
+  from mjx_quad.train import run_dir
   from mjx_quad.config import TD3Config
   from mjx_quad.config_json import to_jsonable
   now = {"env": to_jsonable(EnvConfig()), "td3": to_jsonable(TD3Config())}

@@ -6,9 +6,10 @@ import os
 import jax
 import pytest
 
-from mjx_quad import distributed, training, xla_options
+from mjx_quad import xla_options
+from mjx_quad.train import distributed, trainer as training
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.train_flags import _xla_options
+from mjx_quad.train.flags import _xla_options
 
 TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,
             warmup_steps=8, eval_episodes=1)

@@ -8,7 +8,7 @@
 # CACHE=fresh (default): each seed compiles from an empty compilation cache, as a user's first run
 # on a bare machine; CACHE=shared: one cache for all seeds (the seeds after the first load it, as
 # a user's later runs do). With --impl warp the cache also holds MuJoCo Warp's kernels (DIR/warp,
-# mjx_quad/compile_cache.py): run 9 (2026-12-22), before that, shared ~/.cache/warp across seeds, so
+# mjx_quad/train/compile_cache.py): run 9 (2026-12-22), before that, shared ~/.cache/warp across seeds, so
 # its seed 0 compiled Warp's kernels (first iteration 76 s) and seed 1 found them (18.5 s).
 # Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
 # Results: $OUT/main.tgz holding main/s<seed>/ (train.log, metrics.jsonl, result.json or with

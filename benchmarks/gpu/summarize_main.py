@@ -15,7 +15,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
-from mjx_quad.population import spread  # noqa: E402
+from mjx_quad.train.population import spread  # noqa: E402
 
 
 def _load(path):

@@ -12,7 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from mjx_quad import hparams
+from mjx_quad.agent import hparams
 from mjx_quad.config import TD3Config
 
 

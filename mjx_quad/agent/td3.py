@@ -14,7 +14,7 @@ gait swings from eval to eval while its average moves slowly.
 `nets` and `cfg` are static: jit with `static_argnames=("nets", "cfg")` or
 close over them with `functools.partial`. `nets` hashes by identity of its
 optax closures, so build it once per run. The scalar hyperparameters (learning
-rates, gamma, tau, target noise) are read from `hp` (`mjx_quad.hparams.HParams`,
+rates, gamma, tau, target noise) are read from `hp` (`mjx_quad.agent.hparams.HParams`,
 traced arrays, so a population vmaps over them); `hp=None` takes `cfg`'s values.
 """
 from __future__ import annotations
@@ -26,10 +26,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from mjx_quad import hparams
+from mjx_quad.agent import hparams
 from mjx_quad.agent.networks import Actor, Critic, TwinCritic, critic_params_at
 from mjx_quad.config import TD3Config
-from mjx_quad.replay import Transition
+from mjx_quad.agent.replay import Transition
 
 Params = Any
 

@@ -1,0 +1,237 @@
+"""PNG plots (matplotlib, Agg) and the rollout video (mujoco.Renderer, off-screen) of an evaluation."""
+from __future__ import annotations
+
+import math
+import os
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from mjx_quad.sim import robot
+
+
+def _plt():
+  import matplotlib
+  matplotlib.use("Agg", force=True)
+  import matplotlib.pyplot as plt
+  return plt
+
+
+def _mark_onset(ax, onset: Optional[float]):
+  if onset is not None and onset > 0:
+    ax.axvline(onset, color="r", ls=":", lw=1.2, label=f"fault onset {onset:g} s")
+
+
+def _upto(valid: np.ndarray) -> int:
+  """Number of samples to draw: up to and including the first fall."""
+  return int(np.sum(valid))
+
+
+def _finish(plt, fig, ax, path: str, xlabel: str, ylabel: str, title: str) -> str:
+  """Labels, grid and legend of a one-axes figure; saves it to `path` and closes it."""
+  ax.set_xlabel(xlabel)
+  ax.set_ylabel(ylabel)
+  ax.set_title(title)
+  ax.grid(alpha=0.3)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
+def com_xy(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
+           onset: Optional[float] = None) -> str:
+  """COM path in the horizontal plane, faulty robot i_f against healthy robot i_h."""
+  plt = _plt()
+  fig, ax = plt.subplots(figsize=(8, 4.5))
+  t = traj["t"]
+  for i, name, style in ((i_h, "healthy", "k--"), (i_f, "faulty", "C0-")):
+    n = _upto(traj["valid"][i])
+    c = traj["com"][i, :n]
+    ax.plot(c[:, 0], c[:, 1] * 1e3, style, lw=1.5, label=name)
+    if traj["fell"][i].any():
+      ax.plot(c[-1, 0], c[-1, 1] * 1e3, "x", color="k" if style.startswith("k") else style[:2], ms=10,
+              label=f"{name} fell at {t[n - 1]:.2f} s")
+  if onset is not None and onset > 0:
+    k = int(round(onset / (t[1] - t[0])))
+    if k < traj["com"].shape[1] and traj["valid"][i_f, k]:
+      ax.plot(traj["com"][i_f, k, 0], traj["com"][i_f, k, 1] * 1e3, "ro", label=f"onset {onset:g} s")
+  ax.plot(traj["com"][i_f, 0, 0], traj["com"][i_f, 0, 1] * 1e3, "ks", ms=5, label="start")
+  return _finish(plt, fig, ax, path, "COM x (m)", "COM y (mm)", title)
+
+
+def com_deviation(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
+                  onset: Optional[float] = None, targets_mm: Optional[Dict[str, float]] = None) -> str:
+  """dx(t), dy(t) = faulty - healthy COM (mm), with the seed's bounds."""
+  plt = _plt()
+  fig, ax = plt.subplots(figsize=(8, 3.8))
+  n = int(np.sum(traj["valid"][i_f] & traj["valid"][i_h]))
+  t = traj["t"][:n]
+  d = (traj["com"][i_f, :n, :2] - traj["com"][i_h, :n, :2]) * 1e3
+  ax.plot(t, d[:, 0], label="dx = x_f - x_h")
+  ax.plot(t, d[:, 1], label="dy = y_f - y_h")
+  if targets_mm:
+    for k, c in (("max_dx_mm", "C0"), ("max_dy_mm", "C1")):
+      if k in targets_mm:
+        for s in (1, -1):
+          ax.axhline(s * targets_mm[k], color=c, ls=":", lw=0.8,
+                     label=f"seed bound |{k[4:6]}| <= {targets_mm[k]:g} mm" if s > 0 else None)
+  _mark_onset(ax, onset)
+  return _finish(plt, fig, ax, path, "time (s)", "COM deviation (mm)", title)
+
+
+def attitude(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
+             onset: Optional[float] = None) -> str:
+  """Roll, pitch and heading (yaw, unwrapped) over time, faulty vs healthy."""
+  plt = _plt()
+  fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+  for i, name, style in ((i_h, "healthy", "k--"), (i_f, "faulty", "C0-")):
+    n = _upto(traj["valid"][i])
+    rpy = np.rad2deg(traj["rpy"][i, :n].copy())
+    rpy[:, 2] = np.rad2deg(np.unwrap(traj["rpy"][i, :n, 2]))
+    for ax, k in zip(axes, range(3)):
+      ax.plot(traj["t"][:n], rpy[:, k], style, lw=1.2, label=name)
+  for ax, lab in zip(axes, ("roll (deg)", "pitch (deg)", "heading (deg)")):
+    ax.set_ylabel(lab)
+    ax.grid(alpha=0.3)
+    _mark_onset(ax, onset)
+  axes[0].legend(fontsize=8)
+  axes[0].set_title(title)
+  axes[-1].set_xlabel("time (s)")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
+def joint_velocities(path: str, traj: Dict[str, np.ndarray], i: int, title: str,
+                     failed: Sequence[int] = (), onset: Optional[float] = None) -> str:
+  """Angular velocity of all 12 joints of robot i (rows legs, columns abd/hip/knee), failed ones red."""
+  plt = _plt()
+  fig, axes = plt.subplots(4, 3, figsize=(11, 8.5), sharex=True)
+  n = _upto(traj["valid"][i])
+  t = traj["t"][:n]
+  for j, name in enumerate(robot.JOINT_NAMES):
+    ax = axes[j // 3, j % 3]
+    bad = j in failed
+    ax.plot(t, traj["joint_vel"][i, :n, j], color="r" if bad else "C0", lw=0.9)
+    ax.set_title(name + ("  (FAILED)" if bad else ""), fontsize=9, color="r" if bad else "k",
+                 fontweight="bold" if bad else "normal")
+    if bad:
+      for s in ax.spines.values():
+        s.set_edgecolor("r")
+        s.set_linewidth(1.5)
+    _mark_onset(ax, onset)
+    ax.grid(alpha=0.3)
+    if j % 3 == 0:
+      ax.set_ylabel("rad/s")
+  for ax in axes[-1]:
+    ax.set_xlabel("time (s)")
+  fig.suptitle(title)
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+  return path
+
+
+def matrix_heatmap(path: str, metrics: Dict) -> str:
+  """Rows joints, columns free/locked; colour success rate, annotated with success and v/v_h."""
+  plt = _plt()
+  joints = list(metrics["matrix"])
+  kinds = ("free", "locked")
+  succ = np.array([[metrics["matrix"][j][k]["success_rate"] for k in kinds] for j in joints])
+  fig, ax = plt.subplots(figsize=(5.2, 8))
+  im = ax.imshow(succ, vmin=0.0, vmax=1.0, cmap="RdYlGn", aspect="auto")
+  for r, j in enumerate(joints):
+    for c, k in enumerate(kinds):
+      cell = metrics["matrix"][j][k]
+      v = cell["speed_rel_healthy"]
+      txt = f"{cell['success_rate']:.0%}" + ("" if v is None else f"\nv {v:.2f}x")
+      ax.text(c, r, txt, ha="center", va="center", fontsize=8,
+              color="k" if 0.25 < cell["success_rate"] < 0.85 else "w" if cell["success_rate"] <= 0.25 else "k")
+  ax.set_xticks(range(len(kinds)), kinds)
+  ax.set_yticks(range(len(joints)), joints)
+  h = metrics["healthy"]
+  ax.set_title(f"success rate, {metrics['episodes']} starts x {metrics['duration_s']:g} s\n"
+               f"healthy: {h['success_rate']:.0%}, v {h['mean_speed_mps']:.3f} m/s", fontsize=9)
+  fig.colorbar(im, ax=ax, fraction=0.05, label="success rate (no fall)")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
+def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
+  """All PNGs of a scenario run (faulty episode 0 vs healthy episode 0)."""
+  traj, m = result["traj"], result["metrics"]
+  E = m["episodes"]
+  onset = result["onset"]
+  failed = result["failed"]
+  label = f"{name}: {m['fault_episode0']}"
+  files = [
+      com_xy(os.path.join(out_dir, "com_xy.png"), traj, 0, E, f"COM path, {label} vs healthy", onset),
+      com_deviation(os.path.join(out_dir, "com_deviation.png"), traj, 0, E,
+                    f"COM deviation faulty - healthy ({label})", onset, m.get("seed_targets_mm")),
+      attitude(os.path.join(out_dir, "attitude.png"), traj, 0, E, f"roll, pitch, heading ({label})", onset),
+      joint_velocities(os.path.join(out_dir, "joint_velocities.png"), traj, 0,
+                       f"joint angular velocities ({label})", failed, onset),
+      joint_velocities(os.path.join(out_dir, "joint_velocities_healthy.png"), traj, E,
+                       "joint angular velocities (healthy)", (), None),
+  ]
+  return files
+
+
+# ============================================================================ video
+def render_video(path_stem: str, model, qpos: np.ndarray, fps: float, width: int = 480,
+                 height: int = 360, camera: str = "track", max_fps: float = 20.0) -> str:
+  """Replays qpos [T, nq] (sampled at `fps`) in native MuJoCo off-screen, every k-th sample so the
+  video runs at <= max_fps in real time; writes path_stem.mp4 (imageio + ffmpeg) or path_stem.gif.
+
+  Raises RuntimeError with a one-line reason where no off-screen GL context can be made.
+  """
+  import warnings
+  import mujoco
+  try:
+    with warnings.catch_warnings():
+      warnings.simplefilter("ignore")  # glfw warns about the missing DISPLAY before failing
+      renderer = mujoco.Renderer(model, height, width)
+  except Exception as e:  # no GL platform (MUJOCO_GL unset without a display, missing EGL/OSMesa)
+    gl = os.environ.get("MUJOCO_GL", "unset")
+    disp = "set" if os.environ.get("DISPLAY") else "unset"
+    raise RuntimeError(f"no off-screen OpenGL context (MUJOCO_GL={gl}, DISPLAY={disp}: "
+                       f"{type(e).__name__}); set MUJOCO_GL=egl (or osmesa) to render") from None
+  stride = max(1, int(math.ceil(fps / max_fps)))
+  qpos = qpos[::stride]
+  fps = fps / stride
+  d = mujoco.MjData(model)
+  frames = []
+  try:
+    cam = camera if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) >= 0 else -1
+    for q in qpos:
+      if not np.all(np.isfinite(q)):
+        break
+      d.qpos[:] = q
+      mujoco.mj_forward(model, d)
+      renderer.update_scene(d, camera=cam)
+      frames.append(renderer.render().copy())
+  finally:
+    renderer.close()
+  if not frames:
+    raise RuntimeError("nothing to render (no finite state)")
+  try:
+    import imageio.v2 as imageio
+    try:
+      path = path_stem + ".mp4"
+      imageio.mimwrite(path, frames, fps=fps, macro_block_size=1)
+      return path
+    except Exception:
+      path = path_stem + ".gif"
+      imageio.mimwrite(path, frames, duration=1.0 / fps)
+      return path
+  except ImportError:
+    from PIL import Image
+    path = path_stem + ".gif"
+    imgs = [Image.fromarray(f) for f in frames]
+    imgs[0].save(path, save_all=True, append_images=imgs[1:], duration=int(round(1000 / fps)), loop=0)
+    return path

@@ -1,0 +1,280 @@
+"""QuadrupedEnv: the MJX quadruped with per-robot joint faults (brax Env interface).
+
+`reset(rng, fault=None)` and `step(state, action)` act on ONE robot; callers
+vmap them (or wrap with `brax.envs.wrappers.training`). One control step
+(25 ms) = `substeps` physics steps in a `lax.scan`; the PD law, the torque
+clip and the fault masks are applied at every physics substep.
+
+Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term):
+  height        qpos[2]                         torso z (m)
+  lateral       qpos[1]                         y offset from the straight path (m)
+  quat          qpos[3:7]                       torso orientation (w, x, y, z), world frame
+  lin_vel       qvel[0:3]                       torso linear velocity, world frame (m/s)
+  ang_vel       qvel[3:6]                       torso angular velocity, body frame (rad/s)
+  joint_pos     qpos[jnt_qposadr] - home        12 joint angles relative to the standing pose
+  joint_vel     qvel[jnt_dofadr] * 0.1          12 joint velocities (scaled)
+  prev_action   the previous action             12, in [-1, 1]
+  fault_free    fault flags active now          12, only with EnvConfig.observe_fault
+  fault_locked  fault flags active now          12, only with EnvConfig.observe_fault
+  history       the base terms above (height .. prev_action, 48 numbers) of the previous H
+                control steps, newest first, zeros before the episode's first step
+                (H = EnvConfig.history; absent when 0): with observe_fault off, the policy
+                infers a fault from its own recent sensing and commands
+"""
+from __future__ import annotations
+
+from typing import List, Optional, Tuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_quad.sim import quiet_import as _quiet_import
+from mjx_quad.sim.quiet_import import mjx as _quiet_mjx
+
+mjx = _quiet_mjx()  # before brax, which imports it too
+from brax.envs import base as brax_base  # noqa: E402
+
+from mjx_quad.sim import faults, rewards, robot, world  # noqa: E402
+from mjx_quad.config import EnvConfig
+
+State = brax_base.State
+JOINT_VEL_SCALE = 0.1
+BASE_OBS_SIZE = 48  # height .. prev_action: the part of the observation a history stacks
+PATH_SOURCE = "qpos[0] - target_speed * time"
+HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
+
+
+def quat_to_rpy(q: jax.Array) -> jax.Array:
+  """(w, x, y, z) -> (roll, pitch, yaw), ZYX convention, radians."""
+  w, x, y, z = q[0], q[1], q[2], q[3]
+  roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+  pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+  yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+  return jnp.stack([roll, pitch, yaw])
+
+
+class QuadrupedEnv(brax_base.Env):
+  """A 12-joint quadruped on MJX; one robot per call, vmapped by callers."""
+
+  def __init__(self, config: EnvConfig = EnvConfig()):
+    # our packaged MJCF as is (robot None), else the world built from the robot spec; the spec's
+    # gains / nominal height fill the config fields left at their defaults (world.effective_config)
+    self.mj_model, self.robot, self.world = world.load(config)
+    config = world.effective_config(config, self.world)
+    self.config = config
+    self.fault_spec = faults.parse_spec(config.fault)
+    ratio = config.control_dt / self.robot.physics_dt
+    self.substeps = int(round(ratio))
+    if self.substeps < 1 or abs(ratio - self.substeps) > 1e-6:
+      raise ValueError(
+          f"control_dt {config.control_dt!r} must be a whole multiple of the model timestep "
+          f"{self.robot.physics_dt!r}")
+    impl = check_impl(config.impl)
+    self.mjx_model = mjx.put_model(self.mj_model, impl=impl)
+    d = mujoco.MjData(self.mj_model)
+    mujoco.mj_resetDataKeyframe(self.mj_model, d, self.robot.home_key_id)
+    mujoco.mj_forward(self.mj_model, d)
+    sizes = {}
+    if impl == "warp":
+      # the solver's and its line search's iteration caps are our choice (world.py), not overflows
+      # to report (MJX-JAX stops there silently); a GPU kernel's printf also serialises its
+      # threads. Buffer overflows (contacts, constraint rows) still warn
+      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+      o = self.mjx_model.opt
+      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+      self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
+      # contact buffers are shared by all robots of a vmapped batch (naconmax counts every
+      # world's): room for each robot's whole fixed contact set of MJX-JAX, for up to
+      # config.warp_worlds robots; constraint rows (njmax) are per robot
+      dj = mjx.make_data(self.mj_model)
+      sizes = dict(naconmax=int(dj._impl.contact.dist.shape[0]) * config.warp_worlds,
+                   njmax=int(dj._impl.efc_J.shape[0]))
+    self._data0 = mjx.put_data(self.mj_model, d, impl=impl, **sizes)
+    r = self.robot
+    self._qadr = r.qpos_adr
+    self._dadr = r.dof_adr
+    self._act = r.actuator_id
+    self._eq = r.lock_eq_id
+    self._home_qpos = jnp.asarray(r.home_qpos, jnp.float32)
+    self._home = jnp.asarray(r.home_joints, jnp.float32)
+    self._qpos0 = jnp.asarray(self.mj_model.qpos0[self._qadr], jnp.float32)
+    self._eq_data0 = jnp.asarray(self.mj_model.eq_data, jnp.float32)
+    self._action_range = float(np.deg2rad(config.action_range_deg))
+    self._max_tilt = float(np.deg2rad(config.max_tilt_deg))
+    # data.time is a float32 sum of timesteps and drifts from the nominal k*dt (-6e-8 s at
+    # 0.2 s, ~2e-4 s after 10 s): without a tolerance an onset on the substep grid (0.2 s)
+    # fires one substep late and the obs at t = 0.2 s reports it inactive.
+    self._fault_t_tol = 0.1 * self.robot.physics_dt
+
+  # ----- brax Env interface -------------------------------------------------
+  @property
+  def observation_size(self) -> int:
+    return sum(size for _, size, *_ in self.obs_layout())
+
+  @property
+  def action_size(self) -> int:
+    return robot.NUM_JOINTS
+
+  @property
+  def backend(self) -> str:
+    return "mjx"
+
+  @property
+  def dt(self) -> float:
+    return self.config.control_dt
+
+  def obs_layout(self) -> List[Tuple[str, int, float, str]]:
+    """(name, size, scale, MuJoCo source) of each observation term, in order."""
+    layout = [
+        ("height", 1, 1.0, "qpos[2]"),
+        ("lateral", 1, 1.0, "qpos[1]"),
+        ("quat", 4, 1.0, "qpos[3:7]"),
+        ("lin_vel", 3, 1.0, "qvel[0:3]"),
+        ("ang_vel", 3, 1.0, "qvel[3:6]"),
+        ("joint_pos", 12, 1.0, "qpos[jnt_qposadr[joints]] - home_joints"),
+        ("joint_vel", 12, JOINT_VEL_SCALE, "qvel[jnt_dofadr[joints]]"),
+        ("prev_action", 12, 1.0, "previous action"),
+    ]
+    if self.config.observe_fault:
+      layout += [("fault_free", 12, 1.0, "free & (time >= onset)"),
+                 ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
+    if self.config.observe_path:
+      layout.append(("path_error", 1, 1.0, PATH_SOURCE))
+    if self.config.history:
+      layout.append(("history", self.config.history * BASE_OBS_SIZE, 1.0, HISTORY_SOURCE))
+    return layout
+
+  # ----- reset / step -------------------------------------------------------
+  def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None,
+            weights: Optional[jax.Array] = None, onset_scale: Optional[jax.Array] = None) -> State:
+    """A fresh robot; its fault is `fault` or drawn from the env's spec (`faults.sample`, with
+    the condition weights and onset scale of balanced sampling / the curriculum, if given)."""
+    k_fault, k_q, k_next = jax.random.split(rng, 3)
+    if fault is None:
+      fault = faults.sample(self.fault_spec, self.config.fault_sampler, k_fault, weights, onset_scale)
+    noise = self.config.init_noise * jax.random.uniform(
+        k_q, (robot.NUM_JOINTS,), minval=-1.0, maxval=1.0)
+    qpos = self._home_qpos.at[self._qadr].add(noise)
+    data = self._data0.replace(
+        qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel), time=jnp.zeros(()),
+        ctrl=jnp.zeros_like(self._data0.ctrl), qacc_warmstart=jnp.zeros_like(self._data0.qacc_warmstart),
+        eq_active=jnp.zeros_like(self._data0.eq_active))
+    prev_action = jnp.zeros(robot.NUM_JOINTS)
+    info = {
+        "fault": fault,
+        "prev_action": prev_action,
+        "lock_q": jnp.zeros(robot.NUM_JOINTS),
+        "rng": k_next,
+        "truncation": jnp.zeros(()),
+    }
+    if self.config.history:
+      info["history"] = jnp.zeros((self.config.history, BASE_OBS_SIZE), jnp.float32)
+    obs = self._obs(data, prev_action, fault, info.get("history"))
+    _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
+    metrics = {k: jnp.zeros(()) for k in terms}
+    metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
+    return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                 metrics=metrics, info=info)
+
+  def step(self, state: State, action: jax.Array) -> State:
+    if action.shape != (robot.NUM_JOINTS,):
+      raise ValueError(
+          f"action must have shape ({robot.NUM_JOINTS},) for one robot (vmap for batches), "
+          f"got {tuple(action.shape)}")
+    cfg = self.config
+    action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
+    fault = state.info["fault"]
+    data, lock_q = self._physics(self.mjx_model, state.pipeline_state, state.info["lock_q"],
+                                 action, fault)
+    finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+    rin = self._reward_inputs(data, action)
+    reward, terms = rewards.compute(rin, cfg)
+    rpy = quat_to_rpy(data.qpos[3:7])
+    fell = ((data.qpos[2] < cfg.min_height) | (jnp.abs(rpy[0]) > self._max_tilt)
+            | (jnp.abs(rpy[1]) > self._max_tilt))
+    terminated = fell | ~finite
+    steps = jnp.round(data.time / cfg.control_dt)
+    truncated = (steps >= cfg.episode_steps) & ~terminated
+    reward = jnp.where(finite, reward + cfg.fall_penalty * fell, 0.0)
+    history = None
+    if cfg.history:  # this step's observation becomes the newest history entry
+      history = jnp.concatenate([state.obs[None, :BASE_OBS_SIZE], state.info["history"][:-1]])
+    obs = jnp.where(finite, self._obs(data, action, fault, history), 0.0)
+    # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
+    metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
+    metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
+    info = dict(state.info, prev_action=action, lock_q=lock_q,
+                truncation=truncated.astype(jnp.float32))
+    if cfg.history:
+      info["history"] = history
+    return state.replace(pipeline_state=data, obs=obs, reward=reward,
+                         done=(terminated | truncated).astype(jnp.float32),
+                         metrics=metrics, info=info)
+
+  # ----- pieces -------------------------------------------------------------
+  def torque(self, data: mjx.Data, action: jax.Array, fault: faults.FaultState) -> jax.Array:
+    """Motor torque on the 12 joints: PD (or direct), clipped, fault-masked."""
+    cfg = self.config
+    q = data.qpos[self._qadr]
+    dq = data.qvel[self._dadr]
+    if cfg.control_mode == "pd":
+      target = self._home + action * self._action_range
+      tau = cfg.kp * (target - q) - cfg.kd * dq
+    else:
+      tau = action * cfg.torque_limit
+    tau = jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit)
+    return faults.mask_torque(tau, fault, data.time + self._fault_t_tol)
+
+  def _physics(self, model: mjx.Model, data: mjx.Data, lock_q: jax.Array, action: jax.Array,
+               fault: faults.FaultState) -> Tuple[mjx.Data, jax.Array]:
+    """`substeps` physics steps under a fixed action (lax.scan)."""
+
+    def substep(carry, _):
+      data, lock_q = carry
+      _, locked_now = faults.active(fault, data.time + self._fault_t_tol)
+      q = data.qpos[self._qadr]
+      newly = locked_now & ~data.eq_active[self._eq]
+      lock_q = jnp.where(newly, jnp.where(jnp.isnan(fault.lock_angle), q, fault.lock_angle), lock_q)
+      eq_active = data.eq_active.at[self._eq].set(locked_now)
+      eq_data = self._eq_data0.at[self._eq, 0].set(lock_q - self._qpos0)
+      ctrl = jnp.zeros_like(data.ctrl).at[self._act].set(self.torque(data, action, fault))
+      data = mjx.step(model.replace(eq_data=eq_data), data.replace(ctrl=ctrl, eq_active=eq_active))
+      return (data, lock_q), None
+
+    (data, lock_q), _ = jax.lax.scan(substep, (data, lock_q), None, length=self.substeps)
+    return data, lock_q
+
+  def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState,
+           history: Optional[jax.Array] = None) -> jax.Array:
+    parts = [
+        data.qpos[2:3], data.qpos[1:2], data.qpos[3:7], data.qvel[0:3], data.qvel[3:6],
+        data.qpos[self._qadr] - self._home, data.qvel[self._dadr] * JOINT_VEL_SCALE, prev_action,
+    ]
+    if self.config.observe_fault:
+      free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
+      parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]
+    if self.config.observe_path:
+      parts.append(data.qpos[0:1] - self.config.target_speed * data.time)
+    if history is not None:
+      parts.append(history.reshape(-1))
+    return jnp.concatenate(parts).astype(jnp.float32)
+
+  def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
+    return rewards.RewardInputs(
+        v_x=data.qvel[0], y=data.qpos[1], z=data.qpos[2],
+        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time,
+        v_y=data.qvel[1])
+
+
+def check_impl(impl: str) -> str:
+  """The MJX implementation, or a one-line error when 'warp' cannot be imported here."""
+  if impl == "warp":  # MJX 3.17 carries MuJoCo Warp itself (mujoco.mjx.third_party); it needs warp
+    try:
+      import warp
+    except ImportError as e:
+      raise ValueError(f"impl 'warp' needs the package warp-lang (pip install -e '.[warp]'): {e}") from None
+    warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)  # no banner, no kernel-load lines
+    _quiet_import.warp_init(warp)
+  return impl

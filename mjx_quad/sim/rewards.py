@@ -1,0 +1,150 @@
+"""Reward functions: each term a small named function of the robot's state.
+
+`seed`  (the paper, exactly):  r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km
+          r_v  = -(v_x - v_target)^2     forward-velocity error
+          r_yo = y^2                     lateral offset from the straight path y = 0
+          r_Fs = (z - z_nom)^2           torso height error ("vibration")
+          r_Km = Ts / Tf                 movement incentive, per step
+        K = (1, -20, -50, 25) by default.
+`matlab` (MathWorks' quadruped DDPG example, the seed's ancestor):
+          r = v_x + 25*Ts/Tf - 50*(z - z_nom)^2 - 20*pitch^2 - 0.02*sum(u_prev^2)
+        with u_prev the previous action in [-1, 1].
+`track`  (ours, beyond the paper): the seed reward with its movement incentive
+         paid only on the reference path, so the faulty robot follows where the
+         healthy one would be instead of only matching its speed on average:
+          r = K1*r_v + K2*r_yo + K3*r_Fs + K4*r_Km*r_track
+          r_track = exp(-((x - v_target*t) / track_sigma)^2), x the torso's forward
+          position (0 at reset), t the episode time. With EnvConfig.lateral_sigma set, the
+          kernel holds y to the line as well: r_track = exp(-((x - v_target*t)/track_sigma)^2
+          - (y/lateral_sigma)^2) (None, the default: x only). The terms carry the squared path
+          error r_dx = (x - v_target*t)^2, so a learner of a population may pay its own widths.
+        r_v keeps a gradient towards the speed when the robot is far off the path.
+        Optional sway term (off by default): + K5*r_vy, r_vy = v_y^2 the torso's lateral
+        (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
+        Optional offset term (off by default): + K6*r_ya, r_ya = |y|, K6 = EnvConfig.offset_weight:
+        a constant pull towards the line where K2*y^2 fades (at 10 mm K2*y^2 costs 0.002 a step).
+
+Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
+"""
+from __future__ import annotations
+
+from typing import Dict, NamedTuple, Tuple
+
+import jax
+import jax.numpy as jnp
+
+from mjx_quad.config import EnvConfig
+
+
+class RewardInputs(NamedTuple):
+  v_x: jax.Array         # forward (world x) velocity of the torso, m/s
+  y: jax.Array           # lateral offset from the straight path, m
+  z: jax.Array           # torso height, m
+  pitch: jax.Array       # rad
+  prev_action: jax.Array # [12] action of the previous step, in [-1, 1]
+  x: jax.Array = 0.0     # forward (world x) position of the torso, m (0 at reset)
+  t: jax.Array = 0.0     # time since the episode started, s
+  v_y: jax.Array = 0.0   # lateral (world y) velocity of the torso, m/s
+
+
+def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return -jnp.square(x.v_x - cfg.target_speed)
+
+
+def r_yo(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.y)
+
+
+def r_Fs(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.z - cfg.nominal_height)
+
+
+def r_Km(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.asarray(cfg.control_dt / cfg.episode_s, jnp.float32)
+
+
+SEED_TERMS = {"r_v": r_v, "r_yo": r_yo, "r_Fs": r_Fs, "r_Km": r_Km}
+
+
+def seed(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
+  reward = sum(k * terms[name] for k, name in zip(cfg.reward_weights, SEED_TERMS))
+  return reward, terms
+
+
+def matlab(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {
+      "m_vx": x.v_x,
+      "m_alive": 25.0 * r_Km(x, cfg),
+      "m_height": -50.0 * r_Fs(x, cfg),
+      "m_pitch": -20.0 * jnp.square(x.pitch),
+      "m_effort": -0.02 * jnp.sum(jnp.square(x.prev_action)),
+  }
+  return sum(terms.values()), terms
+
+
+def r_dx(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.x - cfg.target_speed * x.t)
+
+
+def path_kernel(r_dx2, r_yo2, track_sigma, lateral_sigma) -> jax.Array:
+  """exp(-r_dx/track_sigma^2 - r_yo/lateral_sigma^2) from the squared errors r_dx = (x - v_target*t)^2
+  and r_yo = y^2; lateral_sigma None, or 0 (a learner's "off", `mjx_quad.agent.hparams`): x only. The widths
+  may be traced (a population's per-learner values)."""
+  exponent = r_dx2 / jnp.square(track_sigma)
+  if lateral_sigma is not None:
+    on = jnp.asarray(lateral_sigma) > 0
+    exponent = exponent + jnp.where(on, r_yo2 / jnp.square(jnp.where(on, lateral_sigma, 1.0)), 0.0)
+  return jnp.exp(-exponent)
+
+
+def r_track(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return path_kernel(r_dx(x, cfg), r_yo(x, cfg), cfg.track_sigma, cfg.lateral_sigma)
+
+
+def r_vy(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.square(x.v_y)
+
+
+def r_ya(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
+  return jnp.abs(x.y)
+
+
+def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {name: fn(x, cfg) for name, fn in SEED_TERMS.items()}
+  terms["r_dx"] = r_dx(x, cfg)
+  terms["r_track"] = path_kernel(terms["r_dx"], terms["r_yo"], cfg.track_sigma, cfg.lateral_sigma)
+  terms["r_vy"] = r_vy(x, cfg)
+  terms["r_ya"] = r_ya(x, cfg)
+  k1, k2, k3, k4 = cfg.reward_weights
+  reward = (k1 * terms["r_v"] + k2 * terms["r_yo"] + k3 * terms["r_Fs"]
+            + k4 * terms["r_Km"] * terms["r_track"] + cfg.sway_weight * terms["r_vy"]
+            + cfg.offset_weight * terms["r_ya"])
+  return reward, terms
+
+
+VARIANTS = {"seed": seed, "matlab": matlab, "track": track}
+
+# Stop targets (mean return of the last 100 episodes) that a walking policy reaches.
+# seed: the most an episode can earn is K4 * sum(Ts/Tf) = 25 (walking exactly at
+# v_target, on the line, at z_nom); 20 = 80% of it. The paper's 400 cannot be
+# reached under its own reward. matlab: MathWorks stops at 190 for v ~ 0.45 m/s;
+# at v_target-like speeds (0.2 m/s) a walking episode earns ~ 400*(0.2+0.0625-eps)
+# ~ 90-100, so 80 is the reachable default.
+DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0}
+
+
+def max_episode_return(cfg: EnvConfig) -> float:
+  """Upper bound of one episode's seed return: only r_Km can be positive."""
+  return cfg.reward_weights[3] * cfg.episode_steps * cfg.control_dt / cfg.episode_s
+
+
+def compute(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  return VARIANTS[cfg.reward](x, cfg)
+
+
+def term_names(cfg: EnvConfig) -> frozenset:
+  """The names of the terms `compute` reports under cfg's reward variant (traced, not run)."""
+  z = jnp.zeros(())
+  x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z)
+  return frozenset(jax.eval_shape(lambda: compute(x, cfg)[1]))
