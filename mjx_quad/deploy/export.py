@@ -4,7 +4,8 @@ A policy directory holds:
   actor.npz     the actor's weights: layer{i}_kernel [in, out], layer{i}_bias [out]
                 (plain arrays, loaded with allow_pickle=False)
   policy.json   everything a robot computer needs: network shapes and activations,
-                the observation layout (name, offset, size, scale, MuJoCo source),
+                the observation layout (name, offset, size, scale, MuJoCo source, and the
+                MJCF sensor that gives each term on a robot),
                 normaliser statistics, the action -> joint target / torque mapping,
                 control period, model file hash, training config, fault scenario.
 
@@ -72,10 +73,15 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
   """Exports the actor and its metadata to `path` (atomically)."""
   layers = actor_layers(actor_params)
   cfg = env.config
+  from mjx_quad.sim import observation  # numpy only
   layout, offset = [], 0
   for name, size, scale, source in env.obs_layout():
-    layout.append({"name": name, "offset": offset, "size": size, "scale": scale, "source": source})
+    # sensor: the MJCF sensor that gives the term on a robot (None: the controller's own state or
+    # a privileged term); policies written before it lack the key and load the same
+    layout.append({"name": name, "offset": offset, "size": size, "scale": scale, "source": source,
+                   "sensor": observation.SENSORS.get(name)})
     offset += size
+  base = observation.base_size(cfg)
   if layers[0][0].shape[0] != offset:
     raise ValueError(f"actor input {layers[0][0].shape[0]} != observation size {offset}")
   normalizer = None
@@ -97,9 +103,10 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
           "formula": "x = act(x @ kernel + bias) per layer",
       },
       "observation": {"size": offset, "terms": layout, "normalizer": normalizer,
-                      "history": ({"steps": cfg.history, "base_size": 48, "order": "newest first",
+                      "history": ({"steps": cfg.history, "base_size": base, "order": "newest first",
                                    "before_first_step": "zeros",
-                                   "entry": "obs[0:48] (height .. prev_action) of that step"}
+                                   "entry": f"obs[0:{base}] ({layout[0]['name']} .. "
+                                            f"{_last_base_term(layout, base)}) of that step"}
                                   if cfg.history else None),
                       "notes": "qpos/qvel of mujoco.MjData; free joint first (qpos[0:7], qvel[0:6]); "
                                "joints in 'action.joints' order; fault flags are 1.0 when the fault "
@@ -180,6 +187,10 @@ def save_onnx(path: str, policy: "Policy") -> None:
   model.ir_version = 8  # readable by onnxruntime >= 1.14
   onnx.checker.check_model(model)
   onnx.save(model, path)
+
+
+def _last_base_term(layout: list, base: int) -> str:
+  return [t["name"] for t in layout if t["offset"] + t["size"] <= base][-1]
 
 
 def _robot_identity(env) -> dict:

@@ -1,0 +1,280 @@
+"""The deploy runtime: raw onboard sensor readings -> joint position targets and PD gains.
+
+`Controller(policy_dir, joint_names)` runs an exported policy (policy.json + actor.npz) on a
+robot at its control rate (policy.json's control_dt, 25 ms). Each `step` takes what the robot
+measures, in the robot SDK's joint order, and returns a `Command` for the motor drivers:
+
+    tau = clip(kp * (target - q) - kd * dq + tau_ff, -torque_limit, torque_limit)
+
+applied by the drivers (or by you) at the physics / motor rate until the next step. It builds
+the observation exactly as the training env does (mjx_quad/sim/observation.py defines each term;
+policy.json records them): gravity R(q)^T (0, 0, -1) from the IMU quaternion (w, x, y, z), or the
+projected gravity itself; gyro (rad/s, torso frame); joint encoders minus the standing pose;
+joint velocities times policy.json's scale; the previous action; the fault flags; an optional
+body-frame velocity estimate; and the history of these base terms (newest first, zeros before
+the first step). It keeps that history and the previous action itself; `reset()` starts an
+episode. The observation normaliser and its clip are the policy's (`export.load_policy`).
+
+Numpy only: nothing here imports jax, mujoco or the simulator. Every bad input (a wrong length,
+NaN/inf, joint names unlike policy.json's, a policy term no onboard sensor gives) raises a
+`ControllerError` with a one-line message naming what is wrong. docs/deploy.md shows the loop.
+"""
+from __future__ import annotations
+
+from typing import Dict, NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
+
+from mjx_quad.deploy import export
+
+BASE_TERMS = ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action", "lin_vel_body")
+FLAG_TERMS = ("fault_free", "fault_locked")
+FAULT_KINDS = ("free", "locked")
+
+
+class ControllerError(ValueError):
+  """A policy the controller cannot run, or a sensor reading it refuses (one-line message)."""
+
+
+class Command(NamedTuple):
+  """What the motor drivers get, per joint in the SDK's order (`Controller.joint_names`)."""
+  target: np.ndarray        # joint position targets, absolute (rad)
+  kp: np.ndarray            # N*m/rad
+  kd: np.ndarray            # N*m*s/rad
+  torque_limit: np.ndarray  # |tau| <= this (N*m)
+  tau_ff: np.ndarray        # feed-forward torque (N*m): 0 for a PD policy
+  action: np.ndarray        # the policy's action in [-1, 1]
+
+
+def _joint_order(given: Optional[Sequence[str]], policy: Tuple[str, ...],
+                 model: Tuple[str, ...]) -> Tuple[Tuple[str, ...], np.ndarray]:
+  """(SDK names, idx) with x_policy = x_sdk[idx]; the SDK names are policy.json's action joints
+  or the robot model's joint names, in any order."""
+  if given is None:
+    return policy, np.arange(len(policy))
+  if isinstance(given, str):
+    raise ControllerError("joint_names must be a sequence of joint names, got one string")
+  given = tuple(str(n) for n in given)
+  dup = sorted({n for n in given if given.count(n) > 1})
+  if dup:
+    raise ControllerError(f"joint_names repeats {', '.join(dup)}")
+  for names in (policy, model):
+    if set(given) == set(names) and len(given) == len(names):
+      return given, np.asarray([given.index(n) for n in names])
+  ref = policy if len(set(given) & set(policy)) >= len(set(given) & set(model)) else model
+  missing = [n for n in ref if n not in given]
+  unknown = [n for n in given if n not in ref]
+  raise ControllerError(f"joint_names do not match policy.json's joints: missing {missing or 'none'}, "
+                        f"unknown {unknown or 'none'} (policy.json: {', '.join(ref)})")
+
+
+def _per_joint(name: str, value, n: int) -> np.ndarray:
+  a = np.asarray(value, np.float64)
+  if a.ndim == 0:
+    a = np.full(n, float(a))
+  if a.shape != (n,) or not np.all(np.isfinite(a)):
+    raise ControllerError(f"policy.json action.{name} must be a number or {n} finite numbers, got {value!r}")
+  return a
+
+
+class Controller:
+  """One robot's policy at the control rate; see the module docstring and docs/deploy.md."""
+
+  def __init__(self, policy_dir: str, joint_names: Optional[Sequence[str]] = None):
+    try:
+      self.policy = export.load_policy(policy_dir)
+    except export.PolicyError as e:
+      raise ControllerError(str(e)) from None
+    meta = self.policy.meta
+    act = meta["action"]
+    self.policy_joints = tuple(act["joints"])
+    n = self.n = len(self.policy_joints)
+    model = tuple((meta.get("robot") or {}).get("model_joints") or self.policy_joints)
+    self.joint_names, self._to_policy = _joint_order(joint_names, self.policy_joints, model)
+    self._to_sdk = np.argsort(self._to_policy)
+    self.control_dt = float(meta.get("control_dt", 0.025))
+    self.mode = act.get("mode", "pd")
+    if self.mode not in ("pd", "torque"):
+      raise ControllerError(f"policy.json action.mode {self.mode!r} is neither 'pd' nor 'torque'")
+    self._home = np.asarray(act["home_joints"], np.float64)
+    self._range = float(act["target_range_rad"])
+    limit = _per_joint("torque_limit", act["torque_limit"], n)
+    self._limit = limit[self._to_sdk]
+    if self.mode == "pd":
+      self._kp = _per_joint("kp", act["kp"], n)[self._to_sdk]
+      self._kd = _per_joint("kd", act["kd"], n)[self._to_sdk]
+    else:  # direct torque: tau = a * limit, no PD
+      self._kp = self._kd = np.zeros(n)
+    self._limit_policy = limit
+    self._zeros = np.zeros(n)
+    for a in (self._kp, self._kd, self._limit, self._zeros):
+      a.flags.writeable = False
+    self._plan(meta["observation"])
+    self.reset()
+
+  # ----- the observation layout --------------------------------------------
+  def _plan(self, obs_meta: dict) -> None:
+    n = self.n
+    sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3,
+                 fault_free=n, fault_locked=n)
+    terms = sorted(obs_meta["terms"], key=lambda t: t["offset"])
+    self.obs_size = int(obs_meta["size"])
+    self.terms: Dict[str, slice] = {}
+    self._scale: Dict[str, float] = {}
+    offset, base = 0, None
+    for t in terms:
+      name, size = t["name"], int(t["size"])
+      if name not in sizes and name != "history":
+        raise ControllerError(
+            f"policy observation term {name!r} ({t.get('source', '?')}) has no onboard sensor: the "
+            f"Controller cannot build it (a privileged policy; train one with --obs onboard)")
+      if name in self.terms:
+        raise ControllerError(f"policy observation term {name!r} appears twice")
+      if int(t["offset"]) != offset:
+        raise ControllerError(f"policy observation term {name!r} is at offset {t['offset']}, expected {offset}")
+      if name not in BASE_TERMS and base is None:
+        base = offset
+      elif name in BASE_TERMS and base is not None:
+        raise ControllerError(f"policy observation term {name!r} comes after the base terms")
+      if name in sizes and size != sizes[name]:
+        raise ControllerError(f"policy observation term {name!r} has size {size}, expected {sizes[name]}")
+      self.terms[name] = slice(offset, offset + size)
+      self._scale[name] = float(t.get("scale", 1.0))
+      offset += size
+    if offset != self.obs_size:
+      raise ControllerError(f"policy observation terms cover {offset} numbers, policy.json's size is {self.obs_size}")
+    self.base_size = offset if base is None else base
+    for need in ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action"):
+      if need not in self.terms:
+        raise ControllerError(f"policy observation lacks the onboard term {need!r}: not an onboard policy")
+    if ("fault_free" in self.terms) != ("fault_locked" in self.terms):
+      raise ControllerError("policy observation has only one of fault_free / fault_locked")
+    self.history_steps = 0
+    if "history" in self.terms:
+      size = self.terms["history"].stop - self.terms["history"].start
+      steps = int((obs_meta.get("history") or {}).get("steps") or 0)
+      if steps < 1 or size != steps * self.base_size:
+        raise ControllerError(f"policy history term has size {size}, expected history.steps ({steps}) "
+                              f"x base size ({self.base_size})")
+      self.history_steps = steps
+    self.observes_fault = "fault_free" in self.terms
+    self.observes_body_vel = "lin_vel_body" in self.terms
+
+  # ----- episode state ------------------------------------------------------
+  def reset(self) -> None:
+    """A new episode: previous action and history to zeros (as the env's reset)."""
+    self.prev_action = np.zeros(self.n)             # policy order
+    self._history = np.zeros((self.history_steps, self.base_size))
+    self.obs = np.zeros(self.obs_size)              # the last observation (raw, policy layout)
+    self.steps = 0
+
+  def term(self, name: str) -> np.ndarray:
+    """The last observation's term `name` (raw, as the policy saw it before normalisation)."""
+    if name not in self.terms:
+      raise ControllerError(f"policy has no observation term {name!r}; it has {', '.join(self.terms)}")
+    return self.obs[self.terms[name]]
+
+  def fault_flags(self, faults: Dict[str, str]) -> Tuple[np.ndarray, np.ndarray]:
+    """{joint name: 'free' | 'locked'} (a known fault, or mjx_quad.detect's detections so far)
+    -> (fault_free, fault_locked), 0/1 per joint in the SDK's order, for `step`."""
+    free, locked = np.zeros(self.n), np.zeros(self.n)
+    for joint, kind in faults.items():
+      if joint in self.joint_names:
+        i = self.joint_names.index(joint)
+      elif joint in self.policy_joints:
+        i = int(self._to_policy[self.policy_joints.index(joint)])
+      else:
+        raise ControllerError(f"unknown joint {joint!r} in the faults; joints: {', '.join(self.joint_names)}")
+      if kind not in FAULT_KINDS:
+        raise ControllerError(f"fault kind of {joint!r} must be 'free' or 'locked', got {kind!r}")
+      (free if kind == "free" else locked)[i] = 1.0
+    return free, locked
+
+  # ----- one control step ---------------------------------------------------
+  def _vec(self, name: str, x, joints: bool = False, n: int = 3) -> np.ndarray:
+    try:
+      a = np.asarray(x, np.float64)
+    except (TypeError, ValueError):
+      raise ControllerError(f"{name} must be numbers, got {type(x).__name__}") from None
+    n = self.n if joints else n
+    if a.shape != (n,):
+      raise ControllerError(f"{name} must have {n} values, got shape {a.shape}")
+    ok = np.isfinite(a)
+    if not ok.all():
+      bad = np.flatnonzero(~ok)
+      where = [self.joint_names[i] for i in bad] if joints else [str(i) for i in bad]
+      raise ControllerError(f"{name} is not finite at {', '.join(where)}: {a[bad].tolist()}")
+    return a
+
+  def _gravity(self, quat, gravity) -> np.ndarray:
+    if (quat is None) == (gravity is None):
+      raise ControllerError("pass exactly one of quat (IMU orientation, w x y z) and gravity (projected)")
+    if gravity is not None:
+      g = self._vec("gravity", gravity)
+      norm = float(np.sqrt(g @ g))
+      if not 0.5 < norm < 1.5:
+        raise ControllerError(f"gravity must be the unit vector of gravity's direction in the torso frame "
+                              f"((0, 0, -1) when level), got norm {norm:.3g}")
+      return g
+    q = self._vec("quat", quat, n=4)
+    norm = float(np.sqrt(q @ q))
+    if not 0.9 < norm < 1.1:
+      raise ControllerError(f"quat must be a unit quaternion (w, x, y, z), got norm {norm:.3g}")
+    w, x, y, z = q / norm
+    # R(q)^T (0, 0, -1) = -(the third row of R(q))
+    return np.array([2.0 * (w * y - x * z), -2.0 * (w * x + y * z), 2.0 * (x * x + y * y) - 1.0])
+
+  def _flags(self, name: str, x) -> np.ndarray:
+    if x is None:
+      return self._zeros  # no fault known
+    f = self._vec(name, x, joints=True)
+    if np.any((f < 0) | (f > 1)):
+      raise ControllerError(f"{name} must be flags in [0, 1], got {f.tolist()}")
+    return f[self._to_policy]
+
+  def step(self, *, joint_pos, joint_vel, gyro, quat=None, gravity=None, fault_free=None,
+           fault_locked=None, body_vel=None) -> Command:
+    """One control step from the readings of now (SDK joint order; see the module docstring).
+
+    joint_pos, joint_vel: absolute encoder angles (rad) and velocities (rad/s); gyro: torso
+    angular velocity in the torso frame (rad/s); quat: IMU orientation (w, x, y, z), body to
+    world; or gravity: gravity's unit direction in the torso frame; fault_free, fault_locked:
+    0/1 per joint (default: no fault known); body_vel: the torso's velocity in the torso frame
+    (m/s) from a state estimator, for a policy that observes it."""
+    g = self._gravity(quat, gravity)
+    w = self._vec("gyro", gyro)
+    q = self._vec("joint_pos", joint_pos, joints=True)[self._to_policy]
+    dq = self._vec("joint_vel", joint_vel, joints=True)[self._to_policy]
+    if not self.observes_fault and (fault_free is not None or fault_locked is not None):
+      raise ControllerError("policy does not observe fault flags: do not pass fault_free / fault_locked")
+    if (body_vel is not None) != self.observes_body_vel:
+      raise ControllerError("policy observes the body velocity (lin_vel_body): pass body_vel"
+                            if self.observes_body_vel else
+                            "policy does not observe the body velocity: do not pass body_vel")
+    obs, t, s = np.empty(self.obs_size), self.terms, self._scale
+    obs[t["gravity"]] = g * s["gravity"]
+    obs[t["ang_vel"]] = w * s["ang_vel"]
+    obs[t["joint_pos"]] = (q - self._home) * s["joint_pos"]
+    obs[t["joint_vel"]] = dq * s["joint_vel"]
+    obs[t["prev_action"]] = self.prev_action * s["prev_action"]
+    if self.observes_body_vel:
+      obs[t["lin_vel_body"]] = self._vec("body_vel", body_vel) * s["lin_vel_body"]
+    if self.observes_fault:
+      free, locked = self._flags("fault_free", fault_free), self._flags("fault_locked", fault_locked)
+      both = np.flatnonzero((free > 0) & (locked > 0))
+      if both.size:
+        raise ControllerError(f"joint {self.policy_joints[both[0]]} is flagged both free and locked")
+      obs[t["fault_free"]] = free * s["fault_free"]
+      obs[t["fault_locked"]] = locked * s["fault_locked"]
+    if self.history_steps:
+      obs[t["history"]] = self._history.reshape(-1) * s["history"]
+      self._history[1:] = self._history[:-1]
+      self._history[0] = obs[:self.base_size]
+    a = np.clip(np.nan_to_num(np.asarray(self.policy(obs), np.float64)), -1.0, 1.0)
+    self.obs, self.prev_action = obs, a
+    self.steps += 1
+    if self.mode == "pd":
+      target, tau_ff = (self._home + a * self._range)[self._to_sdk], self._zeros
+    else:
+      target, tau_ff = q[self._to_sdk], (a * self._limit_policy)[self._to_sdk]
+    return Command(target, self._kp, self._kd, self._limit, tau_ff, a[self._to_sdk])
