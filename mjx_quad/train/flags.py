@@ -5,11 +5,14 @@ FaultConfig ('fault', the 'random' sampler), TD3Config ('td3') and TrainConfig (
 adds each as an argument (default None: unset, so the preset and the dataclass default show
 through) and fills the configs from those that were given. `BOOL_FIELDS` are the fields whose
 0/1 flag becomes a bool; `RESUMABLE` the TrainConfig fields a --resume may change. The argparse
-types (`_floats`, `_nonneg_int`, `_pos_int`, `_widths`, `_xla_options`) answer a bad value with a one-line usage error.
+types (`_floats`, `_range`, `_nonneg_int`, `_pos_int`, `_widths`, `_xla_options`) answer a bad value with a one-line usage error.
+A range is written `lo..hi` on every CLI (train.py, eval.py); the older `lo,hi` still parses, with a
+one-line deprecation note on stderr.
 """
 from __future__ import annotations
 
 import argparse
+import sys
 
 from mjx_quad import xla_options
 from mjx_quad.train import presets
@@ -25,6 +28,31 @@ def _floats(n):
       raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {s!r}")
     return v
   return parse
+
+
+def parse_range(s: str, allow_single: bool = False):
+  """'lo..hi' -> (lo, hi) with lo <= hi; 'lo,hi' too, with a one-line deprecation note on stderr.
+  allow_single: a lone number t -> t (eval.py's --onset S). ValueError (one line) otherwise."""
+  text = s.strip()
+  sep = ".." if ".." in text else ("," if "," in text else None)
+  try:
+    parts = [float(x) for x in text.split(sep)] if sep else [float(text)]
+  except ValueError:
+    parts = []
+  if sep == "," and len(parts) == 2:
+    print(f"note: the range {s!r} as lo,hi is deprecated; write {parts[0]:g}..{parts[1]:g}", file=sys.stderr)
+  if len(parts) == 1 and allow_single and sep is None:
+    return parts[0]
+  if len(parts) != 2 or parts[0] > parts[1]:
+    raise ValueError(f"expected a range lo..hi with lo <= hi{' or a number' if allow_single else ''}, got {s!r}")
+  return parts[0], parts[1]
+
+
+def _range(s):
+  try:
+    return parse_range(s)
+  except ValueError as e:
+    raise argparse.ArgumentTypeError(str(e))
 
 
 def _nonneg_int(s):
@@ -106,7 +134,8 @@ FLAGS = [
      "control steps (fault inference from the robot's own sensing with --observe-fault 0)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
-    ("--random-onset", "fault", "onset_range_s", _floats(2), "'random' faults: onset range lo,hi in s"),
+    ("--random-onset", "fault", "onset_range_s", _range, "'random' faults: onset range lo..hi in s "
+     "(lo,hi: deprecated)"),
     ("--random-max-joints", "fault", "max_joints", _pos_int, "'random' faults: at most this many joints fail"),
     # TD3 (Table 1)
     ("--actor-lr", "td3", "actor_lr", float, "actor learning rate (Table 1: 0.0004)"),
