@@ -98,8 +98,26 @@ def _err(msg: str) -> int:
   return 2
 
 
+def pick_gl(environ=os.environ, find_library=None):
+  """--video without a display: MUJOCO_GL=egl, else osmesa, where the library exists and the user
+  has not chosen (MUJOCO_GL, DISPLAY, WAYLAND_DISPLAY unset); it must be set before mujoco is
+  imported, so only while it is not. Returns the platform set, or None."""
+  import ctypes.util
+  find_library = find_library or ctypes.util.find_library
+  if "mujoco" in sys.modules or any(environ.get(k) for k in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")):
+    return None
+  for gl, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+    if find_library(lib):
+      environ["MUJOCO_GL"] = gl
+      environ.setdefault("PYOPENGL_PLATFORM", gl)
+      return gl
+  return None
+
+
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
+  if args.video:
+    pick_gl()
   from mjx_quad import evaluate as ev
   from mjx_quad.train import compile_cache
   from mjx_quad.sim import faults
@@ -125,8 +143,10 @@ def main(argv=None) -> int:
     return _err(f"--seed must be >= 0, got {args.seed}")
   if args.init_noise is not None and not args.init_noise >= 0:
     return _err(f"--init-noise must be >= 0, got {args.init_noise}")
-  try:
-    parts = [float(x) for x in (args.onset or "0").split("..")]
+  from mjx_quad.train.flags import parse_range
+  try:  # 'S' or 'LO..HI' ('LO,HI' still parses, with a deprecation note)
+    r = parse_range(args.onset or "0", allow_single=True)
+    parts = [r] if isinstance(r, float) else list(r)
   except ValueError:
     parts = []
   if len(parts) not in (1, 2) or not all(0 <= x < float("inf") for x in parts) or parts[0] > parts[-1]:
@@ -191,8 +211,12 @@ def main(argv=None) -> int:
       files.append(os.path.join(out, "trajectory.npz"))
       if args.video:
         try:
-          v = plots.render_video(os.path.join(out, "rollout"), ev.NativeRobot(lp).model,
-                                 tr["qpos"][0, : int(tr["valid"][0].sum())], fps=1.0 / lp.control_dt)
+          nr = ev.NativeRobot(lp)
+          onsets = np.asarray(res["fault"].onset_s)[0]  # episode 0's failed joints: red from their onset
+          failed = [(nr.joints[j], float(onsets[j])) for j in res["failed"]]
+          v = plots.render_video(os.path.join(out, "rollout"), nr.model,
+                                 tr["qpos"][0, : int(tr["valid"][0].sum())], fps=1.0 / lp.control_dt,
+                                 failed=failed)
           files.append(v)
           say(f"video: {v}")
         except RuntimeError as e:

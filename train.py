@@ -128,6 +128,27 @@ def _without_inert_terms(args, env: EnvConfig) -> EnvConfig:
   return dataclasses.replace(env, **inert)
 
 
+CUDA_INSTALL = 'pip install -e ".[cuda]"'
+
+
+def cpu_jax_on_a_gpu_machine(backend: str, which=None, run=None):
+  """A one-line warning when nvidia-smi sees a GPU but JAX runs on the CPU (its CPU build is
+  installed), else None: the run would quietly train CPU-sized."""
+  import shutil
+  import subprocess
+  which, run = which or shutil.which, run or subprocess.run
+  if backend != "cpu" or not which("nvidia-smi"):
+    return None
+  try:
+    p = run(["nvidia-smi", "-L"], capture_output=True, text=True, timeout=20)
+  except (OSError, subprocess.SubprocessError):
+    return None
+  if p.returncode != 0 or "GPU" not in (p.stdout or ""):
+    return None
+  return (f"warning: nvidia-smi sees a GPU but JAX has only the CPU backend, so this run trains "
+          f"CPU-sized; install JAX's CUDA 12 build: {CUDA_INSTALL}")
+
+
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
   from mjx_quad.train import distributed
@@ -136,6 +157,9 @@ def main(argv=None) -> int:
   from mjx_quad.train import checkpoint, compile_cache, final_eval, run_dir, runner
   from mjx_quad.sim import faults
   has_gpu = jax.default_backend() == "gpu"
+  warning = cpu_jax_on_a_gpu_machine(jax.default_backend())
+  if warning:
+    print(warning, file=sys.stderr)
   try:
     compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
     if args.resume:

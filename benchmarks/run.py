@@ -90,9 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help="cpu: robots for native MuJoCo [64 1024; smoke 8]")
   p.add_argument("--native-threads", nargs="+", type=int, default=None,
                  help="cpu: native thread counts [all cores and 1]")
-  p.add_argument("--cache-dir", default=None,
-                 help="jax persistent compilation cache (compile times then measure cache loads) "
-                 "[off; smoke: a temp dir]")
+  p.add_argument("--compile-cache", "--cache-dir", dest="cache_dir", default=None, metavar="DIR|none",
+                 help="jax persistent compilation cache, as train.py/eval.py --compile-cache (compile "
+                 "times then measure cache loads; --cache-dir is the old spelling) [off; smoke: a temp dir]")
   p.add_argument("--fail-fast", action="store_true", help="stop at the first failing row")
   p.add_argument("--robot", default=None, metavar="SPEC",
                  help="robot spec for the throughput/scaling/cpu rows (train.py --robot) [our robot]")
@@ -138,6 +138,8 @@ def resolve(args) -> None:
     args.memory_num_envs = 4
   suites = set(args.suite)
   args.suites = list(SUITES) if "all" in suites else [x for x in SUITES if x in suites]
+  if args.cache_dir == "none":
+    args.cache_dir = None
   if s and args.cache_dir is None:
     args.cache_dir = os.path.join(tempfile.gettempdir(), "mjx_quad_bench_smoke_cache")
 

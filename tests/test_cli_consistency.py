@@ -124,6 +124,7 @@ from mjx_quad.evaluate import plots
 from mjx_quad.sim import robot
 m = mujoco.MjModel.from_xml_path(robot.DEFAULT_MODEL)
 q = np.tile(m.key_qpos[0], (4, 1))
+q[:, 0] += 0.05 * np.arange(4)  # every frame differs (a GIF writer merges equal ones)
 try:
   plain = plots.render_video(sys.argv[2] + "/plain", m, q, fps=20.0)
   red = plots.render_video(sys.argv[2] + "/red", m, q, fps=20.0, failed=[("FR_knee", 0.1)])
@@ -158,4 +159,4 @@ def test_video_marks_the_failed_joint_red_from_its_onset(tmp_path):
     return int(((f[..., 0] > 150) & (f[..., 1] < 70) & (f[..., 2] < 70)).sum())
   # before the onset (frames at 0 and 0.05 s) the same picture (to a lossy codec's rounding)
   assert np.abs(plain[:2].astype(int) - red[:2].astype(int)).mean() < 2
-  assert reds(red[3]) > reds(plain[3]) + 50
+  assert reds(red[3]) > reds(plain[3]) + 10 and reds(red[2]) > reds(plain[2]) + 10

@@ -184,9 +184,11 @@ def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
 
 # ============================================================================ video
 def render_video(path_stem: str, model, qpos: np.ndarray, fps: float, width: int = 480,
-                 height: int = 360, camera: str = "track", max_fps: float = 20.0) -> str:
+                 height: int = 360, camera: str = "track", max_fps: float = 20.0,
+                 failed: Sequence = ()) -> str:
   """Replays qpos [T, nq] (sampled at `fps`) in native MuJoCo off-screen, every k-th sample so the
   video runs at <= max_fps in real time; writes path_stem.mp4 (imageio + ffmpeg) or path_stem.gif.
+  failed: (model joint name, onset s) pairs: the geoms of each joint's body turn red from its onset.
 
   Raises RuntimeError with a one-line reason where no off-screen GL context can be made.
   """
@@ -206,17 +208,25 @@ def render_video(path_stem: str, model, qpos: np.ndarray, fps: float, width: int
   fps = fps / stride
   d = mujoco.MjData(model)
   frames = []
+  marks = [(np.flatnonzero(model.geom_bodyid == model.jnt_bodyid[mujoco.mj_name2id(
+      model, mujoco.mjtObj.mjOBJ_JOINT, name)]), onset) for name, onset in failed]
+  saved = model.geom_rgba.copy(), model.geom_matid.copy()
   try:
     cam = camera if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) >= 0 else -1
-    for q in qpos:
+    for k, q in enumerate(qpos):
       if not np.all(np.isfinite(q)):
         break
+      for geoms, onset in marks:
+        if k / fps >= onset:
+          model.geom_rgba[geoms] = (0.9, 0.1, 0.1, 1.0)
+          model.geom_matid[geoms] = -1
       d.qpos[:] = q
       mujoco.mj_forward(model, d)
       renderer.update_scene(d, camera=cam)
       frames.append(renderer.render().copy())
   finally:
     renderer.close()
+    model.geom_rgba[:], model.geom_matid[:] = saved
   if not frames:
     raise RuntimeError("nothing to render (no finite state)")
   try:

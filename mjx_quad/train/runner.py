@@ -40,6 +40,21 @@ def compiles_beside_init(multi_process: bool, resume: bool, num_devices: int) ->
   return not (multi_process or resume or num_devices > 1) and jax.default_backend() != "cpu"
 
 
+def robot_header(env_config) -> str:
+  """The run header's robot: the spec's name and file (our robot's built-in model when unset)."""
+  from mjx_quad.sim import robot, robot_spec
+
+  def short(path):  # packaged files as models/..., others relative to the working directory
+    if path.startswith(robot.MODEL_DIR + os.sep):
+      return "models/" + os.path.relpath(path, robot.MODEL_DIR)
+    rel = os.path.relpath(path)
+    return path if rel.startswith("..") else rel
+  if not env_config.robot:
+    return f"robot 'quadruped' ({short(robot.DEFAULT_MODEL)}, built in)"
+  spec = robot_spec.load(env_config.robot, check_model=False)
+  return f"robot '{spec.name}' (spec {short(spec.path)}, MJCF {os.path.basename(spec.mjcf)})"
+
+
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
         resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False,
         devices: Union[str, int] = 1, members: Optional[Sequence[training.Member]] = None,
@@ -83,8 +98,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   stop_txt = {"gait": f"every learner's gait eval success >= {tc.gait_success:.0%} on each case in "
                       f"{tc.gait_consecutive} evals in a row",
               "return": f"mean return(100) >= {target:g}", "none": "budget or time only"}[tc.stop_on]
-  say(f"mjx_quad: {tc.num_envs} robots on {jax.devices()[0].device_kind} ({jax.default_backend()}), "
-      f"fault '{env_config.fault}', reward '{env_config.reward}', obs {trainer.obs_size}, "
+  say(f"mjx_quad: {robot_header(env_config)}, obs '{getattr(env_config, 'obs', 'privileged')}' "
+      f"({trainer.obs_size} numbers); {tc.num_envs} robots on {jax.devices()[0].device_kind} "
+      f"({jax.default_backend()}), fault '{env_config.fault}', reward '{env_config.reward}', "
       f"substeps {trainer.base_env.substeps}" + (f", population of {P} learners" if trainer.population else ""))
   say(f"  replay buffer {tc.buffer_size:,d} transitions per learner = {trainer.buffer_bytes() / 2**20:,.1f} MiB "
       f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
