@@ -116,6 +116,14 @@ def pick_gl(environ=os.environ, find_library=None):
 
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
+  from mjx_quad.train import run_lock
+  # one eval per --out directory (OUT/.lock, held to the exit), taken before jax is imported so
+  # that a second one is refused at once; a run's eval/ has its own lock, not the training one
+  if args.out:
+    try:
+      run_lock.acquire(args.out, "eval", say=lambda m: print(m, file=sys.stderr))
+    except (run_lock.RunLocked, OSError) as e:
+      return _err(str(e))
   if args.video:
     pick_gl()
   from mjx_quad import evaluate as ev
@@ -189,6 +197,11 @@ def main(argv=None) -> int:
          else "matrix" if args.matrix else "double" if args.double else "detect")
   out = args.out or os.path.join("out", f"eval-{tag}")
   os.makedirs(out, exist_ok=True)
+  if not args.out:
+    try:
+      run_lock.acquire(out, "eval", say=lambda m: print(m, file=sys.stderr))
+    except (run_lock.RunLocked, OSError) as e:
+      return _err(str(e))
 
   try:
     if run_scenario:

@@ -80,7 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--resume", default=None, metavar="DIR",
                  help="continue the run in DIR from its latest checkpoint (its saved configs are used; "
                  "only --total-steps/--max-episodes/--target-return/--max-time, --devices and the "
-                 "logging/checkpoint intervals may change)")
+                 "logging/checkpoint intervals may change). It takes the newest checkpoint that restores "
+                 "completely: each newer one is skipped with a line saying why and kept, intact, in "
+                 "DIR/skipped_checkpoints. One process per run directory (a lock on DIR/.lock)")
+  p.add_argument("--from-checkpoint", type=int, default=None, metavar="STEP",
+                 help="with --resume: continue from checkpoint STEP (DIR/checkpoints/STEP); newer ones are "
+                 "kept in DIR/skipped_checkpoints")
   p.add_argument("--devices", default="1", metavar="all|N",
                  help="data-parallel training over 'all' devices or the first N (robots, replay buffer "
                  "and minibatch split evenly: --num-envs, --buffer-size and --batch-size must divide by "
@@ -149,8 +154,30 @@ def cpu_jax_on_a_gpu_machine(backend: str, which=None, run=None):
           f"CPU-sized; install JAX's CUDA 12 build: {CUDA_INSTALL}")
 
 
+def _several_processes() -> bool:
+  """Launched as one of several processes (multi-host: mjx_quad.train.distributed), read from the
+  launcher's environment without importing jax."""
+  e = os.environ
+  return any(e.get(k, "1").isdigit() and int(e.get(k, "1")) > 1
+             for k in ("JAX_NUM_PROCESSES", "SLURM_NTASKS", "OMPI_COMM_WORLD_SIZE"))
+
+
 def main(argv=None) -> int:
   args = build_parser().parse_args(argv)
+  from mjx_quad.train import run_lock
+  if args.from_checkpoint is not None and (not args.resume or args.from_checkpoint < 0):
+    print(f"error: --from-checkpoint {args.from_checkpoint} needs --resume DIR and a step >= 0", file=sys.stderr)
+    return 2
+  # one process per run directory, for the whole life of train.py: taken before jax is imported
+  # (2 s on a busy CPU), so that a second process is refused at once; several processes of one
+  # multi-host run lock it from process 0 only (runner.run)
+  locked = args.resume or args.out
+  if locked and not _several_processes():
+    try:
+      run_lock.acquire(locked, "train", say=lambda m: print(m, file=sys.stderr))
+    except (run_lock.RunLocked, OSError) as e:
+      print(f"error: {e}", file=sys.stderr)
+      return 2
   from mjx_quad.train import distributed
   distributed.maybe_initialize_distributed()  # multi-host launches only; before any jax call
   import jax
@@ -184,13 +211,14 @@ def main(argv=None) -> int:
           "runs", f"{env_cfg.fault.replace(':', '-').replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
     summary = runner.run(env_cfg, td3_cfg, train_cfg, out, resume=bool(args.resume),
                          quiet=args.quiet, devices=args.devices, members=members,
-                         export_all=args.export_all)
-    if args.final_eval and not summary["stop_reason"].startswith("interrupted"):
+                         export_all=args.export_all, from_checkpoint=args.from_checkpoint)
+    stop = summary["stop_reason"]
+    if args.final_eval and not stop.startswith(("interrupted", "diverged")):
       final_eval.run(os.path.join(out, run_dir.POLICY_SUBDIR), out, quiet=args.quiet)
-  except (ValueError, checkpoint.CheckpointError, FileNotFoundError) as e:
+  except (ValueError, checkpoint.CheckpointError, FileNotFoundError, run_lock.RunLocked) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
-  return 130 if summary["stop_reason"].startswith("interrupted") else 0
+  return 130 if stop.startswith("interrupted") else 1 if stop.startswith("diverged") else 0
 
 
 def _members(args, seed: int):

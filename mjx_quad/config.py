@@ -242,6 +242,10 @@ class TrainConfig:
   split_iteration: the iteration as two jits, `collect` (the K env steps) and `learn` (the G
     updates), called one after the other, which `Trainer.compile_iteration` compiles side by side
     in two threads (a GPU host's spare cores; one device only). The same computation as the one jit.
+  max_restores: K of the divergence guard (mjx_quad/train/guard.py): an iteration whose updates
+    give a non-finite critic/actor loss or parameter is dropped and the learner goes on from its
+    last finite state; after K such restores in a row a learner has diverged, and the run stops
+    once every learner has (one learner: at once), with a message and exit status 1.
   A run also stops at the step budget (total_steps, else max_episodes x 400;
   both 0 = no step budget).
   """
@@ -272,6 +276,7 @@ class TrainConfig:
   eval_compile_ahead: str = "auto"
   xla_options: Tuple[str, ...] = ()
   split_iteration: bool = False
+  max_restores: int = 5
 
   def __post_init__(self):
     xla_options.parse(self.xla_options)  # the form; XLA checks names and values (Trainer)
@@ -282,7 +287,7 @@ class TrainConfig:
       raise ValueError(f"TrainConfig.fault_balance must be in [0, 1], got {self.fault_balance!r}")
     if self.stop_on not in ("gait", "return", "none"):
       raise ValueError(f"TrainConfig.stop_on must be 'gait', 'return' or 'none', got {self.stop_on!r}")
-    for name in ("eval_episodes", "gait_consecutive"):
+    for name in ("eval_episodes", "gait_consecutive", "max_restores"):
       v = getattr(self, name)
       if not isinstance(v, int) or v <= 0:
         raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")

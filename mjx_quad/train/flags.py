@@ -94,7 +94,7 @@ def _widths(s):
 # TrainConfig fields a --resume may change (budget and bookkeeping, not the learning problem).
 RESUMABLE = ("total_steps", "max_episodes", "target_return", "log_every_s", "checkpoint_every_s",
              "keep_checkpoints", "max_time_s", "eval_every_s", "eval_every_steps", "xla_options",
-             "split_iteration")
+             "split_iteration", "max_restores")
 
 # (flag, config, field, type, help). Defaults are shown from the dataclasses.
 FLAGS = [
@@ -203,6 +203,9 @@ FLAGS = [
     ("--xla-options", "train", "xla_options", _xla_options, "comma-separated XLA compile options of the "
      "trainer's own jits, name=value (e.g. xla_gpu_enable_triton_gemm=false,xla_gpu_autotune_level=0; "
      "mjx_quad/xla_options.py): unlike XLA_FLAGS, nothing else the process compiles gets them"),
+    ("--max-restores", "train", "max_restores", _pos_int, "divergence guard: an iteration whose updates give a "
+     "non-finite loss or parameter is dropped (the learner goes back to its last finite state); after this "
+     "many in a row the learner has diverged, and the run stops once every learner has (exit status 1)"),
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]

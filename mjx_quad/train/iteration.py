@@ -12,7 +12,8 @@ actions during warm-up) -> vmapped env.step with auto-reset -> Transition(obs, a
 final_obs, terminated, truncated) inserted into the device ring buffer; noise reset for finished
 robots; running observation statistics updated.
 learn: lax.scan over G TD3 updates on minibatches sampled as one [G, B] block, observations
-normalised with the current statistics (no update until every ring holds a minibatch).
+normalised with the current statistics (no update until every ring holds a minibatch); a block of
+updates that gives a non-finite loss or parameter is dropped for the last finite agent (guard.py).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ import jax.numpy as jnp
 from mjx_quad.agent import hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
+from mjx_quad.train import guard as guard_lib
 from mjx_quad.train.state import RECENT, TrainState, push_recent
 
 Metrics = Dict[str, jax.Array]
@@ -115,7 +117,11 @@ def learn(t, ts: TrainState) -> Tuple[TrainState, Metrics]:
 
   ready = jnp.min(ts.buffer.size) >= tc.batch_size // t.num_shards
   ts, upd_m = jax.lax.cond(ready, lambda s: updates(t, s), skip, ts)
+  # the divergence guard: non-finite losses or parameters -> the last finite agent (guard.py)
+  agent, guard, guard_m = guard_lib.check(ts.guard, ts.agent, upd_m, tc.max_restores)
+  ts = ts.replace(agent=agent, guard=guard)
   metrics = {f"td3/{k}": v for k, v in upd_m.items()}
+  metrics.update(guard_m)
   ts = ts.replace(iteration=ts.iteration + 1)
   metrics["recent_return"] = jnp.where(
       ts.recent_count > 0,

@@ -12,12 +12,19 @@ always: the step budget and the wall-clock cap. The exported policy (RUN/policy)
 is, with stop_on='gait', the best eval's (population: of the best learner, see
 `stopping.GaitStop.best_learner`); otherwise the last. The run directory's files
 (config, checkpoint restore, policy export) are `mjx_quad.train.run_dir`'s.
+
+Nothing lost: the run holds RUN/.lock (`run_lock`) for its whole life; a resume takes the newest
+checkpoint that restores (`run_dir.restore`); a checkpoint or policy that fails to write is a
+one-line error and the previous one stays (training goes on; at the stop the error ends the run);
+pruning never removes the newest readable checkpoint; the divergence guard's restores are logged
+(guard/* in metrics.jsonl, a console line) and stop the run once every learner has diverged.
 """
 from __future__ import annotations
 
 import math
 import os
 import signal
+import sys
 import time
 from typing import Any, Dict, Optional, Sequence, Union
 
@@ -25,8 +32,8 @@ import jax
 import numpy as np
 
 from mjx_quad.evaluate import gait as gait_eval
-from mjx_quad.train import (background, checkpoint, compile_cache, distributed, fault_mix, population, run_log,
-                            stopping, trainer as training)
+from mjx_quad.train import (background, checkpoint, compile_cache, distributed, fault_mix, guard as guard_lib,
+                            population, run_dir, run_lock, run_log, stopping, trainer as training)
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.config_json import configs_dict
 from mjx_quad.train.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
@@ -58,7 +65,18 @@ def robot_header(env_config) -> str:
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
         resume: bool = False, max_time_s: Optional[float] = None, quiet: bool = False,
         devices: Union[str, int] = 1, members: Optional[Sequence[training.Member]] = None,
-        export_all: bool = False) -> Dict[str, Any]:
+        export_all: bool = False, from_checkpoint: Optional[int] = None) -> Dict[str, Any]:
+  """`_run` holding RUN/.lock (process 0 of a multi-host run); a second process is refused."""
+  args = (env_config, td3_config, train_config, out_dir, resume, max_time_s, quiet, devices, members,
+          export_all, from_checkpoint)
+  if not distributed.is_main_process():
+    return _run(*args)
+  with run_lock.hold(out_dir, "train", say=lambda m: print(m, file=sys.stderr, flush=True)):
+    return _run(*args)
+
+
+def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quiet, devices, members,
+         export_all, from_checkpoint) -> Dict[str, Any]:
   """Trains until a stop rule fires (module docstring); returns a summary.
 
   devices: 'all' or N: data-parallel over the first N of jax.devices() (mjx_quad.train.distributed);
@@ -72,6 +90,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   max_time_s = tc.max_time_s if max_time_s is None else max_time_s
   main_process = distributed.is_main_process()
   say = (lambda *a: None) if quiet or not main_process else (lambda *a: print(*a, flush=True))
+  warn = (lambda *a: None) if not main_process else (lambda *a: print(*a, file=sys.stderr, flush=True))
   ckpt_dir = os.path.join(out_dir, CKPT_SUBDIR)
   configs = configs_dict(env_config, td3_config, train_config)
   if members:
@@ -79,6 +98,8 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   if not resume and checkpoint.latest_step(ckpt_dir) is not None:
     raise checkpoint.CheckpointError(
         f"{out_dir!r} already holds checkpoints; continue with --resume {out_dir} or choose a new --out")
+  if resume and not checkpoint.steps(ckpt_dir):  # before any compile
+    raise checkpoint.CheckpointError(f"no checkpoint found in {ckpt_dir!r}")
   mesh = distributed.make_mesh(devices)  # devices and shard counts are checked before any write
   multi_process = jax.process_count() > 1
   if multi_process and tc.save_buffer:
@@ -91,6 +112,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
   os.makedirs(out_dir, exist_ok=True)
   if not resume and main_process:
     atomic_json(os.path.join(out_dir, "config.json"), configs)
+  if resume and main_process:  # an export cut off between its two renames (a crash) left policy.old
+    note = run_dir.recover_policy(os.path.join(out_dir, POLICY_SUBDIR))
+    if note:
+      warn(f"  {note}")
 
   budget = training.step_budget(tc, env_config)
   target = training.target_return(tc, env_config)
@@ -125,8 +150,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
       ts = trainer.init(distributed.put(jax.random.PRNGKey(tc.seed), distributed.replicated(mesh)))
     else:
       ts = trainer.initial_state()
+    readable = None  # the newest checkpoint known to restore: never pruned
     if resume:
-      ts, _ = restore(trainer, ts, ckpt_dir, configs, say)
+      ts, meta = restore(trainer, ts, ckpt_dir, configs, say, from_step=from_checkpoint, warn=warn)
+      readable = meta["step"]
     jax.block_until_ready(ts)
   except BaseException:  # an error or Ctrl-C in init leaves no compile running behind it
     if early is not None:
@@ -148,7 +175,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     extra = {"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter, "reason": reason}}
     export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, snapshot(trainer, ts, 0), 0, extra)
 
-  def save(reason: str):
+  def save(reason: str, final: bool = False):
+    """Checkpoint + policy; a failed write is one line (the previous ones stay), raised if `final`."""
+    nonlocal readable
     it = iteration_now()
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
@@ -159,10 +188,17 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     tree = trainer.checkpoint_tree(ts)
     # one process: host copies (restorable on any device count); several: global arrays, which
     # orbax writes cooperatively (every process calls save)
-    path = checkpoint.save(ckpt_dir, it, tree if multi_process else jax.device_get(tree), meta,
-                           keep=tc.keep_checkpoints)
-    if main_process and not (best_exports and any(b is not None for b in gait.best)):
-      export_policy(reason)  # no eval yet (or stop_on != gait): the current policy
+    try:
+      path, readable = run_dir.save_checkpoint(ckpt_dir, it, tree if multi_process else jax.device_get(tree),
+                                               meta, tc.keep_checkpoints, readable, verify=not multi_process)
+      if main_process and not (best_exports and any(b is not None for b in gait.best)):
+        export_policy(reason)  # no eval yet (or stop_on != gait): the current policy
+    except checkpoint.CheckpointError as e:
+      if final:
+        raise
+      warn(f"error: {e}; the newest readable checkpoint stays "
+           f"{'none' if readable is None else checkpoint.step_path(ckpt_dir, readable)}; training goes on")
+      return None
     return path
 
   def per_learner(m):
@@ -231,6 +267,7 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     interrupted.append(signal.Signals(signum).name)
 
   prev_handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+  restores_seen: list = []  # the divergence guard's restore counts at the last log
   compile_s = None
   it = iteration_now()
   last_log_t = last_eval_t = last_log_it = None
@@ -288,6 +325,10 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
         count = np.asarray(jax.device_get(ts.recent_count))
         if tc.stop_on == "return" and np.all(count >= training.RECENT) and np.all(recent >= target):
           stop_reason = f"target return {target:g} reached ({np.min(recent):.2f})"
+        note, diverged, restores_seen = guard_lib.report(rec, restores_seen, tc.max_restores)
+        if note:
+          warn(note)
+        stop_reason = diverged or stop_reason
       if done_budget and stop_reason is None:
         stop_reason = f"step budget {budget:,d} reached"
       if flags["timed_out"] and stop_reason is None:
@@ -307,8 +348,9 @@ def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig,
     if stop_reason is None:  # an exception: still keep what we have, then re-raise
       stop_reason = "error"
     try:
-      path = save(stop_reason)
-      say(f"  stopped: {stop_reason}; checkpoint {path}; policy {os.path.join(out_dir, POLICY_SUBDIR)}")
+      path = save(stop_reason, final=True)
+      (warn if stop_reason.startswith("diverged") else say)(
+          f"  stopped: {stop_reason}; checkpoint {path}; policy {os.path.join(out_dir, POLICY_SUBDIR)}")
     finally:
       log.close()
       for w in warmup:  # no eval came: let its compile end before the process may

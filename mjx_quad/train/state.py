@@ -1,6 +1,7 @@
 """A learner's training state and the pure functions on it outside the jitted iteration.
 
-    TrainState          every leaf one learner carries from iteration to iteration
+    TrainState          every leaf one learner carries from iteration to iteration (its divergence
+                        guard's last finite agent too: mjx_quad/train/guard.py)
     push_recent         the ring of the last RECENT finished episodes' returns (the return stop rule)
     checkpoint_tree     what a checkpoint holds of a TrainState, and `from_checkpoint_tree` back
     step_budget, target_return   a run's budget and its return stop rule's threshold
@@ -19,6 +20,7 @@ from mjx_quad.agent import hparams, normalizer, replay
 from mjx_quad.agent import noise as noise_lib
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TrainConfig
+from mjx_quad.train import guard as guard_lib
 from mjx_quad.sim.rewards import DEFAULT_TARGET_RETURN
 
 RECENT = 100  # the stop rule's window: last 100 finished episodes
@@ -47,6 +49,7 @@ class TrainState:
   recent_returns: jax.Array # [RECENT] returns of the last finished episodes (ring)
   recent_pos: jax.Array     # int32 ring write position
   recent_count: jax.Array   # int32 entries written (saturates at RECENT)
+  guard: guard_lib.GuardState  # the divergence guard: the last finite agent, restore counts (guard.py)
 
 
 def push_recent(ring, pos, count, values, mask):

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_quad import xla_options
-from mjx_quad.train import background, iteration as collect_learn, fault_mix, state as train_state
+from mjx_quad.train import background, iteration as collect_learn, fault_mix, guard as guard_lib, state as train_state
 from mjx_quad.sim import faults
 from mjx_quad.evaluate import gait as gait_eval
 from mjx_quad.agent import hparams, normalizer, replay
@@ -199,8 +199,9 @@ class Trainer:
     hp = self.hp if hp is None else hp
     k_agent, k_env, k_noise, k_rng = jax.random.split(key, 4)
     env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, tc.num_envs))
+    agent = self._init_agent(k_agent)
     return TrainState(
-        agent=self._init_agent(k_agent),
+        agent=agent,
         hp=hp,
         buffer=jax.vmap(lambda _: replay.init(self._example_transition(), tc.buffer_size // self.num_shards))(
             jnp.arange(self.num_shards)),
@@ -213,6 +214,7 @@ class Trainer:
         learner_return=jnp.zeros((tc.num_envs,), jnp.float32),
         recent_returns=jnp.zeros((RECENT,), jnp.float32),
         recent_pos=jnp.int32(0), recent_count=jnp.int32(0),
+        guard=guard_lib.init(agent),
     )
 
   def _init_agent(self, k_agent: jax.Array) -> td3.TD3State:
@@ -263,3 +265,7 @@ class Trainer:
 
   def from_checkpoint_tree(self, ts: TrainState, tree: Dict[str, Any]) -> TrainState:
     return train_state.from_checkpoint_tree(ts, tree)
+
+  def reset_guard(self, ts: TrainState) -> TrainState:
+    """`ts` with a fresh divergence guard whose last finite state is its agent (after a resume)."""
+    return ts.replace(guard=guard_lib.init(ts.agent))
