@@ -44,6 +44,109 @@ class FaultConfig:
                        f"got {self.max_joints!r}")
 
 
+Range = Tuple[float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class DRConfig:
+  """Domain randomization: per-robot physics, actuation and sensing, drawn at every reset.
+
+  Every range is (lo, hi), drawn uniformly per robot (per joint where it says so) at each reset;
+  lo == hi is a fixed value (a robustness variant), and the defaults are nominal physics (no
+  randomization at all: the env then runs exactly as without DR). What each field does, in the
+  terms another harness needs to reproduce it (mjx_quad/sim/randomize.py applies them in MJX,
+  mjx_quad/evaluate/perturb.py in native MuJoCo):
+
+  friction:           multiplier of every geom's sliding friction (floor and feet alike; a
+                      contact takes the larger of its two geoms', so the contact's is scaled).
+  mass_scale:         multiplier of every body's mass and rotational inertia.
+  torso_mass_add:     kg added to the torso's mass (after mass_scale).
+  com_offset:         the torso's centre of mass moved by a uniform draw in [-c, c] m per axis.
+  damping_scale, armature_scale, frictionloss_scale: multipliers of the 12 joints' dof_damping,
+                      dof_armature and dof_frictionloss (one draw per joint).
+  motor_strength:     per joint: the motor's torque, and so its limit, times this (tau =
+                      s * clip(PD, +-limit)); a free-swinging fault still gives exactly 0.
+  kp_scale, kd_scale: per joint: the PD gains' error (the robot's kp, kd times this).
+  latency_s:          action latency per robot, in s, rounded to the physics step: an action
+                      computed at control step k acts from physics substep round(latency/dt)
+                      on (the previous actions act before it).
+  noise_level:        observation noise: uniform in [-1, 1] * level * the per-term scales of
+                      OBS_NOISE_SCALE (rad, rad/s, unit vector, m/s), added to the measured
+                      values before any observation scaling; the history holds the noisy values.
+  push_speed:         m/s: a horizontal velocity kick of this magnitude (direction uniform)
+                      added to the torso at random times, every push_interval_s.
+  push_interval_s:    s between kicks, drawn anew after each kick; the first falls in
+                      [0, interval].
+  """
+  friction: Range = (1.0, 1.0)
+  mass_scale: Range = (1.0, 1.0)
+  torso_mass_add: Range = (0.0, 0.0)
+  com_offset: float = 0.0
+  damping_scale: Range = (1.0, 1.0)
+  armature_scale: Range = (1.0, 1.0)
+  frictionloss_scale: Range = (1.0, 1.0)
+  motor_strength: Range = (1.0, 1.0)
+  kp_scale: Range = (1.0, 1.0)
+  kd_scale: Range = (1.0, 1.0)
+  latency_s: Range = (0.0, 0.0)
+  noise_level: float = 0.0
+  push_speed: Range = (0.0, 0.0)
+  push_interval_s: Range = (5.0, 5.0)
+
+  def __post_init__(self):
+    for f in dataclasses.fields(self):
+      v = getattr(self, f.name)
+      if isinstance(v, (list, tuple)):
+        v = tuple(float(x) for x in v)
+        object.__setattr__(self, f.name, v)
+        if len(v) != 2 or not all(x == x and abs(x) != float("inf") for x in v):
+          raise ValueError(f"DRConfig.{f.name} must be a finite (lo, hi) pair, got {v!r}")
+        if v[1] < v[0]:
+          raise ValueError(f"DRConfig.{f.name} range is inverted: lo {v[0]:g} > hi {v[1]:g}")
+        positive = f.name not in ("torso_mass_add",)
+        if positive and v[0] < 0:
+          raise ValueError(f"DRConfig.{f.name} must not be negative, got {v!r}")
+      elif not (v == v and 0.0 <= v < float("inf")):
+        raise ValueError(f"DRConfig.{f.name} must be finite and >= 0, got {v!r}")
+    if self.push_interval_s[0] <= 0:
+      raise ValueError(f"DRConfig.push_interval_s must be > 0, got {self.push_interval_s!r}")
+
+  @property
+  def enabled(self) -> bool:
+    """Whether anything differs from nominal physics."""
+    return self != DRConfig()
+
+
+# Observation noise per measured quantity at noise_level 1 (MuJoCo Playground's Go1/Go2 scales):
+# joint angles (rad), joint velocities (rad/s), gyro (rad/s), projected gravity (unit vector),
+# body-frame linear velocity from an estimator (m/s).
+OBS_NOISE_SCALE = {"joint_pos": 0.03, "joint_vel": 1.5, "gyro": 0.2, "gravity": 0.05, "lin_vel": 0.1}
+
+# Named presets (train.py --dr NAME). 'default': what a sim-to-real run trains on; 'hard': wider.
+DR_PRESETS = {
+    "none": DRConfig(),
+    "default": DRConfig(friction=(0.3, 1.25), mass_scale=(0.9, 1.35), torso_mass_add=(-0.5, 1.0),
+                        com_offset=0.02, damping_scale=(0.8, 1.2), armature_scale=(0.8, 1.2),
+                        frictionloss_scale=(0.5, 1.5), motor_strength=(0.55, 1.05),
+                        kp_scale=(0.9, 1.1), kd_scale=(0.9, 1.1), latency_s=(0.0, 0.05),
+                        noise_level=1.0, push_speed=(0.0, 1.0), push_interval_s=(2.0, 5.0)),
+    "hard": DRConfig(friction=(0.2, 1.5), mass_scale=(0.8, 1.5), torso_mass_add=(-1.0, 2.0),
+                     com_offset=0.04, damping_scale=(0.5, 1.5), armature_scale=(0.5, 1.5),
+                     frictionloss_scale=(0.0, 2.0), motor_strength=(0.45, 1.1),
+                     kp_scale=(0.8, 1.2), kd_scale=(0.8, 1.2), latency_s=(0.0, 0.06),
+                     noise_level=1.5, push_speed=(0.0, 1.5), push_interval_s=(1.5, 4.0)),
+}
+
+
+def dr_preset(name: str) -> DRConfig:
+  if name not in DR_PRESETS:
+    raise ValueError(f"unknown domain randomization preset {name!r}; known: {', '.join(DR_PRESETS)}")
+  return DR_PRESETS[name]
+
+
+OBS_KINDS = ("privileged", "onboard")
+
+
 # the narrowest path kernel width (m) accepted: a floor far above where sigma^2 underflows in float32
 # (sigma ~ 1e-19 m), where the kernel's r_dx / sigma^2 becomes 0/0 = NaN on the path
 MIN_KERNEL_WIDTH_M = 1e-4
@@ -58,9 +161,13 @@ class EnvConfig:
   control_mode: 'pd' (action -> joint target within +-action_range_deg of the
     standing pose, PD to torque) or 'torque' (action * torque_limit).
   torque_limit: |tau| clip in N*m (25, the seed's).
+  torque_limits: one |tau| clip per joint (12, in joint order), N*m; None = torque_limit on all.
+    A robot spec's per-joint limits (its 'torque_limit' list, or its servos' force ranges) fill it.
+  torque_speed: optional torque-speed limit (w_knee, w_max) in rad/s: a joint's limit holds up
+    to |dq| = w_knee and falls linearly to 0 at |dq| = w_max (a motor's back-EMF); None = off.
   action_range_deg: joint target range around the standing pose (45, the seed's).
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
-  reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/rewards.py).
+  reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/sim/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward.
   track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
   lateral_sigma: width (m) of that kernel in y, the lateral offset from the line:
@@ -76,19 +183,25 @@ class EnvConfig:
   nominal_height: z_nom of r_Fs, the torso height (m) of the standing pose
     under the PD hold (measured: 0.262 m with kp=60, kd=1.5).
   fall_penalty: added to the reward on a fall (0 = the seed reward exactly).
-  fault: spec in the grammar of `mjx_quad.faults.parse` ('none', 'random',
+  fault: spec in the grammar of `mjx_quad.sim.faults.parse` ('none', 'random',
     'FR_knee:free@0.2', ...); 'random' uses `fault_sampler`.
   observe_fault: append the active fault flags (free[12], locked[12]) to obs.
   observe_path: append the path error x - target_speed*t (m; the torso's forward position
     against the reference path that the `track` reward pays for, which the base observation
     lacks: without it that reward is not a function of what the policy sees).
-  history: H, append the base observation (48 numbers) of the previous H control
+  history: H, append the base observation (48 numbers; 42 onboard) of the previous H control
     steps (0 = none); with observe_fault off, the policy infers the fault itself.
+  obs: 'privileged' (the seed's: torso height, lateral offset, world velocity, quaternion ...)
+    or 'onboard' (only what a quadruped measures itself: projected gravity from the IMU's
+    orientation, gyro, joint encoders, previous action; see mjx_quad/sim/observation.py).
+  observe_body_vel: onboard only: append the torso's body-frame linear velocity, as a state
+    estimator would give it (noise: OBS_NOISE_SCALE['lin_vel'] * dr.noise_level).
+  dr: domain randomization (DRConfig; the default: none).
   min_height: torso height (m) under which the robot has fallen.
   max_tilt_deg: roll or pitch past which the robot has fallen.
   init_noise: uniform noise (rad) added to the home joint angles at reset.
-  robot: path of a robot spec (JSON, see `mjx_quad/robot_spec.py`; 'go2' names the
-    vendored models/go2/go2.json) whose world `mjx_quad/world.py` builds; None = our
+  robot: path of a robot spec (JSON, see `mjx_quad/sim/robot_spec.py`; 'go2' names the
+    vendored models/go2/go2.json) whose world `mjx_quad/sim/world.py` builds; None = our
     packaged robot, loaded as is. With a spec, kp, kd, torque_limit and
     nominal_height that keep the defaults above take the robot's values (its spec,
     else its position servos); values set explicitly win.
@@ -97,6 +210,8 @@ class EnvConfig:
   episode_steps: int = 400
   control_mode: str = "pd"
   torque_limit: float = 25.0
+  torque_limits: Optional[Tuple[float, ...]] = None
+  torque_speed: Optional[Tuple[float, float]] = None
   action_range_deg: float = 45.0
   kp: float = 60.0
   kd: float = 1.5
@@ -110,6 +225,9 @@ class EnvConfig:
   observe_fault: bool = True
   observe_path: bool = False
   history: int = 0
+  obs: str = "privileged"
+  observe_body_vel: bool = False
+  dr: DRConfig = DRConfig()
   min_height: float = 0.15
   max_tilt_deg: float = 60.0
   init_noise: float = 0.05
@@ -145,8 +263,27 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.history must be a non-negative integer, got {self.history!r}")
     if self.torque_limit <= 0:
       raise ValueError(f"EnvConfig.torque_limit must be > 0, got {self.torque_limit!r}")
+    if self.torque_limits is not None:
+      lim = tuple(float(x) for x in self.torque_limits)
+      if len(lim) != 12 or not all(0 < x < float("inf") for x in lim):
+        raise ValueError(f"EnvConfig.torque_limits must be 12 positive numbers, got {self.torque_limits!r}")
+      object.__setattr__(self, "torque_limits", lim)
+    if self.torque_speed is not None:
+      ws = tuple(float(x) for x in self.torque_speed)
+      if len(ws) != 2 or not 0 <= ws[0] < ws[1] < float("inf"):
+        raise ValueError(f"EnvConfig.torque_speed must be (w_knee, w_max) with 0 <= w_knee < w_max, "
+                         f"got {self.torque_speed!r}")
+      object.__setattr__(self, "torque_speed", ws)
     if len(self.reward_weights) != 4:
       raise ValueError(f"EnvConfig.reward_weights needs 4 numbers (K1..K4), got {self.reward_weights!r}")
+    if self.obs not in OBS_KINDS:
+      raise ValueError(f"EnvConfig.obs must be one of {', '.join(OBS_KINDS)}, got {self.obs!r}")
+    if self.obs == "onboard" and self.observe_path:
+      raise ValueError("EnvConfig.observe_path reads the world position: not with obs 'onboard'")
+    if self.observe_body_vel and self.obs != "onboard":
+      raise ValueError("EnvConfig.observe_body_vel is an onboard term (obs 'onboard')")
+    if not isinstance(self.dr, DRConfig):
+      raise ValueError(f"EnvConfig.dr must be a DRConfig, got {type(self.dr).__name__}")
     if self.robot is not None and self.model_path is not None:
       raise ValueError("EnvConfig.robot and EnvConfig.model_path are exclusive (a robot spec names its MJCF)")
 
@@ -169,7 +306,7 @@ class TD3Config:
   n_step: critic targets from n-step returns (1 = TD3's one-step target), cut at episode ends;
     sampled from the same replay ring (`replay.sample_nstep`).
   The scalar fields (learning rates, gamma, tau, noise scales) are the defaults
-  of `mjx_quad.hparams.HParams`, which a population varies per learner.
+  of `mjx_quad.agent.hparams.HParams`, which a population varies per learner.
   """
   actor_lr: float = 4e-4
   critic_lr: float = 2e-3

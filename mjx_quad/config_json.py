@@ -10,7 +10,7 @@ from typing import Any, Dict
 
 import numpy as np
 
-from mjx_quad.config import EnvConfig, FaultConfig, TD3Config, TrainConfig
+from mjx_quad.config import DRConfig, EnvConfig, FaultConfig, TD3Config, TrainConfig
 
 
 def to_jsonable(x):
@@ -52,6 +52,8 @@ def _coerce(cls, d: dict):
   for k, v in d.items():
     if k == "fault_sampler" and isinstance(v, dict):
       v = _coerce(FaultConfig, v)
+    elif k == "dr" and isinstance(v, dict):
+      v = _coerce(DRConfig, v)
     elif isinstance(v, list):
       v = tuple(v)
     out[k] = v

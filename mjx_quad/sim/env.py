@@ -5,7 +5,8 @@ vmap them (or wrap with `brax.envs.wrappers.training`). One control step
 (25 ms) = `substeps` physics steps in a `lax.scan`; the PD law, the torque
 clip and the fault masks are applied at every physics substep.
 
-Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term):
+Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term; this is the
+privileged kind; EnvConfig.obs 'onboard' is what a robot measures itself, mjx_quad/sim/observation.py):
   height        qpos[2]                         torso z (m)
   lateral       qpos[1]                         y offset from the straight path (m)
   quat          qpos[3:7]                       torso orientation (w, x, y, z), world frame
@@ -20,6 +21,10 @@ Observation (`obs_layout` gives name, size, scale and MuJoCo source of each term
                 control steps, newest first, zeros before the episode's first step
                 (H = EnvConfig.history; absent when 0): with observe_fault off, the policy
                 infers a fault from its own recent sensing and commands
+
+Domain randomization (EnvConfig.dr, mjx_quad/sim/randomize.py): each robot's draw is made at
+reset and kept in info['dr']; its model, motor, action latency, sensor noise and pushes act in
+`step`. With the default DRConfig() none of that code is traced.
 """
 from __future__ import annotations
 
@@ -36,14 +41,14 @@ from mjx_quad.sim.quiet_import import mjx as _quiet_mjx
 mjx = _quiet_mjx()  # before brax, which imports it too
 from brax.envs import base as brax_base  # noqa: E402
 
-from mjx_quad.sim import faults, rewards, robot, world  # noqa: E402
+from mjx_quad.sim import faults, observation, randomize, rewards, robot, world  # noqa: E402
 from mjx_quad.config import EnvConfig
 
 State = brax_base.State
-JOINT_VEL_SCALE = 0.1
-BASE_OBS_SIZE = 48  # height .. prev_action: the part of the observation a history stacks
-PATH_SOURCE = "qpos[0] - target_speed * time"
-HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
+JOINT_VEL_SCALE = observation.JOINT_VEL_SCALE
+BASE_OBS_SIZE = observation.PRIVILEGED_BASE  # height .. prev_action: what a privileged history stacks
+PATH_SOURCE = observation.PATH_SOURCE
+HISTORY_SOURCE = observation.history_source(BASE_OBS_SIZE)
 
 
 def quat_to_rpy(q: jax.Array) -> jax.Array:
@@ -107,6 +112,11 @@ class QuadrupedEnv(brax_base.Env):
     # 0.2 s, ~2e-4 s after 10 s): without a tolerance an onset on the substep grid (0.2 s)
     # fires one substep late and the obs at t = 0.2 s reports it inactive.
     self._fault_t_tol = 0.1 * self.robot.physics_dt
+    self._base = observation.base_size(config)  # what the history stacks
+    self._dr = config.dr if config.dr.enabled else None
+    self._lags = randomize.action_lags(config.dr, self.robot.physics_dt, self.substeps) if self._dr else 0
+    self._torso = int(r.torso_id)
+    self._limit = jnp.asarray(config.torque_limits or (config.torque_limit,) * robot.NUM_JOINTS, jnp.float32)
 
   # ----- brax Env interface -------------------------------------------------
   @property
@@ -127,24 +137,7 @@ class QuadrupedEnv(brax_base.Env):
 
   def obs_layout(self) -> List[Tuple[str, int, float, str]]:
     """(name, size, scale, MuJoCo source) of each observation term, in order."""
-    layout = [
-        ("height", 1, 1.0, "qpos[2]"),
-        ("lateral", 1, 1.0, "qpos[1]"),
-        ("quat", 4, 1.0, "qpos[3:7]"),
-        ("lin_vel", 3, 1.0, "qvel[0:3]"),
-        ("ang_vel", 3, 1.0, "qvel[3:6]"),
-        ("joint_pos", 12, 1.0, "qpos[jnt_qposadr[joints]] - home_joints"),
-        ("joint_vel", 12, JOINT_VEL_SCALE, "qvel[jnt_dofadr[joints]]"),
-        ("prev_action", 12, 1.0, "previous action"),
-    ]
-    if self.config.observe_fault:
-      layout += [("fault_free", 12, 1.0, "free & (time >= onset)"),
-                 ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
-    if self.config.observe_path:
-      layout.append(("path_error", 1, 1.0, PATH_SOURCE))
-    if self.config.history:
-      layout.append(("history", self.config.history * BASE_OBS_SIZE, 1.0, HISTORY_SOURCE))
-    return layout
+    return observation.layout(self.config)
 
   # ----- reset / step -------------------------------------------------------
   def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None,
@@ -170,8 +163,15 @@ class QuadrupedEnv(brax_base.Env):
         "truncation": jnp.zeros(()),
     }
     if self.config.history:
-      info["history"] = jnp.zeros((self.config.history, BASE_OBS_SIZE), jnp.float32)
-    obs = self._obs(data, prev_action, fault, info.get("history"))
+      info["history"] = jnp.zeros((self.config.history, self._base), jnp.float32)
+    key = None
+    if self._dr:  # the draw's key comes from k_q's stream, so the other draws stay as without DR
+      k_dr, key, info["dr_rng"] = jax.random.split(jax.random.fold_in(k_q, 0xd0), 3)
+      info["dr"] = randomize.sample(self._dr, k_dr, robot.NUM_JOINTS, self.robot.physics_dt,
+                                    self.config.control_dt)
+      if self._lags:
+        info["past_actions"] = jnp.zeros((self._lags, robot.NUM_JOINTS))
+    obs = self._obs(data, prev_action, fault, info.get("history"), key)
     _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
     metrics = {k: jnp.zeros(()) for k in terms}
     metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
@@ -186,8 +186,18 @@ class QuadrupedEnv(brax_base.Env):
     cfg = self.config
     action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
     fault = state.info["fault"]
-    data, lock_q = self._physics(self.mjx_model, state.pipeline_state, state.info["lock_q"],
-                                 action, fault)
+    data, model, dr, key, info_dr = state.pipeline_state, self.mjx_model, None, None, {}
+    if self._dr:
+      dr = state.info["dr"]
+      rng, k_push, key = jax.random.split(state.info["dr_rng"], 3)
+      qvel, push_t = randomize.push(self._dr, k_push, data.qvel, dr["push_t"], data.time)
+      data = data.replace(qvel=qvel)
+      model = randomize.model(model, dr, self._torso, self._dadr)
+      info_dr = {"dr_rng": rng, "dr": dict(dr, push_t=push_t)}
+      if self._lags:
+        info_dr["past_actions"] = jnp.concatenate([action[None], state.info["past_actions"][:-1]])
+    data, lock_q = self._physics(model, data, state.info["lock_q"], action, fault, dr,
+                                 state.info.get("past_actions"))
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
     rin = self._reward_inputs(data, action)
     reward, terms = rewards.compute(rin, cfg)
@@ -200,13 +210,13 @@ class QuadrupedEnv(brax_base.Env):
     reward = jnp.where(finite, reward + cfg.fall_penalty * fell, 0.0)
     history = None
     if cfg.history:  # this step's observation becomes the newest history entry
-      history = jnp.concatenate([state.obs[None, :BASE_OBS_SIZE], state.info["history"][:-1]])
-    obs = jnp.where(finite, self._obs(data, action, fault, history), 0.0)
+      history = jnp.concatenate([state.obs[None, :self._base], state.info["history"][:-1]])
+    obs = jnp.where(finite, self._obs(data, action, fault, history, key), 0.0)
     # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
     metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
     info = dict(state.info, prev_action=action, lock_q=lock_q,
-                truncation=truncated.astype(jnp.float32))
+                truncation=truncated.astype(jnp.float32), **info_dr)
     if cfg.history:
       info["history"] = history
     return state.replace(pipeline_state=data, obs=obs, reward=reward,
@@ -214,44 +224,57 @@ class QuadrupedEnv(brax_base.Env):
                          metrics=metrics, info=info)
 
   # ----- pieces -------------------------------------------------------------
-  def torque(self, data: mjx.Data, action: jax.Array, fault: faults.FaultState) -> jax.Array:
-    """Motor torque on the 12 joints: PD (or direct), clipped, fault-masked."""
+  def torque(self, data: mjx.Data, action: jax.Array, fault: faults.FaultState,
+             dr: Optional[randomize.Params] = None) -> jax.Array:
+    """Motor torque on the 12 joints: PD (or direct), clipped, fault-masked; under a DR draw
+    the gains carry their error and the motor its strength (randomize, DRConfig)."""
     cfg = self.config
     q = data.qpos[self._qadr]
     dq = data.qvel[self._dadr]
+    kp, kd = (cfg.kp, cfg.kd) if dr is None else (cfg.kp * dr["kp_scale"], cfg.kd * dr["kd_scale"])
     if cfg.control_mode == "pd":
       target = self._home + action * self._action_range
-      tau = cfg.kp * (target - q) - cfg.kd * dq
+      tau = kp * (target - q) - kd * dq
     else:
-      tau = action * cfg.torque_limit
-    tau = jnp.clip(tau, -cfg.torque_limit, cfg.torque_limit)
+      tau = action * self._limit
+    limit = self._limit
+    if cfg.torque_speed is not None:
+      knee, top = cfg.torque_speed
+      limit = limit * jnp.clip((top - jnp.abs(dq)) / (top - knee), 0.0, 1.0)
+    tau = jnp.clip(tau, -limit, limit)
+    if dr is not None:
+      tau = tau * dr["motor_strength"]
     return faults.mask_torque(tau, fault, data.time + self._fault_t_tol)
 
   def _physics(self, model: mjx.Model, data: mjx.Data, lock_q: jax.Array, action: jax.Array,
-               fault: faults.FaultState) -> Tuple[mjx.Data, jax.Array]:
-    """`substeps` physics steps under a fixed action (lax.scan)."""
+               fault: faults.FaultState, dr: Optional[randomize.Params] = None,
+               past_actions: Optional[jax.Array] = None) -> Tuple[mjx.Data, jax.Array]:
+    """`substeps` physics steps under a fixed action (lax.scan), or under the action that the
+    draw's latency lets act at each substep."""
 
-    def substep(carry, _):
+    def substep(carry, i):
       data, lock_q = carry
+      a = action if past_actions is None else randomize.delayed_action(
+          action, past_actions, dr["latency"], i, self.substeps)
       _, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       q = data.qpos[self._qadr]
       newly = locked_now & ~data.eq_active[self._eq]
       lock_q = jnp.where(newly, jnp.where(jnp.isnan(fault.lock_angle), q, fault.lock_angle), lock_q)
       eq_active = data.eq_active.at[self._eq].set(locked_now)
       eq_data = self._eq_data0.at[self._eq, 0].set(lock_q - self._qpos0)
-      ctrl = jnp.zeros_like(data.ctrl).at[self._act].set(self.torque(data, action, fault))
+      ctrl = jnp.zeros_like(data.ctrl).at[self._act].set(self.torque(data, a, fault, dr))
       data = mjx.step(model.replace(eq_data=eq_data), data.replace(ctrl=ctrl, eq_active=eq_active))
       return (data, lock_q), None
 
-    (data, lock_q), _ = jax.lax.scan(substep, (data, lock_q), None, length=self.substeps)
+    (data, lock_q), _ = jax.lax.scan(substep, (data, lock_q), jnp.arange(self.substeps))
     return data, lock_q
 
   def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState,
-           history: Optional[jax.Array] = None) -> jax.Array:
-    parts = [
-        data.qpos[2:3], data.qpos[1:2], data.qpos[3:7], data.qvel[0:3], data.qvel[3:6],
-        data.qpos[self._qadr] - self._home, data.qvel[self._dadr] * JOINT_VEL_SCALE, prev_action,
-    ]
+           history: Optional[jax.Array] = None, noise_key: Optional[jax.Array] = None) -> jax.Array:
+    m = observation.measure(self.config, data.qpos, data.qvel, self._qadr, self._dadr, self._home, jnp)
+    if noise_key is not None:
+      m = randomize.add_noise(self._dr, noise_key, m)
+    parts = observation.base_terms(self.config, m, prev_action)
     if self.config.observe_fault:
       free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
       parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]

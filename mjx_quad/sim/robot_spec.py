@@ -13,7 +13,8 @@ A spec is a small JSON file next to (or pointing at) an unmodified MJCF:
     "nominal_height": 0.283,                 # torso z under the PD hold (z_nom of r_Fs), m
     # optional:
     "kp": 60.0, "kd": 1.5, "torque_limit": 25.0,  # default: the model's position servos
-                                             # (kp, kv, forcerange) if it has them, else ours
+                                             # (kp, kv, forcerange) if it has them, else ours;
+                                             # torque_limit may be 12 numbers, one per joint
     "timestep": 0.005,                       # physics dt of the built world (default 0.005)
     "keep_collisions": false                 # true keeps the model's own collisions
   }
@@ -29,7 +30,7 @@ import dataclasses
 import hashlib
 import json
 import os
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Optional, Tuple, Union
 
 import mujoco
 
@@ -54,7 +55,7 @@ class RobotSpec:
   nominal_height: float
   kp: Optional[float] = None
   kd: Optional[float] = None
-  torque_limit: Optional[float] = None
+  torque_limit: Optional[Union[float, Tuple[float, ...]]] = None  # one limit, or one per joint
   timestep: float = DEFAULT_TIMESTEP
   keep_collisions: bool = False
 
@@ -115,6 +116,18 @@ def _number(path: str, d: dict, key: str, positive: bool = True) -> Optional[flo
   return float(v)
 
 
+def _limits(path: str, d: dict):
+  """'torque_limit': one positive number, or a list of one per joint (in 'joints' order)."""
+  v = d.get("torque_limit")
+  if isinstance(v, list):
+    if len(v) != robot.NUM_JOINTS or not all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in v):
+      _fail(path, f"'torque_limit' must be a positive number or {robot.NUM_JOINTS} positive numbers "
+                  f"(one per joint), got {v!r}")
+    return tuple(float(x) for x in v)
+  return _number(path, d, "torque_limit")
+
+
 def load(path: str, check_model: bool = True) -> RobotSpec:
   """Reads and validates a spec (and, with check_model, its names against the parsed MJCF)."""
   path = resolve_path(path)
@@ -151,7 +164,7 @@ def load(path: str, check_model: bool = True) -> RobotSpec:
       nominal_height=_number(path, d, "nominal_height"),
       kp=_number(path, d, "kp"),
       kd=_number(path, d, "kd", positive=False),
-      torque_limit=_number(path, d, "torque_limit"),
+      torque_limit=_limits(path, d),
       timestep=_number(path, d, "timestep") or DEFAULT_TIMESTEP,
       keep_collisions=keep,
   )

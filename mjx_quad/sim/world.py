@@ -63,6 +63,9 @@ class World:
       v = getattr(self.spec, k)
       if v is not None:
         out[k] = v
+    if isinstance(out.get("torque_limit"), tuple):  # one per joint: EnvConfig.torque_limits
+      out["torque_limits"] = out["torque_limit"]
+      out["torque_limit"] = max(out["torque_limits"])
     return out
 
 
@@ -134,11 +137,8 @@ def _servo_gains(spec: RobotSpec, ms: mujoco.MjSpec) -> Dict[str, float]:
       _fail(spec, f"its position servos have different {key} per joint ({sorted(set(vals))}); "
                   f"give one {key!r} in the spec")
     out[key] = vals[0]
-  if len(lim) == len(spec.joints):
-    if len(set(lim)) > 1 and spec.torque_limit is None:
-      _fail(spec, f"its servos have different force ranges per joint ({sorted(set(lim))}); "
-                  "give one 'torque_limit' in the spec")
-    out["torque_limit"] = lim[0]
+  if len(lim) == len(spec.joints):  # per joint where they differ (Menagerie's Go1: 23.7 / 35.55)
+    out["torque_limit"] = lim[0] if len(set(lim)) == 1 else tuple(lim)
   return out
 
 

@@ -25,6 +25,11 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       swings from eval to eval on the CPU), with 16 updates of 256 per iteration: a gait in
       0.48 M env steps at the median of 6 seeds (5-15 min on 2 cores, 2026-12-23; the seed reward
       took 36 min); benchmarks/gpu/train_and_eval.sh holds the GPU sweeps behind these numbers.
+onboard  `fast` for a real robot: the onboard observation (IMU gravity, gyro, joint encoders,
+      previous action, fault flags, a 3-step history; no world position, velocity or height)
+      under the default domain randomization (latency 0-50 ms, motor strength 0.55-1.05, friction
+      0.3-1.25, masses, sensor noise, pushes: mjx_quad/config.py DR_PRESETS). The path error is
+      not observable onboard, so the reward is the seed's (K1 = 5) with the fall penalty.
 precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
       the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
       (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
@@ -37,6 +42,8 @@ precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, 
 from __future__ import annotations
 
 from typing import Dict
+
+from mjx_quad.config import DR_PRESETS
 
 SEED = {
     "env": {"fall_penalty": 0.0, "reward": "seed"},
@@ -91,7 +98,17 @@ PRECISE = {
 CPU["precise"] = dict(CPU["fast"], batch_size=512, updates_per_iter=8, max_time_s=1500.0)
 CPU_TD3["precise"] = dict(CPU_TD3["fast"])
 
-PRESETS = {"seed": SEED, "fast": FAST, "precise": PRECISE}
+ONBOARD = {
+    "env": dict({k: v for k, v in FAST["env"].items() if k not in TRACK or k == "observe_fault"},
+                reward="seed", observe_fault=True, obs="onboard", history=3, dr=DR_PRESETS["default"]),
+    "td3": dict(FAST["td3"]),
+    "train": dict(FAST["train"]),
+}
+ONBOARD["env"].pop("track_sigma"), ONBOARD["env"].pop("lateral_sigma")
+CPU["onboard"] = dict(CPU["fast"])
+CPU_TD3["onboard"] = dict(CPU_TD3["fast"])
+
+PRESETS = {"seed": SEED, "fast": FAST, "precise": PRECISE, "onboard": ONBOARD}
 DEFAULT = "fast"
 
 

@@ -1,0 +1,51 @@
+# Trains the policies of the "Ready for a real robot" issue on one GPU and evaluates them in MJX:
+# the onboard observation (no world position, velocity or height) under the default domain
+# randomization (`--preset onboard`). JOBS (default "specialist all_fault") run concurrently, each
+# a population of SEEDS learners in one jit (default 3: the median over seeds) capped at
+# TRAIN_TIME s (default 420) and stopped earlier by the gait stop; every learner's best policy is
+# exported (--export-all). Concurrent jobs slow each other: a job's wall-clock here bounds a solo
+# run's from above.
+#   specialist  FR-knee free swing, onsets in [0, 12] s (the preset's fault)
+#   all_fault   every single-joint fault (--fault random, onsets in [0, 5] s)
+#   go2         all_fault on the vendored Unitree Go2 (--robot go2)
+# Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
+# eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx).
+# EXTRA adds flags to every training run. Results: $OUT/<job>.tgz (the run dir without
+# checkpoints and tb/), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
+# CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="specialist" bash benchmarks/gpu/onboard_policies.sh
+set -u
+if [ -z "${MJX_QUAD_TINY:-}" ]; then
+  source benchmarks/gpu/common.sh; S=""; EV=""
+else
+  export PYTHONUNBUFFERED=1; TRAIN_TIME=${TRAIN_TIME:-40}
+  S="--num-envs 4 --batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1 --eval-every 15"
+  EV="--episodes 1 --duration 0.5"
+fi
+JOBS=${JOBS:-specialist all_fault}
+W=/tmp/onboard; rm -rf $W; mkdir -p $W $OUT
+declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5"
+                 [go2]="--robot go2 --fault random --random-onset 0..5")
+for job in $JOBS; do
+  mkdir -p $W/$job
+  ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset onboard ${ARGS[$job]} \
+      --population ${SEEDS:-3} --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
+      --compile-cache $W/cache_$job --out $W/$job/run > $W/$job/train.log 2>&1
+    echo "train.py rc $?" >> $W/$job/train.log ) &
+done
+wait
+for job in $JOBS; do
+  R=$W/$job/run; T=$OUT/$job.txt
+  grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner" $W/$job/train.log | tail -n 40 > $T
+  for pol in $R/members/m*/policy; do
+    [ -d "$pol" ] || continue
+    m=$(basename $(dirname $pol)); echo "== $job $m" >> $T
+    python eval.py --policy $pol --scenario seed-sim $EV --out $W/$job/eval_$m >> $T 2>&1
+    if python eval.py --help | grep -q -- "--robustness"; then
+      python eval.py --policy $pol --robustness --backend mjx $EV --out $W/$job/robust_$m >> $T 2>&1
+    fi
+  done
+  rm -rf $R/checkpoints $R/tb $R/members/*/checkpoints
+  tar czf $OUT/$job.tgz -C $W $job --exclude=cache_$job
+  cat $T
+done > $OUT/log.txt 2>&1
+cat $OUT/log.txt

@@ -1,0 +1,127 @@
+"""Observation builders: what the policy sees, term by term, for each kind of observation.
+
+Two kinds (`EnvConfig.obs`):
+
+* 'privileged' (the seed's): torso height, lateral offset, world quaternion, world linear
+  velocity: a motion-capture view that no robot has onboard.
+* 'onboard': only what a quadruped measures itself:
+
+    gravity       3   R(q)^T (0, 0, -1): gravity projected into the torso frame, from the IMU's
+                      orientation (MJCF `framequat` of the torso; unit vector)
+    ang_vel       3   torso angular velocity in the torso frame (MJCF `gyro`, rad/s)
+    joint_pos    12   joint encoders minus the standing pose (MJCF `jointpos`, rad)
+    joint_vel    12   joint encoder velocities * 0.1 (MJCF `jointvel`, rad/s before scaling)
+    prev_action  12   the policy's previous action, in [-1, 1] (the controller's own state)
+    lin_vel_body  3   only with EnvConfig.observe_body_vel: R(q)^T v, a state estimator's
+                      body-frame velocity (MJCF `velocimeter`; m/s)
+
+  then, as in both kinds, the fault flags (EnvConfig.observe_fault: a fault detector's or a
+  known fault's output) and the history of the base terms above (EnvConfig.history).
+
+The reward still reads privileged state (world velocity, height, lateral offset): it is a
+training signal, never needed on the robot.
+
+Each layout row is (name, size, scale, source): the source says how the term is read from
+MuJoCo's qpos / qvel, and `SENSORS` which MJCF sensor gives it on a robot; policy.json records
+both. The functions take `xp` (numpy or jax.numpy), so the MJX env and the native backend build
+the same numbers from one definition. Imports numpy only.
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+JOINT_VEL_SCALE = 0.1
+PRIVILEGED_BASE = 48   # height .. prev_action: what a privileged history stacks
+GRAVITY_SOURCE = "R(qpos[3:7])^T [0, 0, -1]"
+BODY_VEL_SOURCE = "R(qpos[3:7])^T qvel[0:3]"
+PATH_SOURCE = "qpos[0] - target_speed * time"
+
+# the MJCF sensor that gives each term on a robot (None: the controller's own state, or no
+# onboard sensor: a privileged term)
+SENSORS = {
+    "gravity": "framequat (torso); gravity = R(q)^T (0, 0, -1)",
+    "quat": "framequat (torso)",
+    "ang_vel": "gyro (torso)",
+    "joint_pos": "jointpos (each action joint), minus home_joints",
+    "joint_vel": "jointvel (each action joint)",
+    "lin_vel_body": "velocimeter (torso), from a state estimator",
+    "prev_action": None,
+    "fault_free": "fault detector (mjx_quad.detect) or a known fault",
+    "fault_locked": "fault detector (mjx_quad.detect) or a known fault",
+    "history": None,
+    "height": None, "lateral": None, "lin_vel": None, "path_error": None,
+}
+PRIVILEGED_TERMS = ("height", "lateral", "lin_vel", "path_error")
+
+
+def history_source(base: int) -> str:
+  return f"obs[0:{base}] of the previous H control steps, newest first; zeros before the first step"
+
+
+def base_layout(cfg) -> List[Tuple[str, int, float, str]]:
+  """The base terms (what a history stacks), in order."""
+  joints = [("joint_pos", 12, 1.0, "qpos[jnt_qposadr[joints]] - home_joints"),
+            ("joint_vel", 12, JOINT_VEL_SCALE, "qvel[jnt_dofadr[joints]]"),
+            ("prev_action", 12, 1.0, "previous action")]
+  if cfg.obs == "onboard":
+    out = [("gravity", 3, 1.0, GRAVITY_SOURCE), ("ang_vel", 3, 1.0, "qvel[3:6]")] + joints
+    if cfg.observe_body_vel:
+      out.append(("lin_vel_body", 3, 1.0, BODY_VEL_SOURCE))
+    return out
+  return [("height", 1, 1.0, "qpos[2]"), ("lateral", 1, 1.0, "qpos[1]"),
+          ("quat", 4, 1.0, "qpos[3:7]"), ("lin_vel", 3, 1.0, "qvel[0:3]"),
+          ("ang_vel", 3, 1.0, "qvel[3:6]")] + joints
+
+
+def base_size(cfg) -> int:
+  return sum(size for _, size, _, _ in base_layout(cfg))
+
+
+def layout(cfg) -> List[Tuple[str, int, float, str]]:
+  """(name, size, scale, MuJoCo source) of each observation term, in order."""
+  out = base_layout(cfg)
+  if cfg.observe_fault:
+    out += [("fault_free", 12, 1.0, "free & (time >= onset)"),
+            ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
+  if cfg.observe_path:
+    out.append(("path_error", 1, 1.0, PATH_SOURCE))
+  if cfg.history:
+    out.append(("history", cfg.history * base_size(cfg), 1.0, history_source(base_size(cfg))))
+  return out
+
+
+def rotate_to_body(quat, v, xp=np):
+  """R(q)^T v: a world-frame vector in the frame of the body with orientation q = (w, x, y, z)."""
+  w, u = quat[..., :1], -quat[..., 1:4]  # the conjugate rotates world -> body
+  t = 2.0 * xp.cross(u, v)
+  return v + w * t + xp.cross(u, t)
+
+
+def gravity(quat, xp=np):
+  """Gravity's direction in the body frame, R(q)^T (0, 0, -1), from a unit quaternion."""
+  return rotate_to_body(quat, xp.asarray([0.0, 0.0, -1.0], dtype=quat.dtype) * xp.ones_like(quat[..., :3]),
+                        xp)
+
+
+def measure(cfg, qpos, qvel, qadr, dadr, home, xp=np) -> Dict[str, object]:
+  """The measured quantities the observation's base terms are made of, before noise and scaling.
+
+  Keys match `mjx_quad.config.OBS_NOISE_SCALE` where a term is noisy on a robot."""
+  m = {"joint_pos": qpos[qadr] - home, "joint_vel": qvel[dadr], "gyro": qvel[3:6]}
+  if cfg.obs == "onboard":
+    m["gravity"] = gravity(qpos[3:7], xp)
+    if cfg.observe_body_vel:
+      m["lin_vel"] = rotate_to_body(qpos[3:7], qvel[0:3], xp)
+  else:
+    m.update(height=qpos[2:3], lateral=qpos[1:2], quat=qpos[3:7], lin_vel=qvel[0:3])
+  return m
+
+
+def base_terms(cfg, m: Dict[str, object], prev_action) -> list:
+  """The base terms' arrays, in `base_layout` order, from `measure`'s dict."""
+  joints = [m["joint_pos"], m["joint_vel"] * JOINT_VEL_SCALE, prev_action]
+  if cfg.obs == "onboard":
+    return [m["gravity"], m["gyro"]] + joints + ([m["lin_vel"]] if cfg.observe_body_vel else [])
+  return [m["height"], m["lateral"], m["quat"], m["lin_vel"], m["gyro"]] + joints
