@@ -168,6 +168,12 @@ class Controller:
     self.obs = np.zeros(self.obs_size)              # the last observation (raw, policy layout)
     self.steps = 0
 
+  @property
+  def policy_index(self) -> np.ndarray:
+    """x_policy = x_sdk[policy_index]: an SDK-order array in policy.json's joint order (what
+    mjx_quad.detect's Detector takes, with `prev_action`)."""
+    return self._to_policy.copy()
+
   def term(self, name: str) -> np.ndarray:
     """The last observation's term `name` (raw, as the policy saw it before normalisation)."""
     if name not in self.terms:
@@ -228,7 +234,7 @@ class Controller:
     if x is None:
       return self._zeros  # no fault known
     f = self._vec(name, x, joints=True)
-    if np.any((f < 0) | (f > 1)):
+    if f.min() < 0.0 or f.max() > 1.0:
       raise ControllerError(f"{name} must be flags in [0, 1], got {f.tolist()}")
     return f[self._to_policy]
 
@@ -270,7 +276,8 @@ class Controller:
       obs[t["history"]] = self._history.reshape(-1) * s["history"]
       self._history[1:] = self._history[:-1]
       self._history[0] = obs[:self.base_size]
-    a = np.clip(np.nan_to_num(np.asarray(self.policy(obs), np.float64)), -1.0, 1.0)
+    a = np.clip(np.asarray(self.policy(obs), np.float64), -1.0, 1.0)  # as the env: clipped,
+    a[np.isnan(a)] = 0.0                                                # NaN -> 0
     self.obs, self.prev_action = obs, a
     self.steps += 1
     if self.mode == "pd":
