@@ -39,13 +39,15 @@ for job in $JOBS; do
   for pol in $R/members/m*/policy; do
     [ -d "$pol" ] || continue
     m=$(basename $(dirname $pol)); echo "== $job $m" >> $T
-    python eval.py --policy $pol --scenario seed-sim $EV --out $W/$job/eval_$m >> $T 2>&1
+    EC="--compile-cache $W/cache_eval"  # one compile per job: its learners share the shapes
+    python eval.py --policy $pol --scenario seed-sim $EV $EC --out $W/$job/eval_$m >> $T 2>&1
+    [ $job = specialist ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
     if python eval.py --help | grep -q -- "--robustness"; then
-      python eval.py --policy $pol --robustness --backend mjx $EV --out $W/$job/robust_$m >> $T 2>&1
+      python eval.py --policy $pol --robustness --backend mjx $EV $EC --out $W/$job/robust_$m >> $T 2>&1
     fi
   done
   rm -rf $R/checkpoints $R/tb $R/members/*/checkpoints
-  tar czf $OUT/$job.tgz -C $W $job --exclude=cache_$job
+  tar czf $OUT/$job.tgz -C $W $job
   cat $T
 done > $OUT/log.txt 2>&1
 cat $OUT/log.txt
