@@ -163,7 +163,7 @@ def test_peers_seed_runs_ours_and_ppo_cold_at_its_seed_with_the_extra_arguments(
   assert r.returncode == 0, r.stdout + r.stderr
   out = tmp_path / "out"
   assert (tmp_path / "calls.txt").read_text().splitlines() == [
-      f"--suite peers --peer-methods ours ppo --smoke --seed 2 --cache-dir {cache} --peer-eval-compile parallel "
+      f"--suite peers --peer-methods ours ppo --smoke --seed 2 --compile-cache {cache} --peer-eval-compile parallel "
       f"--json {out}/peers_s2.json"]
   assert not os.path.exists(os.path.join(cache, "stale")) and (out / "peers_s2.json").exists()
   r = subprocess.run(["bash", "benchmarks/gpu/peers_seed.sh"], cwd=tmp_path, capture_output=True, text=True,
@@ -182,7 +182,7 @@ def test_startup_sweep_gives_each_variant_its_options_and_a_row(tmp_path):
                      text=True, env=env)
   assert r.returncode == 0, r.stdout + r.stderr
   out = tmp_path / "out"
-  base = "--suite peers --peer-methods ours --smoke --seed 1 --cache-dir /tmp/startup_cache_"
+  base = "--suite peers --peer-methods ours --smoke --seed 1 --compile-cache /tmp/startup_cache_"
   assert (tmp_path / "calls.txt").read_text().splitlines() == [
       f"{base}default --json {out}/startup_default.json",
       f"{base}split --peer-ours-split-iteration --json {out}/startup_split.json",

@@ -10,6 +10,6 @@ python -c "import jax, mujoco, brax, flax, optax; print('jax', jax.__version__, 
 # warp-lang parts (benchmarks/gpu/warp_parts.sh): a carried path is gone from the next call's copy
 # of the repo, /tmp stays, so the part this call carries goes to /tmp/warpparts for `join`.
 # As an `if`, so that a call carrying no part ends the script with status 0: `source common.sh &&
-# <work>` then runs the work (as `ls ... && stash` it ended with ls' 2, and run 14's call 3 of
-# `source common.sh > /dev/null && warp_parts.sh join && ...` did nothing in 7 s)
+# <work>` then runs the work (as `ls ... && stash` it ended with ls' 2, and a call of
+# `source common.sh > /dev/null && warp_parts.sh join && ...` did nothing)
 if ls -d .warp[0-9]* > /dev/null 2>&1; then bash benchmarks/gpu/warp_parts.sh stash; fi

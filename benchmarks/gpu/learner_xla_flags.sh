@@ -1,6 +1,6 @@
 # The TD3 update alone (benchmarks/learner.py) under XLA's GPU GEMM flags, one process per variant
-# (XLA reads XLA_FLAGS at start): issue 11's target is >= 40 % of the dense peak at batch 32k x
-# width 1024; run 8 (H100) measured 30.4 % (bfloat16) with the defaults. A flag this jaxlib does not
+# (XLA reads XLA_FLAGS at start): the target is >= 40 % of the dense peak at batch 32k x width
+# 1024; an H100 gave 30.4 % (bfloat16) with the defaults (2026-12-22). A flag this jaxlib does not
 # know makes its process exit at once ("Unknown flag in XLA_FLAGS"); the script goes on.
 # BATCH, WIDTH, DTYPES override the cell; ROW_TIMEOUT (default 150 s) bounds each variant.
 # Results: $OUT/learner_flags.txt (every variant's table) and $OUT/learner_flags_<variant>.json.

@@ -1,4 +1,4 @@
-# The README's main job alone on the GPU (issue 9: time to gait as a user sees it): `python train.py`
+# Measures the README's main job alone on the GPU (time to gait as a user sees it): `python train.py`
 # with its defaults (on a GPU: the fast preset at 2048 robots, gait stop, final eval of the exported
 # policy), capped at MAIN_TIME s (default 200) so that the call keeps room for what follows.
 # SEEDS (default "0") run one after the other, each alone on the card (the median over seeds the
@@ -8,8 +8,8 @@
 # CACHE=fresh (default): each seed compiles from an empty compilation cache, as a user's first run
 # on a bare machine; CACHE=shared: one cache for all seeds (the seeds after the first load it, as
 # a user's later runs do). With --impl warp the cache also holds MuJoCo Warp's kernels (DIR/warp,
-# mjx_quad/train/compile_cache.py): run 9 (2026-12-22), before that, shared ~/.cache/warp across seeds, so
-# its seed 0 compiled Warp's kernels (first iteration 76 s) and seed 1 found them (18.5 s).
+# mjx_quad/train/compile_cache.py): with it cached an H100's first Warp iteration took 18.5 s
+# against 76 s compiling (2026-12-22).
 # Each seed may take MAIN_TIME + 90 s: keep len(SEEDS) * (MAIN_TIME + 90) under the call's limit.
 # Results: $OUT/main.tgz holding main/s<seed>/ (train.log, metrics.jsonl, result.json or with
 # --population sweep.json, final_eval.json, config.json, policy/), re-packed after every seed (a call

@@ -1,7 +1,7 @@
-# Ours against Brax PPO, cold, at one seed (one device call: about 410 s with the wheels' install):
+# Measures ours against Brax PPO, cold, at one seed (one device call: about 410 s with the wheels' install):
 # `run.py --suite peers` at 2048 robots, 180 s each, 16 evals, from an emptied cache dir, so that
 # `peer_seeds.py` can take ours / PPO within each run over the seeds of consecutive calls
-# (GPU runs 16-17). Extra run.py arguments (ours' XLA options, the yardstick's eval compile)
+# (docs/throughput.md). Extra run.py arguments (ours' XLA options, the yardstick's eval compile)
 # follow the seed as they are, e.g.
 #   SEED=2 bash benchmarks/gpu/peers_seed.sh --peer-eval-compile serial  (default on a GPU: parallel)
 # METHODS (default "ours ppo"), ROW_TIMEOUT (default 560 s). Results: $OUT/peers_s<SEED>.{json,txt}
@@ -18,6 +18,6 @@ fi
 mkdir -p $OUT
 rm -rf /tmp/peers_cache_s$SEED $OUT/peers_s$SEED.json  # cold: no compile of an earlier run
 timeout ${ROW_TIMEOUT:-560} python benchmarks/run.py --suite peers --peer-methods ${METHODS:-ours ppo} $A \
-  --seed $SEED --cache-dir /tmp/peers_cache_s$SEED "$@" \
+  --seed $SEED --compile-cache /tmp/peers_cache_s$SEED "$@" \
   --json $OUT/peers_s$SEED.json > $OUT/peers_s$SEED.txt 2>&1 || echo "peers seed $SEED: rc $?"
 grep -v "^WARNING" $OUT/peers_s$SEED.txt | tail -30

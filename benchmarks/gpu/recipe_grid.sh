@@ -11,7 +11,7 @@
 #              (add --eval-every-steps N to every variant to evaluate them at the same env steps)
 #   MAIN_TIME  each variant's --max-time (default 150); each may take MAIN_TIME + 90 s (main_job.sh's guard)
 # Exits 1 if any variant's main_job.sh failed (after running the others), 2 on a malformed VARIANTS.
-# Tables: python benchmarks/gpu/summarize_grid.py name=<unpacked>/name/main/s0 ... (GPU run 10).
+# Tables: python benchmarks/gpu/summarize_grid.py name=<unpacked>/name/main/s0 ... (docs/main_job.md).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out VARIANTS="a:--population 2|b:--population 2 --n-step 3" \
 #   MAIN_TIME=30 bash benchmarks/gpu/recipe_grid.sh
 set -u

@@ -2,7 +2,7 @@
 # carries) by leaving folders the GPU never reads out of it, on disk untouched: the working tree
 # was 36.4 MB on 2026-12-22 (docs/ and policies/ 34.6 MB of it), which left call 1 0.1 MB beside
 # .whl (30.6 MB) and made Warp's parts (benchmarks/gpu/warp_parts.sh) take 4 calls; slimmed, 1.8 MB
-# and 2 calls (GPU run 9).
+# and 2 calls (2026-12-22).
 #   bash benchmarks/gpu/slim_tree.sh on       # before the device calls (then warp_parts.sh split)
 #   bash benchmarks/gpu/slim_tree.sh off      # after them: the index is HEAD's again for those folders
 #   bash benchmarks/gpu/slim_tree.sh status

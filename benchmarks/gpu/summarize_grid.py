@@ -1,4 +1,4 @@
-"""The recipe grid's table (issue 9) from benchmarks/gpu/recipe_grid.sh's runs, as Markdown rows.
+"""The recipe grid's table from benchmarks/gpu/recipe_grid.sh's runs, as Markdown rows.
 
   python benchmarks/gpu/summarize_grid.py [--plot PNG] NAME=RUN_DIR [NAME=RUN_DIR ...]
 

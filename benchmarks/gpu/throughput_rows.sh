@@ -1,9 +1,9 @@
-# Throughput rows in one device call (issues 11 and 12): the throughput suite (ceiling, ceiling_hold,
+# Throughput rows in one device call: the throughput suite (ceiling, ceiling_hold,
 # env, rollout, training) on our robot at OURS_ENVS robots (default "2048 8192") and on the vendored
 # Go2 at GO2_ENVS (default "2048"), each suite under its own timeout (OURS_TIME / GO2_TIME s,
 # default 240 / 150) so a slow row cannot take the other robot's rows with it.
 # Results: $OUT/ours.json, $OUT/go2.json, the tables in $OUT/ours.txt, $OUT/go2.txt.
-# CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/bench_rows.sh
+# CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out bash benchmarks/gpu/throughput_rows.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh; rep="--repeats 2"

@@ -11,7 +11,7 @@
 #   C  --preset seed (the paper's Table 1), 3 seeds
 #   S  the README's main job (FR-knee specialist, default recipe), 3 seeds
 #   L  the main job with bfloat16 matmuls (--compute-dtype bfloat16; params stay float32), 3 seeds:
-#      with S in the same call, learning in both precisions side by side (issue 11)
+#      with S in the same call, learning in both precisions side by side
 #   (since 2026-12-22 the default recipe on a GPU trains the track reward with a 1-cm / 2-cm path
 #   kernel, the sway term, the path error observed and no fault flags; A B S L P G train it)
 #   T  the track reward with fault flags, the path error hidden, a 5-cm kernel in x and no sway
@@ -25,7 +25,7 @@
 #   H  U without fault flags (observation history H = 4 instead), 3 seeds
 #   W  U with fault flags AND the history H = 4 (is the history why H learned faster than U?), 3 seeds
 #   G  the FR-knee specialist on the vendored Unitree Go2 (--robot go2), 2 seeds
-# BENCH=1 first runs the throughput rows solo (issue 11: ceiling/env/rollout/training + profile at
+# BENCH=1 first runs the throughput rows solo (ceiling/env/rollout/training + profile at
 # BENCH_ENVS robots, default "2048 8192", BENCH_TIME s at most, default 150) into $OUT/bench.json
 # (the table in $OUT/bench.txt row by row); TRAIN_TIME is then cut by BENCH_TIME to fit one call.
 # SOLO=1 then runs `python train.py --num-envs 2048` alone (F, SOLO_TIME s); LEARNER=1 the TD3
@@ -111,7 +111,7 @@ done
 [ -d $R/H/policy ] && ev H 100 --matrix --episodes $E --onset $ON --out $R/H/eval/matrix &
 [ -d $R/W/policy ] && ev W 100 --matrix --episodes $E --onset $ON --out $R/W/eval/matrix &
 wait
-if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling (issue 11), whatever fits in 45 s
+if [ "$K" = 1 ] && [ "${LEARNER:-0}" = 1 ]; then  # the learner's ceiling, whatever fits in 45 s
   timeout 45 python benchmarks/learner.py --batch 32768 --width 1024 512 --json $OUT/learner.json > $R/learner.txt 2>&1
 fi
 report
