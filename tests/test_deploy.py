@@ -281,6 +281,43 @@ def test_deploy_loop_without_noise_sees_what_the_env_sees(env, policy_dir):
   assert any(r["free"].any() for r in rec)
 
 
+def test_a_body_velocity_policy_without_fault_flags(tmp_path):
+  """observe_body_vel on, observe_fault off, history 1: the estimator's velocity is the term
+  lin_vel_body, in the history too; fault flags are refused, a missing velocity too."""
+  cfg = EnvConfig(obs="onboard", history=1, observe_fault=False, observe_body_vel=True)
+  env = QuadrupedEnv(cfg)
+  rng = np.random.default_rng(4)
+  d = env.observation_size
+  assert d == 2 * 45
+  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
+                                      "bias": np.zeros(b, np.float32)}
+                       for i, (a, b) in enumerate([(d, 32), (32, 12)])}}
+  path = str(tmp_path / "body_vel")
+  export.save_policy(path, params, env=env)
+  c = Controller(path)
+  qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
+  prev_base = np.zeros(45)
+  for k in range(3):
+    qpos, qvel = np.asarray(env.robot.home_qpos, np.float64).copy(), rng.normal(0, 0.5, 18)
+    quat = rng.normal(size=4)
+    qpos[3:7] = quat / np.linalg.norm(quat)
+    qpos[qadr] += rng.normal(0, 0.2, 12)
+    v_body, qinv = np.zeros(3), np.zeros(4)
+    mujoco.mju_negQuat(qinv, qpos[3:7])
+    mujoco.mju_rotVecQuat(v_body, qvel[0:3], qinv)  # a perfect estimator: R^T v
+    prev = c.prev_action.copy()
+    c.step(quat=qpos[3:7], gyro=qvel[3:6], joint_pos=qpos[qadr], joint_vel=qvel[dadr], body_vel=v_body)
+    base = np.concatenate([_gravity_mujoco(qpos[3:7]), qvel[3:6], qpos[qadr] - env.robot.home_joints,
+                           0.1 * qvel[dadr], prev, v_body])
+    np.testing.assert_allclose(c.obs, np.concatenate([base, prev_base]), atol=1e-12)
+    assert c.obs[c.terms["lin_vel_body"]].tolist() == v_body.tolist()
+    prev_base = base
+  with pytest.raises(ControllerError, match="pass body_vel"):
+    c.step(**GOOD)
+  with pytest.raises(ControllerError, match="does not observe fault flags"):
+    c.step(**GOOD, body_vel=np.zeros(3), fault_free=np.zeros(12))
+
+
 # ----- bad input: one-line errors -------------------------------------------------------------
 GOOD = dict(quat=[1.0, 0.0, 0.0, 0.0], gyro=np.zeros(3), joint_pos=np.zeros(12), joint_vel=np.zeros(12))
 
@@ -332,6 +369,23 @@ def test_joint_names_unlike_policy_json_are_refused(policy_dir, names, match):
   with pytest.raises(ControllerError, match=match) as e:
     Controller(policy_dir, names)
   assert "\n" not in str(e.value)
+
+
+def test_the_robot_models_own_joint_names_map_like_policy_jsons(policy_dir, tmp_path):
+  """A robot spec's policy (e.g. a Menagerie Go2's) records the model's joint names: an SDK
+  may give those, in its own order."""
+  model = tuple(f"{n}_joint" for n in robot.JOINT_NAMES)
+  other = _with_terms(policy_dir, str(tmp_path / "model_names"),
+                      lambda m: m["robot"].update(model_joints=list(model)))
+  sdk_model = tuple(model[robot.JOINT_NAMES.index(n)] for n in SDK_JOINTS)
+  a, b = Controller(policy_dir, SDK_JOINTS), Controller(other, sdk_model)
+  assert b.joint_names == sdk_model
+  rng = np.random.default_rng(7)
+  x = dict(GOOD, joint_pos=rng.normal(size=12), joint_vel=rng.normal(size=12))
+  np.testing.assert_array_equal(a.step(**x).target, b.step(**x).target)
+  np.testing.assert_array_equal(b.fault_flags({sdk_model[4]: "locked"})[1], np.eye(12)[4])
+  with pytest.raises(ControllerError, match=r"unknown joint 'FR_shin'"):
+    b.fault_flags({"FR_shin": "free"})
 
 
 def test_policies_that_need_privileged_terms_are_refused(policy_dir, tmp_path):
