@@ -8,6 +8,8 @@
   python eval.py --policy DIR --double --onset 0..5 --out out/double              # two legs' joints fail
   python eval.py --policy DIR --detect --out out/detect                             # the fault detector
   python eval.py --policy DIR --scenario seed-sim --backend mujoco --out out/native   # sim-to-sim
+  python eval.py --policy DIR --robustness --out out/robustness                     # native, 4 starts per cell
+  python eval.py --policy DIR --robustness latency_25ms,motor_x0.6 --backend mjx --out out/rob-mjx
 
 A scenario run rolls the faulty robot AND the healthy robot (same policy, fault 'none') out from
 the same starts for the whole duration (default: the policy's episode, 10 s; no auto-reset, metrics
@@ -22,6 +24,13 @@ starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and 
 --double runs healthy + every pair of joints on two different legs x free/locked each (216 double
 faults, mjx_quad/evaluate/pairs.py) over --episodes starts (default 4), and writes EVALDIR/double.json:
 success per pair and per pair class (front / rear / side / diagonal legs x the two kinds).
+
+--robustness [VARIANTS] runs the robustness suite (mjx_quad/evaluate/robustness.py, docs/robustness.md):
+each named perturbation (latency, motor strength, friction, mass, pushes, sensor noise, rough floor,
+accurate solver; default all) x healthy + the 24 single faults at onset 0 s and at a mid-gait onset
+(uniform in --onset, default 1..5 s, per start) over --episodes starts (default 4), on --backend
+(default mujoco: native, CPU, float64; mjx skips the native-only variants); writes
+EVALDIR/robustness.json, robustness.txt and robustness.png (no-fall rate per variant x case).
 
 --detect measures the fault detector (mjx_quad/detect/detector.py, docs/detector.md) on rollouts: every
 single-joint fault x --episodes (default 4) with its onset drawn uniformly in --onset (default
@@ -60,26 +69,35 @@ def build_parser() -> argparse.ArgumentParser:
                  help="the double-fault matrix: 216 pairs of joints on different legs, success per pair class")
   p.add_argument("--detect", action="store_true",
                  help="measure the fault detector on every single-joint fault + healthy robots (detect.json)")
+  p.add_argument("--robustness", nargs="?", const="all", default=None, metavar="VARIANTS",
+                 help="the robustness suite (robustness.json, .txt, .png; docs/robustness.md): named "
+                      "perturbations (comma-separated, or FIELD=V[..HI][+...] over DRConfig's fields, floor, "
+                      "solver, push_window_s) x healthy + 24 single faults at onset 0 and at --onset (1..5 s) "
+                      "[VARIANTS default: all]")
   p.add_argument("--detector-weights", default=None, metavar="NPZ",
                  help="the --detect classifier [default: POLICY/detector_weights.npz if the policy ships "
                       "one, else the package's (trained on policies/random_faults' gait)]")
   p.add_argument("--out", default=None, metavar="EVALDIR", help="output directory [default: out/eval-<name>]")
   p.add_argument("--episodes", type=int, default=None,
-                 help="starts per scenario [default: 32 for --matrix or with --init-noise > 0; "
-                      "4 per fault condition for --detect and --double; 1 for a scenario from the exact home pose]")
+                 help="starts per scenario, each a different start pose [default: 32 for --matrix and a "
+                      "scenario; 4 per fault condition for --detect and --double, per cell for --robustness; "
+                      "1 for a scenario with --init-noise 0 (one deterministic start)]")
   p.add_argument("--healthy-episodes", type=int, default=None, metavar="N",
                  help="healthy robots of --detect (false alarms) [default: 32]")
   p.add_argument("--seed", type=int, default=0, help="seed of the start poses [default: 0]")
-  p.add_argument("--backend", default="mjx", help="mjx (batched, jitted) | mujoco (native, CPU) [default: mjx]")
+  p.add_argument("--backend", default=None,
+                 help="mjx (batched, jitted) | mujoco (native, CPU, float64) [default: mjx; mujoco for --robustness]")
   p.add_argument("--duration", type=float, default=None, metavar="S",
                  help="episode length in s [default: the policy's episode, 10 s]")
   p.add_argument("--init-noise", type=float, default=None, metavar="RAD",
-                 help="joint-angle noise of the start pose [default: 0 for a scenario (deterministic, "
-                      "healthy and faulty robots from the same pose); the policy's for --matrix, --double and --detect]")
+                 help="joint-angle noise of the start pose [default: the policy's training init_noise "
+                      "(policy.json env_config), so N episodes are N different starts; faulty and healthy "
+                      "robots share each start; 0: the exact home pose]")
   p.add_argument("--onset", default=None, metavar="S|LO..HI",
                  help="fault onset of the --matrix, --double and --detect faults, s; LO..HI draws each start's "
                       "onset uniformly (--matrix: the same onset for every condition of that start; --double: "
-                      "two per start, one per joint; --detect: one per episode) [0; 0.5..5 for --detect]")
+                      "two per start, one per joint; --detect: one per episode; --robustness: the mid-gait "
+                      "onset, one per start) [0; 0.5..5 for --detect; 1..5 for --robustness]")
   p.add_argument("--video", action="store_true",
                  help="render the faulty robot of episode 0 (mp4 or gif) off-screen; needs a GL context "
                       "(MUJOCO_GL=egl)")
@@ -141,6 +159,8 @@ def main(argv=None) -> int:
     return _err("give --scenario or --fault, not both")
   if args.scenario is not None and args.scenario not in ev.SCENARIOS:
     return _err(f"unknown scenario {args.scenario!r}; expected one of {', '.join(ev.SCENARIOS)}")
+  rob_backend = args.backend or "mujoco"  # the robustness suite: native by default
+  args.backend = args.backend or "mjx"
   if args.backend not in ("mjx", "mujoco"):
     return _err(f"unknown backend {args.backend!r}; expected 'mjx' or 'mujoco'")
   if args.episodes is not None and args.episodes < 1:
@@ -170,6 +190,12 @@ def main(argv=None) -> int:
                      "; give an earlier --onset or a longer --duration")
     if args.detector_weights and not args.detect:
       raise ev.EvalError(f"--detector-weights {args.detector_weights} needs --detect")
+    if args.robustness is not None:
+      from mjx_quad.evaluate import robustness
+      variants = robustness.parse_variants(args.robustness)
+      rob_onset = robustness.DEFAULT_MID_ONSET_S if args.onset is None else onset
+      ev.check_onset(rob_onset, steps * lp.control_dt, f"the mid-gait onset {args.onset or '1..5'} s of --robustness",
+                     "; give an earlier --onset or a longer --duration")
     if args.detect:
       from mjx_quad.detect import detector as detect, measure as detect_eval
       det_config = detect.DetectorConfig(weights=args.detector_weights or detect.weights_for(lp.path))
@@ -181,7 +207,8 @@ def main(argv=None) -> int:
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))
 
-  run_scenario = args.scenario is not None or args.fault is not None or not (args.matrix or args.double or args.detect)
+  run_scenario = args.scenario is not None or args.fault is not None or not (
+      args.matrix or args.double or args.detect or args.robustness is not None)
   if args.scenario is not None:
     name, spec = args.scenario, ev.SCENARIOS[args.scenario]
   elif args.fault is not None:
@@ -194,7 +221,8 @@ def main(argv=None) -> int:
       fixed = False
     name, spec = ("policy-fault", pf) if fixed else ("seed-sim", ev.SCENARIOS["seed-sim"])
   tag = (name.replace(":", "-").replace(",", "+").replace("@", "_at_") if run_scenario
-         else "matrix" if args.matrix else "double" if args.double else "detect")
+         else "matrix" if args.matrix else "double" if args.double else "detect" if args.detect
+         else "robustness")
   out = args.out or os.path.join("out", f"eval-{tag}")
   os.makedirs(out, exist_ok=True)
   if not args.out:
@@ -205,7 +233,7 @@ def main(argv=None) -> int:
 
   try:
     if run_scenario:
-      noise = 0.0 if args.init_noise is None else args.init_noise
+      noise = lp.env_config.init_noise if args.init_noise is None else args.init_noise  # N starts, not one
       E = args.episodes or (32 if noise > 0 else 1)
       say(f"eval: policy {args.policy}, fault {spec!r} vs healthy, {E} episode(s) x {steps * lp.control_dt:g} s, "
           f"backend {args.backend}, init noise {noise:g} rad, seed {args.seed}")
@@ -293,6 +321,26 @@ def main(argv=None) -> int:
       say(detect_eval.table(m))
       say(f"wrote {out}/detect.json ({rollout_s:.1f} s rollout{' incl. compile' if args.backend == 'mjx' else ''}, "
           f"{m['detect_s']:.1f} s detector)")
+    if args.robustness is not None:
+      E = args.episodes or 4
+      say(f"eval: robustness suite, {len(variants)} variant(s) x 49 cases x {E} starts x "
+          f"{steps * lp.control_dt:g} s, backend {rob_backend}, seed {args.seed}")
+      t0 = time.time()
+      m = robustness.run_suite(lp, variants, episodes=E, seed=args.seed, backend=rob_backend,
+                               duration_s=args.duration, init_noise=args.init_noise,
+                               mid_onset_s=rob_onset, say=say)
+      m["rollout_s"] = time.time() - t0
+      text = robustness.variant_table(variants) + "\n\n" + robustness.table(m)
+      with open(os.path.join(out, "robustness.txt.tmp"), "w") as f:
+        f.write(text + "\n")
+      os.replace(os.path.join(out, "robustness.txt.tmp"), os.path.join(out, "robustness.txt"))
+      m["files"] = ["robustness.json", "robustness.txt"]
+      if m["variants"]:
+        plots.robustness_heatmap(os.path.join(out, "robustness.png"), m)
+        m["files"].append("robustness.png")
+      ev.write_json(os.path.join(out, "robustness.json"), m)
+      say(text)
+      say(f"wrote {out}/{', '.join(m['files'])} ({m['rollout_s']:.1f} s)")
   except ev.EvalError as e:
     return _err(str(e))
   return 0

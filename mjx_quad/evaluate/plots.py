@@ -162,6 +162,31 @@ def matrix_heatmap(path: str, metrics: Dict) -> str:
   return path
 
 
+def robustness_heatmap(path: str, metrics: Dict) -> str:
+  """Rows variants, columns fault cases (robustness.json); colour the no-fall rate, each row
+  labelled with its overall rate and the healthy case's speed."""
+  plt = _plt()
+  names, cases = list(metrics["variants"]), metrics["cases"]
+  V = metrics["variants"]
+  rate = np.array([[V[n]["cases"][c]["no_fall"] for c in cases] for n in names]).reshape(len(names), len(cases))
+  fig, ax = plt.subplots(figsize=(max(8.0, 0.26 * len(cases) + 4), 0.42 * len(names) + 2.6))
+  im = ax.imshow(rate, vmin=0.0, vmax=1.0, cmap="RdYlGn", aspect="auto", interpolation="nearest")
+  ax.set_xticks(range(len(cases)), ["healthy" if c == "none" else c for c in cases], rotation=90, fontsize=6)
+  ax.set_yticks(range(len(names)), [f"{n}  {V[n]['overall_no_fall']:.0%}, v {V[n]['healthy_speed_mps']:.2f}"
+                                    for n in names], fontsize=7)
+  for x in (0.5, 24.5):  # healthy | onset 0 | mid-gait onset
+    if x < len(cases):
+      ax.axvline(x, color="k", lw=0.8)
+  lo, hi = metrics["mid_onset_s"]
+  ax.set_title(f"no-fall rate, {metrics['episodes']} starts per cell, {metrics['duration_s']:g} s, "
+               f"{metrics['backend']}; faults from 0 s | from {lo:g}..{hi:g} s", fontsize=9)
+  fig.colorbar(im, ax=ax, fraction=0.03, label="no-fall rate")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
 def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
   """All PNGs of a scenario run (faulty episode 0 vs healthy episode 0)."""
   traj, m = result["traj"], result["metrics"]

@@ -22,6 +22,7 @@ import numpy as np
 from mjx_quad.deploy import export
 from mjx_quad.config import DRConfig, EnvConfig
 from mjx_quad.config_json import env_config_from_dict
+from mjx_quad.evaluate import perturb
 from mjx_quad.evaluate.metrics import finish_trajectory
 from mjx_quad.deploy.export import PolicyError
 
@@ -153,29 +154,36 @@ def _check_layout(env, lp: LoadedPolicy) -> None:
     raise PolicyError(f"policy {lp.path!r}: observation terms {want} do not match the environment's {got}")
 
 
-def _mjx_rollout_fn(env, steps: int, acts: Tuple[str, ...]):
-  """jit((params, keys [B], FaultState [B]) -> trajectory dict [B, T+1, ...]), cached."""
-  key = (env.config, steps, acts)
+def _mjx_rollout_fn(env, steps: int, acts: Tuple[str, ...], push_times: bool = False):
+  """jit((params, keys [B], FaultState [B], first push times [B] or None) -> trajectory dict
+  [B, T+1, ...]), cached. With push_times, each robot's first kick is due at its time (the
+  DR draw's push_t replaced after reset)."""
+  key = (env.config, steps, acts, push_times)
   if key in _ROLLOUTS:
     return _ROLLOUTS[key]
   import jax
   import jax.numpy as jnp
   from mujoco import mjx
+  from mjx_quad.sim import randomize
   actor = jax_actor(acts)
   torso = env.robot.torso_id
   qadr = jnp.asarray(env.robot.qpos_adr)
   dadr = jnp.asarray(env.robot.dof_adr)
 
-  def com_of(d):
-    d = mjx.com_pos(env.mjx_model, mjx.kinematics(env.mjx_model, d))
+  def com_of(d, dr=None):  # under a DR draw, the robot's own masses and COM offset
+    m = env.mjx_model if dr is None else randomize.model(env.mjx_model, dr, torso, dadr)
+    d = mjx.com_pos(m, mjx.kinematics(m, d))
     return d.subtree_com[torso]
 
   def sample(state, fell):
     d = state.pipeline_state
-    return {"qpos": d.qpos, "qvel": d.qvel, "com": jax.vmap(com_of)(d), "fell": fell}
+    com = jax.vmap(com_of)(d, state.info["dr"]) if "dr" in state.info else jax.vmap(com_of)(d)
+    return {"qpos": d.qpos, "qvel": d.qvel, "com": com, "fell": fell}
 
-  def run(params, keys, fault):
+  def run(params, keys, fault, push_t=None):
     state = jax.vmap(env.reset)(keys, fault)
+    if push_t is not None:
+      state = state.replace(info=dict(state.info, dr=dict(state.info["dr"], push_t=push_t)))
     s0 = sample(state, jnp.zeros(keys.shape[0], bool))
 
     def body(state, _):
@@ -200,12 +208,24 @@ def _mjx_rollout_fn(env, steps: int, acts: Tuple[str, ...]):
 
 
 def rollout_mjx(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
-                init_noise: Optional[float] = None) -> Dict[str, np.ndarray]:
-  """Deterministic rollout of B robots (keys [B, 2], batched FaultState) for `steps` control steps."""
+                init_noise: Optional[float] = None,
+                perturbation: Optional[perturb.Perturbation] = None) -> Dict[str, np.ndarray]:
+  """Deterministic rollout of B robots (keys [B, 2], batched FaultState) for `steps` control steps.
+
+  perturbation: its DRConfig runs in the env (EnvConfig.dr); a push window sets each robot's first
+  kick to perturb.first_push_time of its key (the native backend's time); native-only switches
+  (rough floor, accurate solver) are refused."""
   import jax
-  env = get_env(eval_env_config(lp, init_noise))
+  p = perturbation or perturb.Perturbation()
+  if p.native_only:
+    raise ValueError(f"MJX cannot run {' or '.join(p.native_only)}: native MuJoCo only (--backend mujoco)")
+  env = get_env(eval_env_config(lp, init_noise, p.dr))
   _check_layout(env, lp)
   acts = activations(lp.policy)
-  fn = _mjx_rollout_fn(env, int(steps), acts)
-  out = jax.device_get(fn(actor_params(lp.policy), np.asarray(keys), fault))
+  keys = np.asarray(keys)
+  push_t = None if p.push_window_s is None else np.asarray(
+      [perturb.first_push_time(p, k) for k in keys], np.float32)
+  fn = _mjx_rollout_fn(env, int(steps), acts, push_t is not None)
+  args = (actor_params(lp.policy), keys, fault) + (() if push_t is None else (push_t,))
+  out = jax.device_get(fn(*args))
   return finish_trajectory(out, lp.control_dt)

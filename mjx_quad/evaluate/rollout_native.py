@@ -1,46 +1,58 @@
 """The native-MuJoCo backend: plain `mujoco.MjData` on the CPU (float64), written from
 policy.json alone (its observation terms and sources, its action mapping): a sim-to-sim check
-of the export, with the same inputs and trajectory dict as `eval_mjx.rollout_mjx`.
+of the export, with the same inputs and trajectory dict as `rollout_mjx.rollout_mjx`.
 
 PD at every physics step with clipping; a free joint gets exactly 0 torque from onset; a
 locked joint gets 0 motor torque and its `<joint>_lock` equality turned on
 (`d.eq_active[i] = 1`, `m.eq_data[i, 0] = angle - m.qpos0[qposadr]`, on a per-run copy of
 the MjModel).
+
+Observations: the privileged terms and the onboard ones (gravity, gyro, encoders, previous action,
+body-frame velocity, fault flags, a history of any base size), each read through
+mjx_quad/sim/observation.py's `measure` with numpy, the same definition the MJX env uses.
+Perturbations (`perturb.Perturbation`: a DRConfig, the rough floor, the accurate solver) act on
+a per-robot copy of the model and in this loop, as mjx_quad/evaluate/perturb.py says.
 """
 from __future__ import annotations
 
-import copy
+import contextlib
 import math
 import sys
-from typing import Dict, List, Optional, Tuple
+import types
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from mjx_quad.sim import robot
+from mjx_quad.sim import observation, robot
+from mjx_quad.evaluate import perturb
 from mjx_quad.evaluate.metrics import finish_trajectory, quat_to_rpy_np
 from mjx_quad.evaluate.rollout_mjx import LoadedPolicy
 from mjx_quad.deploy.export import PolicyError
 
-BASE_OBS_SIZE = 48  # = env.BASE_OBS_SIZE (this module imports no jax): what a history stacks
-PATH_SOURCE = "qpos[0] - target_speed * time"  # = env.PATH_SOURCE
-HISTORY_SOURCE = "obs[0:48] of the previous H control steps, newest first; zeros before the first step"
+PATH_SOURCE = observation.PATH_SOURCE  # = env.PATH_SOURCE
 
-
-# The observation terms this backend knows, by name, with the `source` policy.json must state.
+# The observation terms this backend knows, by name, with the `source` policy.json must state
+# ('history' is observation.history_source(base) for the policy's base size).
 NATIVE_SOURCES = {
     "height": "qpos[2]",
     "lateral": "qpos[1]",
     "quat": "qpos[3:7]",
     "lin_vel": "qvel[0:3]",
     "ang_vel": "qvel[3:6]",
+    "gravity": observation.GRAVITY_SOURCE,
+    "lin_vel_body": observation.BODY_VEL_SOURCE,
     "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints",
     "joint_vel": "qvel[jnt_dofadr[joints]]",
     "prev_action": "previous action",
     "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)",
     "path_error": PATH_SOURCE,
-    "history": HISTORY_SOURCE,
 }
+# base terms (what a history stacks) -> the key of observation.measure's dict
+MEASURED = {"height": "height", "lateral": "lateral", "quat": "quat", "lin_vel": "lin_vel",
+            "ang_vel": "gyro", "gravity": "gravity", "lin_vel_body": "lin_vel",
+            "joint_pos": "joint_pos", "joint_vel": "joint_vel"}
+RECORDABLE = ("obs", "torque", "kick")
 
 
 class NativeRobot:
@@ -52,10 +64,11 @@ class NativeRobot:
     self.lp = lp
     act = meta["action"]
     self.joints = list(act["joints"])
+    self.world = None
     if lp.env_config.robot is not None and model_path is None:
       # the same world QuadrupedEnv builds from the policy's robot spec (mjx_quad.sim.world)
       from mjx_quad.sim import world
-      self.model, info, _ = world.load(lp.env_config)
+      self.model, info, self.world = world.load(lp.env_config)
       self.qadr, self.dadr = np.asarray(info.qpos_adr), np.asarray(info.dof_adr)
       self.act_id, self.eq_id = np.asarray(info.actuator_id), np.asarray(info.lock_eq_id)
       self.torso, self.key_home = int(info.torso_id), int(info.home_key_id)
@@ -78,13 +91,16 @@ class NativeRobot:
                                for n in self.joints])
       self.torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.TORSO_BODY)
       self.key_home = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, robot.HOME_KEY)
+    self.model_path = path
     m = self.model
     self.mode = act["mode"]
     if self.mode not in ("pd", "torque"):
       raise PolicyError(f"policy {lp.path!r}: unknown action mode {self.mode!r}")
     self.home = np.asarray(act["home_joints"], np.float64)
     self.target_range = float(act["target_range_rad"])
-    self.kp, self.kd, self.limit = float(act["kp"]), float(act["kd"]), float(act["torque_limit"])
+    self.kp, self.kd = float(act["kp"]), float(act["kd"])
+    self.limit = np.asarray(act["torque_limit"], np.float64)  # one number, or one per joint
+    self.torque_speed = act.get("torque_speed")
     self.control_dt = float(meta["control_dt"])
     self.physics_dt = float(meta["physics_dt"])
     if abs(self.physics_dt - m.opt.timestep) > 1e-12:
@@ -92,13 +108,25 @@ class NativeRobot:
                         f"timestep is {m.opt.timestep}")
     self.substeps = int(round(self.control_dt / self.physics_dt))
     self.fault_t_tol = 0.1 * self.physics_dt  # as QuadrupedEnv: onsets on the substep grid fire on time
+    terms = [(t["name"], int(t["offset"]), int(t["size"]), float(t["scale"]), t.get("source"))
+             for t in meta["observation"]["terms"]]
+    # the base terms (what a history stacks) lead the observation: obs[0:base]
+    self.base = sum(size for name, _, size, _, _ in terms if name in MEASURED or name == "prev_action")
     self.terms = []
-    for t in meta["observation"]["terms"]:
-      name, src = t["name"], t.get("source")
-      if NATIVE_SOURCES.get(name) != src:
+    for name, off, size, scale, src in terms:
+      want = observation.history_source(self.base) if name == "history" else NATIVE_SOURCES.get(name)
+      if want != src or (name == "history" and size % self.base):
         raise PolicyError(f"policy {lp.path!r}: observation term {name!r} with source {src!r} is not "
                           f"supported by the native backend")
-      self.terms.append((name, int(t["offset"]), int(t["size"]), float(t["scale"])))
+      if (name in MEASURED or name == "prev_action") and off + size > self.base:
+        raise PolicyError(f"policy {lp.path!r}: base term {name!r} at offset {off} lies past the "
+                          f"first {self.base} numbers, which a history stacks")
+      self.terms.append((name, off, size, scale))
+    names = [t[0] for t in self.terms]
+    # what observation.measure computes: the onboard kind has gravity, the privileged the quaternion
+    self.obs_kind = types.SimpleNamespace(obs="onboard" if "gravity" in names else "privileged",
+                                          observe_body_vel="lin_vel_body" in names)
+    self.history = next((size // self.base for name, _, size, _ in self.terms if name == "history"), 0)
     cfg = lp.env_config
     self.target_speed = cfg.target_speed
     self.min_height = cfg.min_height
@@ -119,15 +147,13 @@ class NativeRobot:
     return fault_b["free"] & on, fault_b["locked"] & on
 
   def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
-          history: Optional[np.ndarray] = None) -> np.ndarray:
+          history: Optional[np.ndarray] = None, noise=None) -> np.ndarray:
+    """The policy's observation of MjData `d`; noise (DRConfig, numpy Generator): sensor noise on
+    the measured quantities before scaling (perturb.add_noise)."""
+    m = observation.measure(self.obs_kind, d.qpos, d.qvel, self.qadr, self.dadr, self.home, np)
+    if noise is not None:
+      m = perturb.add_noise(noise[0], noise[1], m)
     parts = {
-        "height": lambda: d.qpos[2:3],
-        "lateral": lambda: d.qpos[1:2],
-        "quat": lambda: d.qpos[3:7],
-        "lin_vel": lambda: d.qvel[0:3],
-        "ang_vel": lambda: d.qvel[3:6],
-        "joint_pos": lambda: d.qpos[self.qadr] - self.home,
-        "joint_vel": lambda: d.qvel[self.dadr],
         "prev_action": lambda: prev_action,
         "fault_free": lambda: free_now.astype(np.float64),
         "fault_locked": lambda: locked_now.astype(np.float64),
@@ -136,16 +162,25 @@ class NativeRobot:
     }
     out = np.zeros(self.lp.policy.obs_size, np.float64)
     for name, off, size, scale in self.terms:
-      out[off:off + size] = np.asarray(parts[name](), np.float64) * scale
+      x = m[MEASURED[name]] if name in MEASURED else parts[name]()
+      out[off:off + size] = np.asarray(x, np.float64) * scale
     return out.astype(np.float32)
 
-  def torque(self, d, a: np.ndarray) -> np.ndarray:
+  def torque(self, d, a: np.ndarray, draw: Optional[dict] = None) -> np.ndarray:
+    """Motor torque of action `a`: PD (or direct), clipped; under a draw the gains carry their
+    error and the motor its strength (tau = strength * clip(PD))."""
+    kp, kd = (self.kp, self.kd) if draw is None else (self.kp * draw["kp_scale"], self.kd * draw["kd_scale"])
     if self.mode == "pd":
       q, dq = d.qpos[self.qadr], d.qvel[self.dadr]
-      tau = self.kp * (self.home + a * self.target_range - q) - self.kd * dq
+      tau = kp * (self.home + a * self.target_range - q) - kd * dq
     else:
       tau = a * self.limit
-    return np.clip(tau, -self.limit, self.limit)
+    limit = self.limit
+    if self.torque_speed:  # as QuadrupedEnv.torque: the limit falls from w_knee to 0 at w_max
+      knee, top = self.torque_speed
+      limit = limit * np.clip((top - np.abs(d.qvel[self.dadr])) / (top - knee), 0.0, 1.0)
+    tau = np.clip(tau, -limit, limit)
+    return tau if draw is None else tau * draw["motor_strength"]
 
   def fell(self, d) -> bool:
     if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
@@ -160,22 +195,66 @@ def fault_dicts(fault) -> List[Dict[str, np.ndarray]]:
   return [{k: v[b] for k, v in f.items()} for b in range(f["free"].shape[0])]
 
 
+@contextlib.contextmanager
+def one_blas_thread():
+  """numpy's OpenBLAS on one thread while the loop runs (restored after): the actor's small matmuls
+  on B observations take ~0.3 ms so and ~20 ms with two threads on two busy cores. A no-op where
+  no OpenBLAS is loaded."""
+  import ctypes
+  fns = None
+  try:
+    with open("/proc/self/maps") as f:
+      path = next((ln.split()[-1] for ln in f if "openblas" in ln.lower() and ".so" in ln), None)
+    lib = ctypes.CDLL(path) if path else None
+    fns = next(((getattr(lib, g), getattr(lib, st)) for g, st in (
+        (f"{p}get_num_threads{x}", f"{p}set_num_threads{x}") for p in ("scipy_openblas_", "openblas_")
+        for x in ("64_", "")) if hasattr(lib, g) and hasattr(lib, st)), None) if lib else None
+  except OSError:
+    pass
+  n = fns[0]() if fns else None
+  if fns:
+    fns[1](1)
+  try:
+    yield
+  finally:
+    if fns:
+      fns[1](n)
+
+
+def world_model(nr: NativeRobot, p: perturb.Perturbation):
+  """The MjModel every robot's copy starts from: the policy's world, or its rough-floor twin."""
+  return nr.model if p.floor == "flat" else perturb.rough_model(nr.model_path, nr.world)
+
+
 def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
                    init_noise: Optional[float] = None, actions: Optional[np.ndarray] = None,
-                   native: Optional[NativeRobot] = None) -> Dict[str, np.ndarray]:
+                   native: Optional[NativeRobot] = None,
+                   perturbation: Optional[perturb.Perturbation] = None,
+                   record: Sequence[str] = ()) -> Dict[str, np.ndarray]:
   """Native-MuJoCo rollout of B robots (float64, CPU), same inputs and output as `rollout_mjx`.
 
   actions [B, T, 12]: scripted actions (open loop) instead of the policy.
+  perturbation: the physics, actuation, timing and sensing the robots run under (nominal if None);
+    each robot's draw comes from its start key (perturb.sample).
+  record: extra trajectory keys: 'obs' [B, T, D] (what the policy saw at each step), 'torque'
+    [B, T * substeps, 12] (motor torque at each physics step), 'kick' [B, T, 2] (push at each step).
   """
   import mujoco
   nr = native or NativeRobot(lp)
+  p = perturbation or perturb.Perturbation()
+  bad = set(record) - set(RECORDABLE)
+  if bad:
+    raise ValueError(f"record: unknown keys {sorted(bad)}; known: {', '.join(RECORDABLE)}")
   noise = lp.env_config.init_noise if init_noise is None else float(init_noise)
   keys = np.asarray(keys)
-  B = keys.shape[0]
+  B, nj = keys.shape[0], len(nr.joints)
   fault = fault_dicts(fault)
+  base = world_model(nr, p)
+  draws = [perturb.sample(p, keys[b], nj, nr.physics_dt) for b in range(B)]
+  noise_rng = [perturb.robot_rng(keys[b], "noise") for b in range(B)] if p.dr.noise_level else None
   models, datas = [], []
   for b in range(B):
-    m = copy.deepcopy(nr.model)  # eq_data is a model field: one copy per robot
+    m = perturb.robot_model(base, draws[b], p, nr.torso, nr.dadr)  # eq_data too: one copy per robot
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, nr.key_home)
     d.qpos[:] = nr.initial_qpos(keys[b], noise)
@@ -184,36 +263,57 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
     d.eq_active[:] = 0
     models.append(m)
     datas.append(d)
-  nj = len(nr.joints)
-  prev = np.zeros((B, nj), np.float32)
-  H = next((size // BASE_OBS_SIZE for name, _, size, _ in nr.terms if name == "history"), 0)
-  hist = np.zeros((B, H, BASE_OBS_SIZE), np.float32)
-
-  def rec(b):
-    m, d = models[b], datas[b]
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    return d.qpos.copy(), d.qvel.copy(), d.subtree_com[nr.torso].copy()
-
-  out = {k: [] for k in ("qpos", "qvel", "com", "fell", "action")}
+  out = {k: [[] for _ in range(B)] for k in ("qpos", "qvel", "com", "fell", "action", *record)}
   for b in range(B):
-    q, v, c = rec(b)
-    out["qpos"].append([q]); out["qvel"].append([v]); out["com"].append([c])
-    out["fell"].append([False]); out["action"].append([])
+    _sample(nr, models[b], datas[b], out, b, False)
+  with one_blas_thread():
+    _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record)
+  traj = {k: np.asarray(v) for k, v in out.items()}
+  traj["action"] = traj["action"].reshape(B, steps, nj)
+  traj["joint_pos"] = traj["qpos"][..., nr.qadr]
+  traj["joint_vel"] = traj["qvel"][..., nr.dadr]
+  return finish_trajectory(traj, nr.control_dt)
+
+
+def _sample(nr: NativeRobot, m, d, out, b: int, fell: bool) -> None:
+  """Robot b's sample: qpos, qvel, COM of this instant (mj_step leaves subtree_com a step behind)."""
+  import mujoco
+  mujoco.mj_kinematics(m, d)
+  mujoco.mj_comPos(m, d)
+  out["qpos"][b].append(d.qpos.copy()); out["qvel"][b].append(d.qvel.copy())
+  out["com"][b].append(d.subtree_com[nr.torso].copy()); out["fell"][b].append(fell)
+
+
+def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record) -> None:
+  """The control loop of `rollout_native`, appending each sample to `out` (lists per robot)."""
+  import mujoco
+  B, nj, S = len(datas), len(nr.joints), nr.substeps
+  prev = np.zeros((B, nj), np.float32)
+  H, base_n = nr.history, nr.base
+  hist = np.zeros((B, H, base_n), np.float32)
+  past: List[np.ndarray] = []  # every control step's actions [B, 12], for the latency
+  zeros = np.zeros(nj)
   for k in range(steps):
-    if actions is None:
-      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b])
-                      for b in range(B)])
-      a = lp.policy(obs)
+    if actions is None or "obs" in record:  # (scripted actions: observed only to be recorded)
+      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b],
+                             None if noise_rng is None else (p.dr, noise_rng[b])) for b in range(B)])
       if H:  # this step's base observation becomes the newest history entry
-        hist = np.concatenate([obs[:, None, :BASE_OBS_SIZE], hist[:, :-1]], axis=1)
-    else:
-      a = np.asarray(actions[:, k], np.float32)
+        hist = np.concatenate([obs[:, None, :base_n], hist[:, :-1]], axis=1)
+      for b in range(B if "obs" in record else 0):
+        out["obs"][b].append(obs[b])
+    a = lp.policy(obs) if actions is None else np.asarray(actions[:, k], np.float32)
     a = np.clip(np.nan_to_num(a), -1.0, 1.0).astype(np.float32)
+    past.append(a.astype(np.float64))
     for b in range(B):
-      m, d = models[b], datas[b]
-      ab = a[b].astype(np.float64)
-      for _ in range(nr.substeps):
+      m, d, dr = models[b], datas[b], draws[b]
+      kick = perturb.kick(p, dr, d.time, nr.fault_t_tol) if p.dr.push_speed != (0.0, 0.0) else None
+      if kick is not None:
+        d.qvel[0:2] += kick
+      if "kick" in record:
+        out["kick"][b].append(zeros[:2] if kick is None else kick)
+      for i in range(S):
+        src = perturb.acting_step(k, i, dr["latency"], S)
+        ab = past[src][b] if src >= 0 else zeros
         free_now, locked_now = nr.active(fault[b], d.time)
         newly = locked_now & (d.eq_active[nr.eq_id] == 0)
         for j in np.flatnonzero(newly):
@@ -221,17 +321,13 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
           ang = d.qpos[nr.qadr[j]] if np.isnan(ang) else float(ang)
           m.eq_data[nr.eq_id[j], 0] = ang - m.qpos0[nr.qadr[j]]
           d.eq_active[nr.eq_id[j]] = 1
-        tau = nr.torque(d, ab)
+        tau = nr.torque(d, ab, dr)
         tau[free_now | locked_now] = 0.0
         d.ctrl[:] = 0.0
         d.ctrl[nr.act_id] = tau
+        if "torque" in record:
+          out["torque"][b].append(tau)
         mujoco.mj_step(m, d)
-      q, v, c = rec(b)
-      out["qpos"][b].append(q); out["qvel"][b].append(v); out["com"][b].append(c)
-      out["fell"][b].append(nr.fell(d)); out["action"][b].append(a[b])
+      _sample(nr, m, d, out, b, nr.fell(d))
+      out["action"][b].append(a[b])
     prev = a
-  traj = {k: np.asarray(v) for k, v in out.items()}
-  traj["action"] = traj["action"].reshape(B, steps, nj)
-  traj["joint_pos"] = traj["qpos"][..., nr.qadr]
-  traj["joint_vel"] = traj["qvel"][..., nr.dadr]
-  return finish_trajectory(traj, nr.control_dt)

@@ -64,11 +64,12 @@ def start_keys(seed: int, n: int) -> np.ndarray:
 
 
 def rollout(lp: LoadedPolicy, keys, fault, steps: int, backend: str = "mjx",
-            init_noise: Optional[float] = None) -> Dict[str, np.ndarray]:
+            init_noise: Optional[float] = None, perturbation=None) -> Dict[str, np.ndarray]:
+  """One batch on either backend; perturbation: a `perturb.Perturbation` (None: nominal physics)."""
   if backend == "mjx":
-    return rollout_mjx(lp, keys, fault, steps, init_noise)
+    return rollout_mjx(lp, keys, fault, steps, init_noise, perturbation)
   if backend == "mujoco":
-    return rollout_native(lp, keys, fault, steps, init_noise)
+    return rollout_native(lp, keys, fault, steps, init_noise, perturbation=perturbation)
   raise EvalError(f"unknown backend {backend!r}; expected 'mjx' or 'mujoco'")
 
 
@@ -239,7 +240,20 @@ def scenario_table(metrics: Dict[str, Any]) -> str:
     lines.append(f"over {metrics['episodes']} episodes: success faulty {s['faulty']['success_rate']:.0%}, "
                  f"healthy {s['healthy']['success_rate']:.0%}; mean max|dx| {s['faulty']['mean_max_dx_mm']:.1f} mm, "
                  f"mean max|dy| {s['faulty']['mean_max_dy_mm']:.1f} mm")
+    lines.append(spread_line(metrics["per_episode"]["faulty"], metrics.get("init_noise")))
   return "\n".join(lines)
+
+
+def spread_line(eps: Sequence[Dict[str, Any]], init_noise: Optional[float] = None) -> str:
+  """The faulty runs' spread over their starts: min / median / max of speed, max|dx|, max|dy|."""
+  def mmm(k, scale, spec):
+    v = np.array([e[k] for e in eps], np.float64) * scale
+    return "/".join(format(x, spec) for x in (v.min(), np.median(v), v.max()))
+  noise = "" if init_noise is None else f" (init noise {init_noise:g} rad)"
+  same = all(e == eps[0] for e in eps[1:])
+  return (f"spread over the {len(eps)} starts{noise}, min/median/max: v {mmm('mean_speed_mps', 1, '.3f')} m/s, "
+          f"max|dx| {mmm('max_dx_mm', 1, '.1f')} mm, max|dy| {mmm('max_dy_mm', 1, '.1f')} mm"
+          + ("; every start gave the same run (init noise 0: one trajectory repeated)" if same else ""))
 
 
 def matrix_table(metrics: Dict[str, Any]) -> str:
