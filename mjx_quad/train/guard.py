@@ -41,8 +41,8 @@ class GuardState:
 
 def init(agent: td3.TD3State) -> GuardState:
   """A guard whose last finite state is `agent` (copied: the state is donated), counters 0."""
-  zero = jnp.zeros_like(agent.num_updates)
-  return GuardState(last_finite=jax.tree.map(jnp.copy, agent), restores=zero, streak=zero, diverged=zero)
+  zero = lambda: jnp.zeros_like(agent.num_updates)  # three buffers (called eagerly, each is donated)
+  return GuardState(last_finite=jax.tree.map(jnp.copy, agent), restores=zero(), streak=zero(), diverged=zero())
 
 
 def all_finite(tree) -> jax.Array:
