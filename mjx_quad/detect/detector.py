@@ -87,7 +87,8 @@ class ActionMap:
     self.joints = tuple(act.get("joints", JOINT_NAMES))
     self.home = np.asarray(act["home_joints"], np.float64)
     self.target_range = float(act["target_range_rad"])
-    self.kp, self.kd, self.limit = float(act["kp"]), float(act["kd"]), float(act["torque_limit"])
+    self.kp, self.kd = float(act["kp"]), float(act["kd"])
+    self.limit = np.asarray(act["torque_limit"], np.float64)  # one number, or one per joint
     self.control_dt = float(meta.get("control_dt", 0.025))
     self.physics_dt = float(meta.get("physics_dt", 0.005))
     self.substeps = max(1, int(round(self.control_dt / self.physics_dt)))
