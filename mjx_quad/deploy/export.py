@@ -117,9 +117,13 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
           "mode": cfg.control_mode,
           "home_joints": np.asarray(r.home_joints).tolist(),
           "target_range_rad": float(np.deg2rad(cfg.action_range_deg)),
-          "kp": cfg.kp, "kd": cfg.kd, "torque_limit": cfg.torque_limit,
+          "kp": cfg.kp, "kd": cfg.kd,
+          # one number, or one per joint (action.joints order) where the robot's limits differ
+          "torque_limit": list(cfg.torque_limits) if cfg.torque_limits else cfg.torque_limit,
+          "torque_speed": list(cfg.torque_speed) if cfg.torque_speed else None,
           "pd_formula": "tau = clip(kp*(home + a*target_range - q) - kd*dq, -limit, limit), "
-                        "every physics step",
+                        "every physics step; with torque_speed (w_knee, w_max): limit * "
+                        "clip((w_max - |dq|) / (w_max - w_knee), 0, 1)",
           "torque_formula": "tau = a * torque_limit",
       },
       "control_dt": cfg.control_dt,
