@@ -22,6 +22,7 @@ else
   EV="--episodes 1 --duration 0.5"
 fi
 JOBS=${JOBS:-specialist all_fault}
+export XLA_PYTHON_CLIENT_PREALLOCATE=false  # concurrent jobs: each takes what it needs, not 75 % of the card
 W=/tmp/onboard; rm -rf $W; mkdir -p $W $OUT
 declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5"
                  [go2]="--robot go2 --fault random --random-onset 0..5")
