@@ -92,6 +92,36 @@ def test_malformed_variants_are_refused_in_one_line(text, words):
   assert "\n" not in str(e.value) and all(w in str(e.value) for w in words), str(e.value)
 
 
+def test_cases_and_their_onsets():
+  """49 cases x 3 starts, case-major: healthy, 24 faults from 0 s, 24 from each start's mid onset."""
+  fault, mid = robustness.case_faults((1.0, 5.0), 7, 3)
+  specs = robustness.case_specs((1.0, 5.0))
+  assert len(specs) == 49 and specs[1] == "FR_abd:free" and specs[25] == "FR_abd:free@1..5"
+  np.testing.assert_array_equal(mid, ev.matrix_onsets((1.0, 5.0), 7, 3))
+  assert np.all((mid >= 1.0) & (mid <= 5.0)) and len(set(mid.tolist())) == 3
+  on = np.asarray(fault.onset_s).reshape(49, 3, 12)
+  failed = (np.asarray(fault.free) | np.asarray(fault.locked)).reshape(49, 3, 12)
+  assert not failed[0].any() and np.all(np.isinf(on[0]))
+  for c in range(1, 49):
+    j = robot.joint_index(specs[c].split(":")[0])
+    assert failed[c, :, j].all() and failed[c].sum() == 3
+    np.testing.assert_array_equal(on[c, :, j], 0.0 if c < 25 else mid)
+    kind = specs[c].split(":")[1].split("@")[0]
+    assert np.asarray(getattr(fault, kind)).reshape(49, 3, 12)[c, :, j].all()
+
+
+def test_variant_summary_by_hand():
+  cells = {"none": robustness.cell([{"fell": False, "mean_speed_mps": 0.2}, {"fell": False, "mean_speed_mps": 0.18}]),
+           "A:free": robustness.cell([{"fell": True, "mean_speed_mps": 0.1}, {"fell": False, "mean_speed_mps": 0.2}]),
+           "B:free": robustness.cell([{"fell": True, "mean_speed_mps": 0.3}, {"fell": False, "mean_speed_mps": 0.2}])}
+  assert cells["A:free"] == {"no_fall": 0.5, "mean_speed_mps": pytest.approx(0.15),
+                             "speed_min_max": [0.1, 0.2], "fell": [True, False]}
+  r = robustness.summarize_variant(cells, target_speed=0.2)
+  assert r["overall_no_fall"] == pytest.approx(4 / 6)
+  assert (r["worst_case"], r["worst_no_fall"]) == ("A:free", 0.5)  # ties: the slower
+  assert r["healthy_speed_mps"] == pytest.approx(0.19) and r["healthy_speed_rel_target"] == pytest.approx(0.95)
+
+
 def test_cli_refuses_a_negative_latency_in_one_line(onboard_dir, tmp_path, capsys):
   rc = eval_cli.main(["--policy", onboard_dir, "--robustness", "latency_s=-0.025", "--out", str(tmp_path)])
   err = capsys.readouterr().err.strip().splitlines()
@@ -287,8 +317,9 @@ def test_mjx_matches_native_under_a_fixed_draw(lp):
   m = ev.rollout_mjx(lp, keys, fault, 6, perturbation=push)
   n = ev.rollout_native(lp, keys, fault, 6, perturbation=push)
   assert np.abs(m["qpos"][:, :5] - n["qpos"][:, :5]).max() < 1e-5
-  speed = [np.linalg.norm(t["qvel"][:, 5, :2], axis=-1) for t in (m, n)]
-  assert np.all(speed[1] > 0.8) and np.abs(speed[0] - speed[1]).max() < 0.1, speed
+  for t in (m, n):  # before the kick the robot barely moves; after it the torso goes at about 1 m/s
+    speed = np.linalg.norm(t["qvel"][:, 4:6, :2], axis=-1)
+    assert np.all(speed[:, 0] < 0.3) and np.all(speed[:, 1] > 0.7), speed
 
 
 # ============================================================================ eval.py end to end

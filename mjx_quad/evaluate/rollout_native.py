@@ -34,19 +34,11 @@ PATH_SOURCE = observation.PATH_SOURCE  # = env.PATH_SOURCE
 # The observation terms this backend knows, by name, with the `source` policy.json must state
 # ('history' is observation.history_source(base) for the policy's base size).
 NATIVE_SOURCES = {
-    "height": "qpos[2]",
-    "lateral": "qpos[1]",
-    "quat": "qpos[3:7]",
-    "lin_vel": "qvel[0:3]",
-    "ang_vel": "qvel[3:6]",
-    "gravity": observation.GRAVITY_SOURCE,
-    "lin_vel_body": observation.BODY_VEL_SOURCE,
-    "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints",
-    "joint_vel": "qvel[jnt_dofadr[joints]]",
-    "prev_action": "previous action",
-    "fault_free": "free & (time >= onset)",
-    "fault_locked": "locked & (time >= onset)",
-    "path_error": PATH_SOURCE,
+    "height": "qpos[2]", "lateral": "qpos[1]", "quat": "qpos[3:7]", "lin_vel": "qvel[0:3]",
+    "ang_vel": "qvel[3:6]", "gravity": observation.GRAVITY_SOURCE, "lin_vel_body": observation.BODY_VEL_SOURCE,
+    "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints", "joint_vel": "qvel[jnt_dofadr[joints]]",
+    "prev_action": "previous action", "fault_free": "free & (time >= onset)",
+    "fault_locked": "locked & (time >= onset)", "path_error": PATH_SOURCE,
 }
 # base terms (what a history stacks) -> the key of observation.measure's dict
 MEASURED = {"height": "height", "lateral": "lateral", "quat": "quat", "lin_vel": "lin_vel",
@@ -201,24 +193,24 @@ def one_blas_thread():
   on B observations take ~0.3 ms so and ~20 ms with two threads on two busy cores. A no-op where
   no OpenBLAS is loaded."""
   import ctypes
-  fns = None
+  get = put = None
   try:
     with open("/proc/self/maps") as f:
       path = next((ln.split()[-1] for ln in f if "openblas" in ln.lower() and ".so" in ln), None)
     lib = ctypes.CDLL(path) if path else None
-    fns = next(((getattr(lib, g), getattr(lib, st)) for g, st in (
-        (f"{p}get_num_threads{x}", f"{p}set_num_threads{x}") for p in ("scipy_openblas_", "openblas_")
-        for x in ("64_", "")) if hasattr(lib, g) and hasattr(lib, st)), None) if lib else None
+    for p, x in ((p, x) for p in ("scipy_openblas_", "openblas_") for x in ("64_", "")):
+      if lib is not None and get is None and hasattr(lib, f"{p}set_num_threads{x}"):
+        get, put = getattr(lib, f"{p}get_num_threads{x}"), getattr(lib, f"{p}set_num_threads{x}")
   except OSError:
     pass
-  n = fns[0]() if fns else None
-  if fns:
-    fns[1](1)
+  n = get() if get else None
+  if put:
+    put(1)
   try:
     yield
   finally:
-    if fns:
-      fns[1](n)
+    if put:
+      put(n)
 
 
 def world_model(nr: NativeRobot, p: perturb.Perturbation):
