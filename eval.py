@@ -133,13 +133,24 @@ def pick_gl(environ=os.environ, find_library=None):
 
 
 def main(argv=None) -> int:
+  """eval.py, holding its --out directory's lock (mjx_quad.train.run_lock) until it returns."""
+  from mjx_quad.train import run_lock
+  held = []
+  try:
+    return _main(argv, held)
+  finally:
+    for d in held:
+      run_lock.release(d)
+
+
+def _main(argv, held) -> int:
   args = build_parser().parse_args(argv)
   from mjx_quad.train import run_lock
-  # one eval per --out directory (OUT/.lock, held to the exit), taken before jax is imported so
-  # that a second one is refused at once; a run's eval/ has its own lock, not the training one
+  # one eval per --out directory (OUT/.lock), taken before jax is imported so that a second one
+  # is refused at once; a run's eval/ has its own lock, not the training one
   if args.out:
     try:
-      run_lock.acquire(args.out, "eval", say=lambda m: print(m, file=sys.stderr))
+      held.append(run_lock.acquire(args.out, "eval", say=lambda m: print(m, file=sys.stderr)) and args.out)
     except (run_lock.RunLocked, OSError) as e:
       return _err(str(e))
   if args.video:
@@ -227,7 +238,7 @@ def main(argv=None) -> int:
   os.makedirs(out, exist_ok=True)
   if not args.out:
     try:
-      run_lock.acquire(out, "eval", say=lambda m: print(m, file=sys.stderr))
+      held.append(run_lock.acquire(out, "eval", say=lambda m: print(m, file=sys.stderr)) and out)
     except (run_lock.RunLocked, OSError) as e:
       return _err(str(e))
 

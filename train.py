@@ -163,6 +163,17 @@ def _several_processes() -> bool:
 
 
 def main(argv=None) -> int:
+  """train.py, holding the run directory's lock (mjx_quad.train.run_lock) until it returns."""
+  from mjx_quad.train import run_lock
+  held = []
+  try:
+    return _main(argv, held)
+  finally:
+    for d in held:
+      run_lock.release(d)
+
+
+def _main(argv, held) -> int:
   args = build_parser().parse_args(argv)
   from mjx_quad.train import run_lock
   if args.from_checkpoint is not None and (not args.resume or args.from_checkpoint < 0):
@@ -175,6 +186,7 @@ def main(argv=None) -> int:
   if locked and not _several_processes():
     try:
       run_lock.acquire(locked, "train", say=lambda m: print(m, file=sys.stderr))
+      held.append(locked)
     except (run_lock.RunLocked, OSError) as e:
       print(f"error: {e}", file=sys.stderr)
       return 2

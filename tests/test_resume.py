@@ -78,10 +78,12 @@ def test_pruning_never_removes_the_newest_readable_checkpoint(tmp_path, monkeypa
   for s in (1, 2, 3):
     checkpoint.save(ck, s, _tree(s), {"iteration": s})
   # checkpoint 4 is written but does not read back: keep=1 keeps it (newest) AND 2 (readable)
-  real = checkpoint.restore
-  monkeypatch.setattr(checkpoint, "restore", lambda d, t, step=None, **k: (_ for _ in ()).throw(
-      checkpoint.CheckpointError(f"corrupt checkpoint {step}")) if step == 4 else real(d, t, step=step, **k))
-  with pytest.raises(checkpoint.CheckpointWriteError, match="does not read back"):
+  real = checkpoint.verify
+
+  def flip_on_4(d, step, tree):  # the disk gives back other bytes than were written for 4
+    return real(d, step, dict(tree, w=tree["w"] + 1) if step == 4 else tree)
+  monkeypatch.setattr(checkpoint, "verify", flip_on_4)
+  with pytest.raises(checkpoint.CheckpointWriteError, match="reads back other values"):
     run_dir.save_checkpoint(ck, 4, _tree(4), {"iteration": 4}, keep=1, readable=2)
   assert checkpoint.steps(ck) == [4, 2]
   monkeypatch.undo()
@@ -145,8 +147,11 @@ def test_recover_policy_puts_back_an_export_cut_off_between_its_renames(tmp_path
   pol = tmp_path / "policy"
   (tmp_path / "policy.old").mkdir()
   (tmp_path / "policy.old" / "policy.json").write_text("{}")
+  (tmp_path / ".tmp-policyab12").mkdir()  # an export's temporary directory, cut off by a crash
+  (tmp_path / "policy_notes").mkdir()
   assert "restored the previous policy" in run_dir.recover_policy(str(pol))
   assert (pol / "policy.json").read_text() == "{}" and not (tmp_path / "policy.old").exists()
+  assert sorted(os.listdir(tmp_path)) == ["policy", "policy_notes"]
   assert run_dir.recover_policy(str(pol)) is None  # nothing to do
 
 

@@ -110,3 +110,10 @@ def test_eval_cli_refuses_a_second_eval_into_one_out(tmp_path):
   r = subprocess.run([sys.executable, os.path.join(ROOT, "eval.py"), "--policy", str(tmp_path / "nowhere"),
                       "--out", out], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
   assert r.returncode == 2 and "took over the stale lock" in r.stderr and "nowhere" in r.stderr, r.stderr
+  # in-process (eval.main, as tests call it): the lock is let go when main returns
+  sys.path.insert(0, ROOT)
+  import eval as eval_cli
+  assert eval_cli.main(["--policy", str(tmp_path / "nowhere"), "--out", out]) == 2
+  assert open(os.path.join(out, ".lock")).read() == ""  # released, its record cleared
+  p = _holder(out)  # so another process can take it at once
+  _kill9(p)

@@ -95,6 +95,24 @@ def save(directory: str, step: int, state: Any, meta: Dict[str, Any]) -> str:
   return path
 
 
+def verify(directory: str, step: int, tree: Any) -> None:
+  """Reads checkpoint `step` back into host memory and checks it holds `tree` (numpy leaves, as
+  saved) exactly; CheckpointError if it does not."""
+  path = step_path(directory, step)
+  try:
+    with _manager(directory, create=False) as m:
+      got = m.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore(),
+                                                   state=ocp.args.StandardRestore(tree)))["state"]
+    same = jax.tree.structure(got) == jax.tree.structure(tree) and all(
+        np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(tree)))
+  except Exception as e:
+    raise CheckpointError(f"checkpoint {path!r} does not read back ({type(e).__name__}: "
+                          f"{' '.join(str(e).split())[:200]})") from None
+  if not same:
+    raise CheckpointError(f"checkpoint {path!r} reads back other values than were saved")
+
+
 def _complete(path: str) -> bool:
   return all(os.path.isdir(os.path.join(path, p)) for p in ("state", "meta"))
 

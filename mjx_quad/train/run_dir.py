@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from typing import Any, Dict, Optional, Tuple
 
 import jax
@@ -139,8 +140,8 @@ def _restore_step(trainer, ts, ckpt_dir: str, configs: Dict[str, Any], step: int
 
 def save_checkpoint(ckpt_dir: str, step: int, tree, meta: Dict[str, Any], keep: int,
                     readable: Optional[int], verify: bool = True) -> Tuple[str, Optional[int]]:
-  """Saves checkpoint `step`, checks that it restores (`verify`: its arrays read back into the
-  saved tree), then prunes all but the newest `keep`, never the newest checkpoint known to
+  """Saves checkpoint `step` (`tree`: host arrays), checks that it reads back (`verify`: the
+  same values, in host memory), then prunes all but the newest `keep`, never the newest checkpoint known to
   restore. Returns (its path, the newest readable step: `step`, or `readable` if it did not read
   back). A failed write raises CheckpointWriteError (one line naming the path); the checkpoints
   before it are untouched. A checkpoint `step` that exists (the one resumed from, when no
@@ -151,10 +152,10 @@ def save_checkpoint(ckpt_dir: str, step: int, tree, meta: Dict[str, Any], keep: 
   path = checkpoint.save(ckpt_dir, step, tree, meta)
   if verify:
     try:
-      checkpoint.restore(ckpt_dir, tree, step=step)
+      checkpoint.verify(ckpt_dir, step, tree)
     except checkpoint.CheckpointError as e:
       checkpoint.prune(ckpt_dir, keep, readable)
-      raise checkpoint.CheckpointWriteError(f"checkpoint {path!r} was written but does not read back ({e})") from None
+      raise checkpoint.CheckpointWriteError(f"{e}; it is not counted as readable") from None
   checkpoint.prune(ckpt_dir, keep, step)
   return path, step
 
@@ -196,7 +197,13 @@ def export_learner(path: str, trainer, snap: Dict[str, Any], i: int, extra: Dict
 
 def recover_policy(path: str) -> Optional[str]:
   """Puts back the previous policy directory where an export stopped between moving it to
-  PATH.old and moving the new one in (a crash or a failed rename): returns what it did, or None."""
+  PATH.old and moving the new one in (a crash or a failed rename), and removes the temporary
+  directories of exports cut off by a crash (call while holding the run's lock): returns what it
+  put back, or None."""
+  parent, name = os.path.split(os.path.abspath(path))
+  for n in (os.listdir(parent) if os.path.isdir(parent) else ()):
+    if n.startswith(f".tmp-{name}"):
+      shutil.rmtree(os.path.join(parent, n), ignore_errors=True)
   old = path + ".old"
   if not os.path.exists(path) and os.path.isdir(old):
     os.rename(old, path)

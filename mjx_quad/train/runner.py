@@ -175,6 +175,15 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
     extra = {"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter, "reason": reason}}
     export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, snapshot(trainer, ts, 0), 0, extra)
 
+  def soft_export(*args) -> bool:
+    """export_learner; a failed write is one line (the previous policy stays) and training goes on."""
+    try:
+      export_learner(*args)
+      return True
+    except checkpoint.CheckpointError as e:
+      warn(f"error: {e}; training goes on")
+      return False
+
   def save(reason: str, final: bool = False):
     """Checkpoint + policy; a failed write is one line (the previous ones stay), raised if `final`."""
     nonlocal readable
@@ -227,12 +236,12 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
         best_snaps[i] = (snapshot(trainer, ts, i),
                          {"eval": summaries[i], "checkpoint": {"iteration": it_now, "env_steps": env_steps}})
         if export_all and trainer.population:
-          export_learner(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, best_snaps[i][0],
-                         i, best_snaps[i][1])
+          soft_export(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, best_snaps[i][0],
+                      i, best_snaps[i][1])
       best = gait.best_learner()
-      if best in improved or best != exported[0]:
-        export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
-        exported[0] = best
+      if best in improved or best != exported[0]:  # a failed export is tried again at the next eval
+        ok = soft_export(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
+        exported[0] = best if ok else None
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
            "learners": summaries,
            "reached": [r is not None for r in gait.reached]}
