@@ -8,8 +8,11 @@
 #   specialist  FR-knee free swing, onsets in [0, 12] s (the preset's fault)
 #   all_fault   every single-joint fault (--fault random, onsets in [0, 5] s)
 #   go2         all_fault on the vendored Unitree Go2 (--robot go2)
+#   ablations of the specialist (which part makes it hard): onboard_nodr (no domain randomization),
+#   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity)
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
-# eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx).
+# eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
+# learner (ROBUST=0: none).
 # EXTRA adds flags to every training run. Results: $OUT/<job>.tgz (the run dir without
 # checkpoints and tb/), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="specialist" bash benchmarks/gpu/onboard_policies.sh
@@ -25,7 +28,8 @@ JOBS=${JOBS:-specialist all_fault}
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # concurrent jobs: each takes what it needs, not 75 % of the card
 W=/tmp/onboard; rm -rf $W; mkdir -p $W $OUT
 declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5"
-                 [go2]="--robot go2 --fault random --random-onset 0..5")
+                 [go2]="--robot go2 --fault random --random-onset 0..5"
+                 [onboard_nodr]="--dr none" [privileged_dr]="--obs privileged" [body_vel]="--observe-body-vel 1")
 for job in $JOBS; do
   mkdir -p $W/$job
   ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset onboard ${ARGS[$job]} \
@@ -37,13 +41,14 @@ wait
 for job in $JOBS; do
   R=$W/$job/run; T=$OUT/$job.txt
   grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner" $W/$job/train.log | tail -n 40 > $T
+  grep -E "st/s" $W/$job/train.log | tail -n 4 >> $T
   for pol in $R/members/m*/policy; do
     [ -d "$pol" ] || continue
     m=$(basename $(dirname $pol)); echo "== $job $m" >> $T
     EC="--compile-cache $W/cache_eval"  # one compile per job: its learners share the shapes
     python eval.py --policy $pol --scenario seed-sim $EV $EC --out $W/$job/eval_$m >> $T 2>&1
     [ $job = specialist ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
-    if python eval.py --help | grep -q -- "--robustness"; then
+    if [ "${ROBUST:-1}" = 1 ] && [ $m = m0 ]; then
       python eval.py --policy $pol --robustness --backend mjx $EV $EC --out $W/$job/robust_$m >> $T 2>&1
     fi
   done
