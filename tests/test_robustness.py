@@ -208,19 +208,52 @@ def test_model_fields_follow_the_draw(lp):
 
 
 def test_rough_floor_recipe():
+  """Domes: one sphere per grid point, jittered, its top h above the floor, all drawn (dx, dy, h)
+  per point in x-major order from default_rng(0); colliding as the floor does."""
   r = perturb.ROUGH_FLOOR
   base = robot.load_model(robot.DEFAULT_MODEL)
   m = perturb.rough_model(robot.DEFAULT_MODEL)
-  n = 2 * r["half_size_m"] / r["spacing_m"] + 1
+  xs = np.arange(-1.5, 5.5 + 1e-9, 0.2)
+  ys = np.arange(-2.5, 2.5 + 1e-9, 0.2)
+  assert (len(xs), len(ys)) == (36, 26) and m.ngeom == base.ngeom + 936
+  rng = np.random.default_rng(0)
+  floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+  for x in xs:
+    for y in ys:
+      dx, dy = rng.uniform(-0.05, 0.05, 2)
+      h = rng.uniform(0.0, 0.02)
+      g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"bump_{x:+.2f}_{y:+.2f}")
+      assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and m.geom_size[g, 0] == r["radius_m"] == 0.1
+      np.testing.assert_allclose(m.geom_pos[g], [x + dx, y + dy, h - 0.1], atol=1e-12)
+      assert (m.geom_contype[g], m.geom_conaffinity[g]) == (m.geom_contype[floor], m.geom_conaffinity[floor])
+      np.testing.assert_array_equal(m.geom_friction[g], m.geom_friction[floor])
+  for f in ("nbody", "njnt", "nu", "neq", "nkey"):
+    assert getattr(m, f) == getattr(base, f), f
+
+
+def test_hfield_floor_recipe():
+  base = robot.load_model(robot.DEFAULT_MODEL)
+  m = perturb.rough_model(robot.DEFAULT_MODEL, floor="hfield")
   floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
   assert floor == mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-  assert m.geom_type[floor] == mujoco.mjtGeom.mjGEOM_HFIELD and (m.nhfield, m.hfield_nrow[0]) == (1, n)
+  assert m.geom_type[floor] == mujoco.mjtGeom.mjGEOM_HFIELD and (m.nhfield, m.hfield_nrow[0]) == (1, 101)
   np.testing.assert_allclose(m.hfield_size[0], [5.0, 5.0, 0.02, 0.1])
   np.testing.assert_allclose(m.geom_pos[floor], [0.0, 0.0, -0.01])
-  h = np.random.default_rng(0).uniform(0.0, 1.0, int(n * n))
+  h = np.random.default_rng(0).uniform(0.0, 1.0, 101 * 101)
   np.testing.assert_allclose(m.hfield_data, (h - h.min()) / (h.max() - h.min()), atol=1e-6)
   for f in ("nbody", "njnt", "nu", "neq", "ngeom", "nkey"):
     assert getattr(m, f) == getattr(base, f), f
+
+
+def test_rough_floor_on_a_robot_spec_is_skipped_in_one_line(tmp_path):
+  """A spec's world (Go2) keeps no MjSpec to edit: the suite skips the rough floor, runs the rest."""
+  go2 = ev.load(make_fixture_policy(str(tmp_path / "go2"), env_config=EnvConfig(robot="go2")))
+  said = []
+  m = robustness.run_suite(go2, robustness.parse_variants("rough_floor,motor_x0.5"), episodes=1,
+                           duration_s=0.05, mid_onset_s=0.025, say=said.append)
+  assert list(m["variants"]) == ["motor_x0.5"] and list(m["skipped"]) == ["rough_floor"]
+  assert "mjspec" in m["skipped"]["rough_floor"] and "\n" not in m["skipped"]["rough_floor"]
+  assert any(s.startswith("robustness: rough_floor skipped") for s in said)
 
 
 def test_push_kicks_the_torso_once_by_its_speed(lp):

@@ -9,6 +9,9 @@ evaluate as ev`), re-exported from one module per concept:
                    policy.json alone: the sim-to-sim check of the export.
 * `scenarios`      faulty vs healthy scenarios (`SCENARIOS`, `run_scenario`), the single-fault
                    matrix (`matrix_specs`, `run_matrix`), text tables and `write_json`.
+* `perturb`        perturbed physics for the native backend (`Perturbation`: a DRConfig, the rough
+                   floor, the accurate solver), applied per robot as the DRConfig docstring says.
+* `robustness`     the robustness suite (`eval.py --robustness`): named variants x fault cases.
 * `pairs`          the double-fault matrix; `gait` the gait eval inside training; `plots` PNGs
                    and video.
 
@@ -27,4 +30,5 @@ from mjx_quad.evaluate.scenarios import (  # noqa: F401
     MIN_SPEED_MPS, SCENARIOS, SEED_TARGETS_MM, EvalError, check_onset, concat_faults, first_onset,
     matrix_onsets, matrix_table, matrix_specs, resolve_fault, rollout, run_matrix, run_scenario, scenario_table,
     stack_faults, start_keys, steps_for, write_json)
+from mjx_quad.evaluate.perturb import Perturbation  # noqa: F401
 from mjx_quad.deploy.export import PolicyError  # noqa: F401

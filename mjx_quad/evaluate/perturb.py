@@ -26,8 +26,9 @@ same draws):
 * `add_noise`: uniform in [-1, 1] * noise_level * OBS_NOISE_SCALE[term] on each measured quantity
   that has a scale, before the observation's scaling (the history then holds the noisy values).
 
-Rough floor (`rough_model`): the world's plane floor geoms become one height field through
-mujoco.MjSpec on a fresh copy of the world: ROUGH_FLOOR's recipe.
+Rough floor (`rough_model`), through mujoco.MjSpec on a fresh copy of the world: ROUGH_FLOOR's
+random 0-2 cm domes on the plane ('rough'), or HFIELD_FLOOR's height field ('hfield', see why it
+is not the named variant).
 """
 from __future__ import annotations
 
@@ -40,14 +41,22 @@ import numpy as np
 
 from mjx_quad.config import OBS_NOISE_SCALE, DRConfig
 
-FLOORS = ("flat", "rough")
+FLOORS = ("flat", "rough", "hfield")
 SOLVERS = ("model", "accurate")
 ACCURATE_SOLVER = {"integrator": "implicitfast", "iterations": 100}
-# The rough floor: a height field of (2 * half_size_m / spacing_m + 1)^2 samples, each uniform in
-# [0, 1) from numpy's default_rng(seed) in row-major order (MuJoCo rescales the samples to exactly
-# [0, 1]), times bump_m; the geom sits bump_m / 2 below the plane, so the surface lies within
-# +-bump_m / 2 of the old floor, piecewise linear between samples.
-ROUGH_FLOOR = {"half_size_m": 5.0, "spacing_m": 0.1, "bump_m": 0.02, "base_m": 0.1, "seed": 0}
+# The rough floor ('rough'): domes on the plane floor, one per point of a grid spacing_m apart over
+# x_m x y_m (x-major), each a sphere geom of radius_m (collision settings and friction the floor's)
+# sunk so that its top stands h above the floor; per point, in order, from numpy's
+# default_rng(seed): a jitter (dx, dy) uniform in +-jitter_m, then h uniform in height_m.
+ROUGH_FLOOR = {"spacing_m": 0.2, "jitter_m": 0.05, "radius_m": 0.1, "height_m": (0.0, 0.02),
+               "x_m": (-1.5, 5.5), "y_m": (-2.5, 2.5), "seed": 0}
+# 'hfield': the plane turned into a height field of (2 * half_size_m / spacing_m + 1)^2 samples,
+# uniform in [0, 1) from default_rng(seed), row-major (MuJoCo rescales them to [0, 1]), times
+# bump_m, the geom bump_m / 2 below the plane. Not a named variant: this model's soft feet sink up
+# to 3 cm, deeper than their 2.2 cm radius, and MuJoCo's height-field prisms then give contacts on
+# their internal side faces with horizontal normals: even a flat height field (bump_m ~ 0) fells
+# the nominal gait within 2 s, which the domes' sphere-sphere contacts do not.
+HFIELD_FLOOR = {"half_size_m": 5.0, "spacing_m": 0.1, "bump_m": 0.02, "base_m": 0.1, "seed": 0}
 STREAMS = {"draw": 0xd1, "push_time": 0x7e, "push": 0x9b, "noise": 0x5e}  # one numpy stream per purpose per robot
 
 
@@ -80,7 +89,7 @@ class Perturbation:
   @property
   def native_only(self) -> Tuple[str, ...]:
     """What MJX cannot run of this perturbation (empty: both backends)."""
-    return tuple(w for w, on in (("the rough floor (a height field)", self.floor != "flat"),
+    return tuple(w for w, on in ((f"the {self.floor} floor", self.floor != "flat"),
                                  ("the accurate solver (implicitfast, 100 iterations)",
                                   self.solver != "model")) if on)
 
@@ -195,10 +204,10 @@ def add_noise(dr: DRConfig, rng: np.random.Generator, measured: Dict[str, np.nda
   return out
 
 
-def rough_model(model_path: str, world=None):
-  """The world with its plane floor(s) turned into ROUGH_FLOOR's height field, through MjSpec on a
-  fresh copy: our MJCF read again (robot None), else the robot spec's built world, whose MjSpec
-  `world.World` must keep as `mjspec`. Geom, body, joint and actuator ids stay the same."""
+def rough_model(model_path: str, world=None, floor: str = "rough"):
+  """The world with a rough floor (see the module doc), through MjSpec on a fresh copy: our MJCF
+  read again (robot None), else the robot spec's built world, whose MjSpec `world.World` must keep
+  as `mjspec`. Body, joint, actuator and equality ids stay the same ('hfield': geom ids too)."""
   import mujoco
   if world is None:
     ms = mujoco.MjSpec.from_file(model_path)
@@ -207,15 +216,28 @@ def rough_model(model_path: str, world=None):
   else:
     raise ValueError(f"the rough floor needs the MjSpec of robot {world.spec.name!r}'s world "
                      f"(mjx_quad.sim.world.World.mjspec), which this version does not keep")
-  r = ROUGH_FLOOR
-  n = int(round(2 * r["half_size_m"] / r["spacing_m"])) + 1
-  h = np.random.default_rng(r["seed"]).uniform(0.0, 1.0, n * n)
-  ms.add_hfield(name="rough_floor", nrow=n, ncol=n, userdata=h.tolist(),
-                size=[r["half_size_m"], r["half_size_m"], r["bump_m"], r["base_m"]])
   planes = [g for g in ms.worldbody.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]
   if not planes:
-    raise ValueError(f"the rough floor replaces a plane floor, and {model_path!r} has none")
-  for g in planes:
-    g.type, g.hfieldname = mujoco.mjtGeom.mjGEOM_HFIELD, "rough_floor"
-    g.pos = [g.pos[0], g.pos[1], g.pos[2] - r["bump_m"] / 2]
+    raise ValueError(f"the rough floor lies on a plane floor, and {model_path!r} has none")
+  if floor == "hfield":
+    r = HFIELD_FLOOR
+    n = int(round(2 * r["half_size_m"] / r["spacing_m"])) + 1
+    h = np.random.default_rng(r["seed"]).uniform(0.0, 1.0, n * n)
+    ms.add_hfield(name="rough_floor", nrow=n, ncol=n, userdata=h.tolist(),
+                  size=[r["half_size_m"], r["half_size_m"], r["bump_m"], r["base_m"]])
+    for g in planes:
+      g.type, g.hfieldname = mujoco.mjtGeom.mjGEOM_HFIELD, "rough_floor"
+      g.pos = [g.pos[0], g.pos[1], g.pos[2] - r["bump_m"] / 2]
+    return ms.compile()
+  r, f = ROUGH_FLOOR, planes[0]
+  rng = np.random.default_rng(r["seed"])
+  grid = [np.arange(lo, hi + 1e-9, r["spacing_m"]) for lo, hi in (r["x_m"], r["y_m"])]
+  for x in grid[0]:
+    for y in grid[1]:
+      jx, jy = rng.uniform(-r["jitter_m"], r["jitter_m"], 2)
+      h = rng.uniform(*r["height_m"])
+      ms.worldbody.add_geom(name=f"bump_{x:+.2f}_{y:+.2f}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                            size=[r["radius_m"], 0, 0], pos=[x + jx, y + jy, f.pos[2] + h - r["radius_m"]],
+                            contype=f.contype, conaffinity=f.conaffinity, condim=f.condim,
+                            friction=list(f.friction), rgba=[0.45, 0.45, 0.5, 1.0])
   return ms.compile()

@@ -71,7 +71,7 @@ _V = [
      "uniform noise on the measured values, +-(joint pos 0.03 rad, joint vel 1.5 rad/s, gyro 0.2 "
      "rad/s, gravity 0.05, body velocity 0.1 m/s), fresh every control step"),
     ("rough_floor", Perturbation(floor="rough"),
-     "the plane floor replaced by a random height field with 2 cm bumps (perturb.ROUGH_FLOOR)"),
+     "random domes 0-2 cm high, 0.2 m apart, on the plane floor (perturb.ROUGH_FLOOR)"),
     ("accurate_solver", Perturbation(solver="accurate"),
      "implicitfast integrator and 100 solver iterations instead of the model's (Euler, 4)"),
 ]
@@ -217,8 +217,10 @@ def run_suite(lp: LoadedPolicy, variants: Sequence[Variant], *, episodes: int = 
     t0 = time.time()
     try:
       traj = rollout(lp, keys, fault, steps, backend, noise, p)
-    except ValueError as e:  # a world this variant cannot build (one line)
-      raise EvalError(f"variant {v.name}: {str(e).splitlines()[0]}") from None
+    except ValueError as e:  # a world this variant cannot build (one line): the others still run
+      skipped[v.name] = str(e).splitlines()[0]
+      say(f"robustness: {v.name} skipped ({skipped[v.name]})")
+      continue
     cells = {spec: cell([episode_metrics(traj, c * E + e, None, dt) for e in range(E)])
              for c, spec in enumerate(specs)}
     r = summarize_variant(cells, lp.env_config.target_speed)

@@ -215,7 +215,7 @@ def one_blas_thread():
 
 def world_model(nr: NativeRobot, p: perturb.Perturbation):
   """The MjModel every robot's copy starts from: the policy's world, or its rough-floor twin."""
-  return nr.model if p.floor == "flat" else perturb.rough_model(nr.model_path, nr.world)
+  return nr.model if p.floor == "flat" else perturb.rough_model(nr.model_path, nr.world, p.floor)
 
 
 def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
