@@ -62,6 +62,15 @@ def test_a_second_holder_is_refused_naming_pid_and_host_and_a_dead_ones_lock_is_
   said = []
   with run_lock.hold(d, "eval", say=said.append):
     assert said == []
+  # a directory the lock made, with nothing written into it, goes with its lock (a refused run
+  # leaves nothing behind); one with anything else in it stays
+  fresh = str(tmp_path / "new" / "run")
+  with run_lock.hold(fresh, "train"):
+    assert os.path.isfile(os.path.join(fresh, ".lock"))
+  assert not os.path.exists(fresh) and os.path.isdir(tmp_path / "new")
+  with run_lock.hold(fresh, "train"):
+    open(os.path.join(fresh, "config.json"), "w").close()
+  assert sorted(os.listdir(fresh)) == [".lock", "config.json"]
 
 
 def test_train_cli_refuses_a_second_run_on_one_directory_in_under_2_s(tmp_path):

@@ -8,8 +8,10 @@ the holder's pid, host, what it is ('train', 'eval') and when it started. A seco
 same directory is refused at once (RunLocked: one line naming the holder's pid and host). The
 kernel drops a flock when its process dies, however it dies (kill -9 included), so a lock file
 left by a dead process is free: the next holder takes it over and says whose it was (and that
-the process is gone, when it ran on this host). The file itself is never removed (removing it
-would let a third process lock a new inode while the second still holds the old one).
+the process is gone, when it ran on this host). A clean release empties the record; the file
+stays (removing it would let a third process lock a new inode while a second holds the old one),
+except in a directory that `acquire` made and nothing else was written into (a run refused before
+it wrote anything), which goes with its lock file.
 
 Holding is re-entrant within a process (train.py holds RUN for its whole life, including the
 runner, which holds it too for callers that use it directly). flock is advisory and, on network
@@ -29,7 +31,7 @@ from typing import Callable, Dict, Iterator, Optional
 
 LOCK_NAME = ".lock"
 
-_held: Dict[str, list] = {}  # realpath of the lock file -> [fd, depth] of this process's holds
+_held: Dict[str, list] = {}  # realpath of the lock file -> [fd, depth, the directory if acquire made it]
 _mutex = threading.Lock()
 
 
@@ -85,13 +87,15 @@ def _refusal(directory: str, path: str, what: str) -> RunLocked:
 def acquire(directory: str, what: str, say: Callable[[str], None] = print) -> str:
   """Locks `directory` (created if missing) for this process; returns the lock file's path.
   Raises RunLocked (one line) when another process holds it."""
-  os.makedirs(directory, exist_ok=True)
   path = lock_path(directory)
-  key = os.path.realpath(path)
   with _mutex:
+    key = os.path.realpath(path)
     if key in _held:
       _held[key][1] += 1
       return path
+    created = not os.path.isdir(directory)
+    os.makedirs(directory, exist_ok=True)
+    key = os.path.realpath(path)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
       fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -110,7 +114,7 @@ def acquire(directory: str, what: str, say: Callable[[str], None] = print) -> st
     except BaseException:
       os.close(fd)  # closing drops the flock
       raise
-    _held[key] = [fd, 1]
+    _held[key] = [fd, 1, created and os.path.realpath(directory)]
   if prev and prev.get("pid") != os.getpid():
     state = ""
     if prev.get("host") == socket.gethostname() and isinstance(prev.get("pid"), int):
@@ -127,11 +131,17 @@ def release(directory: str) -> None:
     if entry is None:
       return
     entry[1] -= 1
-    if entry[1] == 0:
-      del _held[key]
-      os.close(entry[0])  # the record stays: the next holder names it as a stale one only if
-                          # it was left by a process that did not release it (see acquire)
-      _clear_record(key)
+    if entry[1] > 0:
+      return
+    del _held[key]
+    made = entry[2]
+    if made and os.listdir(made) == [LOCK_NAME]:  # a directory this process made and left empty
+      os.unlink(key)  # (a run refused before it wrote anything leaves no directory behind)
+      os.close(entry[0])
+      os.rmdir(made)
+      return
+    os.close(entry[0])
+    _clear_record(key)
 
 
 def _clear_record(path: str) -> None:
