@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mjx_quad import xla_options
+from mjx_quad import config, xla_options
 from mjx_quad.train import presets
 
 
@@ -81,6 +81,13 @@ def _xla_options(s):
   return v
 
 
+def _dr(s):
+  try:
+    return config.dr_preset(s)
+  except ValueError as e:
+    raise argparse.ArgumentTypeError(str(e))
+
+
 def _widths(s):
   try:
     v = tuple(int(x) for x in s.split(","))
@@ -132,6 +139,18 @@ FLAGS = [
      "(what --reward track pays for)"),
     ("--history", "env", "history", _nonneg_int, "H: append the base observation of the previous H "
      "control steps (fault inference from the robot's own sensing with --observe-fault 0)"),
+    ("--torque-limits", "env", "torque_limits", _floats(12), "one torque limit per joint, N*m, 12 "
+     "comma-separated in joint order (default: --torque-limit on all, or the robot spec's per-joint limits)"),
+    ("--torque-speed", "env", "torque_speed", _floats(2), "torque-speed limit w_knee,w_max in rad/s: full "
+     "torque up to |dq| = w_knee, falling linearly to 0 at w_max (default: off)"),
+    ("--obs", "env", "obs", str, "what the policy observes: privileged (the seed's: torso height, lateral "
+     "offset, world velocity) | onboard (a robot's own sensors: IMU gravity, gyro, joint encoders, "
+     "previous action; mjx_quad/sim/observation.py)"),
+    ("--observe-body-vel", "env", "observe_body_vel", int, "--obs onboard, 1: also the body-frame linear "
+     "velocity of a state estimator (with its noise under --dr)"),
+    ("--dr", "env", "dr", _dr, "domain randomization preset: none | default | hard (friction, masses, COM, "
+     "joint damping/armature/friction, motor strength, kp/kd error, latency 0-50 ms, sensor noise, pushes; "
+     "mjx_quad/config.py DR_PRESETS)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
     ("--random-onset", "fault", "onset_range_s", _range, "'random' faults: onset range lo..hi in s "
@@ -209,5 +228,5 @@ FLAGS = [
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
-BOOL_FIELDS = ("observe_fault", "observe_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
+BOOL_FIELDS = ("observe_fault", "observe_path", "observe_body_vel", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
                "split_iteration")
