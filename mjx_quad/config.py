@@ -197,6 +197,9 @@ class EnvConfig:
   observe_body_vel: onboard only: append the torso's body-frame linear velocity, as a state
     estimator would give it (noise: OBS_NOISE_SCALE['lin_vel'] * dr.noise_level).
   dr: domain randomization (DRConfig; the default: none).
+  critic_obs: 'same' (the critic sees what the actor sees) or 'privileged' (an asymmetric critic:
+    the observation ends with a critic-only term of privileged state, mjx_quad/sim/observation.py
+    CRITIC_SOURCE, that the actor slices off; the exported policy never has it).
   min_height: torso height (m) under which the robot has fallen.
   max_tilt_deg: roll or pitch past which the robot has fallen.
   init_noise: uniform noise (rad) added to the home joint angles at reset.
@@ -228,6 +231,7 @@ class EnvConfig:
   obs: str = "privileged"
   observe_body_vel: bool = False
   dr: DRConfig = DRConfig()
+  critic_obs: str = "same"
   min_height: float = 0.15
   max_tilt_deg: float = 60.0
   init_noise: float = 0.05
@@ -282,6 +286,8 @@ class EnvConfig:
       raise ValueError("EnvConfig.observe_path reads the world position: not with obs 'onboard'")
     if self.observe_body_vel and self.obs != "onboard":
       raise ValueError("EnvConfig.observe_body_vel is an onboard term (obs 'onboard')")
+    if self.critic_obs not in ("same", "privileged"):
+      raise ValueError(f"EnvConfig.critic_obs must be 'same' or 'privileged', got {self.critic_obs!r}")
     if not isinstance(self.dr, DRConfig):
       raise ValueError(f"EnvConfig.dr must be a DRConfig, got {type(self.dr).__name__}")
     if self.robot is not None and self.model_path is not None:

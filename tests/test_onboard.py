@@ -157,3 +157,37 @@ def test_push_kicks_the_torso_by_its_speed():
   assert float(jnp.abs(v[2:]).max()) == 0.0 and float(t_next) == pytest.approx(3.0)
   v, t_next = randomize.push(cfg, jax.random.PRNGKey(3), qvel, jnp.float32(1.5), jnp.float32(1.0))
   assert float(jnp.abs(v).max()) == 0.0 and float(t_next) == pytest.approx(1.5)  # not yet due
+
+
+def test_asymmetric_critic_sees_privileged_state_the_actor_does_not(tmp_path):
+  from mjx_quad.agent import td3
+  from mjx_quad.config import TD3Config
+  from mjx_quad.deploy import export
+  from mjx_quad.sim.env import QuadrupedEnv
+  cfg = EnvConfig(obs="onboard", history=1, fault="FR_knee:free", critic_obs="privileged",
+                  dr=DRConfig(friction=(0.7, 0.7), motor_strength=(0.8, 0.8)))
+  env = QuadrupedEnv(cfg)
+  names = [t[0] for t in env.obs_layout()]
+  assert names[-1] == observation.CRITIC_TERM and observation.CRITIC_TERM not in [t[0] for t in env.actor_obs_layout()]
+  crit = env.observation_size - env.actor_observation_size
+  assert crit == 36 + 24 + 1 + 19 == observation.critic_size(cfg)
+  st = jax.jit(env.reset)(jax.random.PRNGKey(4))
+  part = np.asarray(st.obs[env.actor_observation_size:])
+  q, v = np.asarray(st.pipeline_state.qpos), np.asarray(st.pipeline_state.qvel)
+  np.testing.assert_allclose(part[:6], [q[2], q[1], *q[3:7]], atol=1e-6)   # height, lateral, quat
+  np.testing.assert_allclose(part[36:48], [0, 0, 1] + [0] * 9)            # FR_knee free from 0 s
+  np.testing.assert_allclose(part[61:63], [0.7, 1.0], rtol=1e-6)          # friction, mass scale
+  np.testing.assert_allclose(part[67:79], [0.8] * 12, rtol=1e-6)          # motor strength
+  # the actor reads the onboard part alone: its first layer is that wide, and so is the export
+  nets = td3.make_networks(12, TD3Config(), env.actor_observation_size)
+  agent = td3.init(jax.random.PRNGKey(5), env.observation_size, 12, nets, TD3Config())
+  assert agent.actor_params["params"]["Dense_0"]["kernel"].shape[0] == env.actor_observation_size
+  a_full = nets.actor.apply(agent.actor_params, st.obs)
+  a_cut = nets.actor.apply(agent.actor_params, st.obs.at[env.actor_observation_size:].set(99.0))
+  np.testing.assert_array_equal(a_full, a_cut)
+  from mjx_quad.agent import normalizer
+  stats = normalizer.init(env.observation_size)
+  export.save_policy(str(tmp_path / "p"), agent.actor_params, env=env, obs_stats=stats)
+  pol = export.load_policy(str(tmp_path / "p"))
+  assert pol.obs_size == env.actor_observation_size
+  np.testing.assert_allclose(pol(np.asarray(st.obs[:env.actor_observation_size])), np.asarray(a_full), atol=1e-5)

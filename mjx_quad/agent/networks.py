@@ -14,7 +14,7 @@ Parameter layout (what an exporter reads):
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence
 
 import flax.linen as nn
 import jax
@@ -30,10 +30,11 @@ class Actor(nn.Module):
   hidden: Sequence[int]
   action_dim: int
   dtype: Any = jnp.float32
+  input_dim: Optional[int] = None  # the actor's part of a longer obs (an asymmetric critic's)
 
   @nn.compact
   def __call__(self, obs: jax.Array) -> jax.Array:
-    x = obs
+    x = obs if self.input_dim is None else obs[..., :self.input_dim]
     for h in self.hidden:
       x = nn.relu(nn.Dense(h, dtype=self.dtype)(x))
     return jnp.tanh(nn.Dense(self.action_dim, dtype=self.dtype)(x).astype(jnp.float32))

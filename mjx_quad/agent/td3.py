@@ -19,7 +19,7 @@ traced arrays, so a population vmaps over them); `hp=None` takes `cfg`'s values.
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Optional
 
 import flax.struct
 import jax
@@ -77,10 +77,13 @@ def _step(opt: optax.GradientTransformation, grads, opt_state, params, lr):
   return optax.apply_updates(params, jax.tree.map(lambda u: lr * u, direction)), opt_state
 
 
-def make_networks(action_dim: int, cfg: TD3Config) -> Networks:
-  """Actor/twin critic of `cfg`'s widths; Adam, after global-norm clipping if `cfg.max_grad_norm`."""
+def make_networks(action_dim: int, cfg: TD3Config, actor_input_dim: Optional[int] = None) -> Networks:
+  """Actor/twin critic of `cfg`'s widths; Adam, after global-norm clipping if `cfg.max_grad_norm`.
+  actor_input_dim: the actor reads only the first this-many observation numbers (an asymmetric
+  critic sees them all)."""
   return Networks(
-      actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim, dtype=jnp.dtype(cfg.compute_dtype)),
+      actor=Actor(hidden=tuple(cfg.actor_hidden), action_dim=action_dim, dtype=jnp.dtype(cfg.compute_dtype),
+                  input_dim=actor_input_dim),
       critic=TwinCritic(hidden=tuple(cfg.critic_hidden), layer_norm=cfg.critic_layer_norm,
                         dtype=jnp.dtype(cfg.compute_dtype)),
       actor_opt=_optimizer(cfg.max_grad_norm),

@@ -75,7 +75,7 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
   cfg = env.config
   from mjx_quad.sim import observation  # numpy only
   layout, offset = [], 0
-  for name, size, scale, source in env.obs_layout():
+  for name, size, scale, source in env.actor_obs_layout():  # an asymmetric critic's term stays out
     # sensor: the MJCF sensor that gives the term on a robot (None: the controller's own state or
     # a privileged term); policies written before it lack the key and load the same
     layout.append({"name": name, "offset": offset, "size": size, "scale": scale, "source": source,
@@ -86,8 +86,8 @@ def save_policy(path: str, actor_params, *, env, obs_stats=None, train_config=No
     raise ValueError(f"actor input {layers[0][0].shape[0]} != observation size {offset}")
   normalizer = None
   if obs_stats is not None:
-    var = np.asarray(obs_stats.var, np.float64)
-    normalizer = {"mean": np.asarray(obs_stats.mean, np.float64).tolist(),
+    var = np.asarray(obs_stats.var, np.float64)[..., :offset]  # the actor's part of the obs
+    normalizer = {"mean": np.asarray(obs_stats.mean, np.float64)[..., :offset].tolist(),
                   "std": np.sqrt(var + 1e-8).tolist(), "clip": 10.0,
                   "formula": "clip((obs - mean) / std, -clip, clip)"}
   r = env.robot

@@ -128,7 +128,7 @@ def eval_env_config(lp: LoadedPolicy, init_noise: Optional[float] = None,
   explicitly to reset, so one compiled rollout serves every fault), on MJX's JAX implementation
   (whatever `impl` the policy trained with: evals compare like with like, and need no warp), on
   nominal physics: the training's domain randomization is off unless `dr` names a (fixed) draw."""
-  kw = {"fault": "none", "impl": "jax", "dr": DRConfig() if dr is None else dr}
+  kw = {"fault": "none", "impl": "jax", "dr": DRConfig() if dr is None else dr, "critic_obs": "same"}
   if init_noise is not None:
     kw["init_noise"] = float(init_noise)
   return dataclasses.replace(lp.env_config, **kw)

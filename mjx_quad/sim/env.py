@@ -139,6 +139,14 @@ class QuadrupedEnv(brax_base.Env):
     """(name, size, scale, MuJoCo source) of each observation term, in order."""
     return observation.layout(self.config)
 
+  def actor_obs_layout(self) -> List[Tuple[str, int, float, str]]:
+    """The terms the actor and the exported policy see (all but an asymmetric critic's)."""
+    return observation.actor_layout(self.config)
+
+  @property
+  def actor_observation_size(self) -> int:
+    return sum(size for _, size, *_ in self.actor_obs_layout())
+
   # ----- reset / step -------------------------------------------------------
   def reset(self, rng: jax.Array, fault: Optional[faults.FaultState] = None,
             weights: Optional[jax.Array] = None, onset_scale: Optional[jax.Array] = None) -> State:
@@ -171,7 +179,7 @@ class QuadrupedEnv(brax_base.Env):
                                     self.config.control_dt)
       if self._lags:
         info["past_actions"] = jnp.zeros((self._lags, robot.NUM_JOINTS))
-    obs = self._obs(data, prev_action, fault, info.get("history"), key)
+    obs = self._obs(data, prev_action, fault, info.get("history"), key, info.get("dr"))
     _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
     metrics = {k: jnp.zeros(()) for k in terms}
     metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
@@ -211,7 +219,7 @@ class QuadrupedEnv(brax_base.Env):
     history = None
     if cfg.history:  # this step's observation becomes the newest history entry
       history = jnp.concatenate([state.obs[None, :self._base], state.info["history"][:-1]])
-    obs = jnp.where(finite, self._obs(data, action, fault, history, key), 0.0)
+    obs = jnp.where(finite, self._obs(data, action, fault, history, key, dr), 0.0)
     # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
     metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
@@ -270,7 +278,8 @@ class QuadrupedEnv(brax_base.Env):
     return data, lock_q
 
   def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState,
-           history: Optional[jax.Array] = None, noise_key: Optional[jax.Array] = None) -> jax.Array:
+           history: Optional[jax.Array] = None, noise_key: Optional[jax.Array] = None,
+           dr: Optional[randomize.Params] = None) -> jax.Array:
     m = observation.measure(self.config, data.qpos, data.qvel, self._qadr, self._dadr, self._home, jnp)
     if noise_key is not None:
       m = randomize.add_noise(self._dr, noise_key, m)
@@ -282,7 +291,22 @@ class QuadrupedEnv(brax_base.Env):
       parts.append(data.qpos[0:1] - self.config.target_speed * data.time)
     if history is not None:
       parts.append(history.reshape(-1))
+    if self.config.critic_obs == "privileged":
+      parts.append(self._critic_part(data, fault, dr))
     return jnp.concatenate(parts).astype(jnp.float32)
+
+  def _critic_part(self, data: mjx.Data, fault: faults.FaultState,
+                   dr: Optional[randomize.Params]) -> jax.Array:
+    """The asymmetric critic's privileged state (observation.CRITIC_SOURCE), noise-free."""
+    qpos, qvel = data.qpos, data.qvel
+    free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
+    parts = [qpos[2:3], qpos[1:2], qpos[3:7], qvel[0:3], qvel[3:6], qpos[self._qadr] - self._home,
+             qvel[self._dadr] * JOINT_VEL_SCALE, free_now.astype(jnp.float32),
+             locked_now.astype(jnp.float32), qpos[0:1] - self.config.target_speed * data.time]
+    if dr is not None:
+      parts += [dr["friction"][None], dr["mass_scale"][None], dr["torso_mass_add"][None],
+                dr["com_offset"], dr["motor_strength"], dr["latency"][None].astype(jnp.float32) / 10.0]
+    return jnp.concatenate(parts)
 
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
     return rewards.RewardInputs(

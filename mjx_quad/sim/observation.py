@@ -89,7 +89,29 @@ def layout(cfg) -> List[Tuple[str, int, float, str]]:
     out.append(("path_error", 1, 1.0, PATH_SOURCE))
   if cfg.history:
     out.append(("history", cfg.history * base_size(cfg), 1.0, history_source(base_size(cfg))))
+  if critic_size(cfg):
+    out.append((CRITIC_TERM, critic_size(cfg), 1.0, CRITIC_SOURCE))
   return out
+
+
+def actor_layout(cfg) -> List[Tuple[str, int, float, str]]:
+  """The terms the actor (and the exported policy) sees: all but the critic's."""
+  return [t for t in layout(cfg) if t[0] != CRITIC_TERM]
+
+
+CRITIC_TERM = "critic_privileged"
+CRITIC_SOURCE = ("critic only (not in the exported policy): qpos[2], qpos[1], qpos[3:7], qvel[0:3], "
+                 "qvel[3:6], joint pos - home, joint vel * 0.1 (noise-free), the active fault flags, "
+                 "the path error, the domain-randomization draw (friction, mass scale, torso mass, "
+                 "COM offset, motor strength, latency / 10 substeps)")
+DR_CRITIC_SIZE = 1 + 1 + 1 + 3 + 12 + 1
+
+
+def critic_size(cfg) -> int:
+  """Size of the critic-only term (0 without an asymmetric critic)."""
+  if cfg.critic_obs != "privileged":
+    return 0
+  return PRIVILEGED_BASE - 12 + 24 + 1 + (DR_CRITIC_SIZE if cfg.dr.enabled else 0)
 
 
 def rotate_to_body(quat, v, xp=np):

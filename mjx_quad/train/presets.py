@@ -29,7 +29,12 @@ onboard  `fast` for a real robot: the onboard observation (IMU gravity, gyro, jo
       previous action, fault flags, a 3-step history; no world position, velocity or height)
       under the default domain randomization (latency 0-50 ms, motor strength 0.55-1.05, friction
       0.3-1.25, masses, sensor noise, pushes: mjx_quad/config.py DR_PRESETS). The path error is
-      not observable onboard, so the reward is the seed's (K1 = 5) with the fall penalty.
+      not observable onboard, so the reward is the seed's (K1 = 5) with the fall penalty, and
+      the critic is asymmetric (critic_obs 'privileged': it also sees height, world velocity,
+      lateral offset, fault flags and the DR draw; the actor and the exported policy do not).
+      Measured on one H100 (2026-12-25, FR-knee specialist, 300 s, three jobs sharing the card):
+      with the critic seeing only the onboard observation, 0 % gait success at every eval, with
+      or without DR; the privileged observation under DR reached 81 % healthy.
 precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
       the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
       (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
@@ -100,7 +105,8 @@ CPU_TD3["precise"] = dict(CPU_TD3["fast"])
 
 ONBOARD = {
     "env": dict({k: v for k, v in FAST["env"].items() if k not in TRACK or k == "observe_fault"},
-                reward="seed", observe_fault=True, obs="onboard", history=3, dr=DR_PRESETS["default"]),
+                reward="seed", observe_fault=True, obs="onboard", history=3, dr=DR_PRESETS["default"],
+                critic_obs="privileged"),
     "td3": dict(FAST["td3"]),
     "train": dict(FAST["train"]),
 }

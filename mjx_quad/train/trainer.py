@@ -75,7 +75,9 @@ class Trainer:
     self.env = AutoReset(self.base_env, mix=self.mixing)
     self.obs_size = self.base_env.observation_size
     self.action_size = self.base_env.action_size
-    self.nets = td3.make_networks(self.action_size, td3_config)
+    actor_in = self.base_env.actor_observation_size  # < obs_size with an asymmetric critic
+    self.nets = td3.make_networks(self.action_size, td3_config,
+                                  actor_in if actor_in != self.obs_size else None)
     self.members = tuple(members) if members else (Member(train_config.seed),)
     self.population = len(self.members) if members else 0  # 0: one learner, no member axis
     if self.population and num_shards > 1:
