@@ -297,7 +297,7 @@ def _check_pngs(out, names):
 def test_eval_cli_scenario_writes_every_file(eval_policy_dir, tmp_path, capsys):
   out = str(tmp_path / "seed-onset")
   rc, stdout, err = _main(capsys, "--policy", eval_policy_dir, "--scenario", "seed-onset",
-                          "--episodes", "2", "--out", out)
+                          "--episodes", "2", "--init-noise", "0", "--out", out)
   assert rc == 0, err
   for n in SCENARIO_FILES:
     assert os.path.isfile(os.path.join(out, n)), n
