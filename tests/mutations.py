@@ -538,6 +538,12 @@ MUTATIONS: List[Mutation] = [
     Mutation("run_lock_takeover_not_said", "mjx_quad/train/run_lock.py",
              'if prev and prev.get("pid") != os.getpid():', "if False:",
              ("tests/test_run_lock.py::test_a_second_holder_is_refused_naming_pid_and_host_and_a_dead_ones_lock_is_taken_over",)),
+    Mutation("guard_worst_streak_is_the_current_one", "mjx_quad/train/guard.py",
+             "worst=jnp.maximum(guard.worst, streak))", "worst=streak)",
+             ("tests/test_divergence.py::test_check_keeps_finite_updates_and_restores_the_last_finite_state",)),
+    Mutation("guard_stop_ignores_max_restores", "mjx_quad/train/guard.py",
+             'rec["guard/worst_streak"], np.float64)) >= max_restores', 'rec["guard/worst_streak"], np.float64)) >= 0',
+             ("tests/test_divergence.py::test_report_says_who_was_restored_and_stops_when_every_learner_diverged",)),
     # ---------------------------------------------------------------- robustness suite (issue 52)
     Mutation("native_latency_ignored", "mjx_quad/evaluate/perturb.py",
              "return (k * substeps + i - latency) // substeps", "return k",

@@ -25,6 +25,7 @@ from mjx_quad.train import checkpoint, run_dir
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KILLS = 20
 INTERVAL_S = 1.0  # --checkpoint-every
+TIME_KILL_S = 12.0  # 'time' kills: uniform in [0, 12 s] after the start (a resume trains from ~8-10 s on)
 STEPS_PER_ITER = 4 * 2
 ARGS = ["--num-envs", "4", "--batch-size", "16", "--buffer-size", "64", "--warmup-steps", "8",
         "--env-steps-per-iter", "2", "--updates-per-iter", "2", "--episode-steps", "20", "--stop-on", "none",
@@ -87,7 +88,7 @@ def test_kill_9_at_20_moments_and_resume_after_each(tmp_path):
         assert p.poll() is None, open(log + ".err").read()[-3000:]
         time.sleep(0.05)
       ready_s = time.perf_counter() - t0
-    t_kill = time.perf_counter() + (rng.uniform(0.0, ready_s + 3.0) if mode == "time" else 120.0)
+    t_kill = time.perf_counter() + (rng.uniform(0.0, TIME_KILL_S) if mode == "time" else 120.0)
     hit = None
     while time.perf_counter() < t_kill:
       assert p.poll() is None, f"process {i} ended by itself: " + open(log + ".err").read()[-3000:]

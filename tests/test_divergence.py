@@ -1,10 +1,8 @@
 """The divergence guard (mjx_quad/train/guard.py): a non-finite loss or parameter never reaches a
 learner's state; it goes back to its last finite state, is counted, and a run whose every learner
-keeps diverging stops with a clear message."""
+keeps diverging stops with a clear message (that run: tests/test_resume.py, which compiles its
+configuration's iteration already)."""
 from __future__ import annotations
-
-import json
-import os
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +11,7 @@ import pytest
 
 from mjx_quad.agent import td3
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
-from mjx_quad.train import guard, runner, trainer as training
+from mjx_quad.train import guard, trainer as training
 
 TINY = dict(num_envs=4, env_steps_per_iter=2, updates_per_iter=2, batch_size=16, buffer_size=64,
             warmup_steps=8, eval_episodes=1)
@@ -44,21 +42,21 @@ def test_check_keeps_finite_updates_and_restores_the_last_finite_state():
   old, new = _agent(0), _agent(1)
   g = guard.init(old)
   finite = {"critic_loss": jnp.float32(1.0), "actor_loss": jnp.float32(-2.0)}
-  kept, g1, m = guard.check(g, new, finite, max_restores=2)
+  kept, g1, m = guard.check(g, new, finite)
   assert _leaves_equal(kept, new) and _leaves_equal(g1.last_finite, new)
-  assert (int(g1.restores), int(g1.streak), int(g1.diverged), int(m["guard/restored"])) == (0, 0, 0, 0)
+  assert (int(g1.restores), int(g1.streak), int(g1.worst), int(m["guard/restored"])) == (0, 0, 0, 0)
   # a NaN parameter: the state goes back to the last finite one (new), counted
-  kept, g2, m = guard.check(g1, _poison(_agent(2)), finite, max_restores=2)
+  kept, g2, m = guard.check(g1, _poison(_agent(2)), finite)
   assert _leaves_equal(kept, new) and _leaves_equal(g2.last_finite, new)
-  assert (int(g2.restores), int(g2.streak), int(g2.diverged), int(m["guard/restored"])) == (1, 1, 0, 1)
-  # finite parameters but an infinite loss: also dropped; the second in a row reaches K = 2
-  kept, g3, m = guard.check(g2, _agent(3), {"critic_loss": jnp.float32(np.inf), "actor_loss": jnp.float32(0)}, 2)
+  assert (int(g2.restores), int(g2.streak), int(g2.worst), int(m["guard/restored"])) == (1, 1, 1, 1)
+  # finite parameters but an infinite loss: also dropped, the second in a row
+  kept, g3, m = guard.check(g2, _agent(3), {"critic_loss": jnp.float32(np.inf), "actor_loss": jnp.float32(0)})
   assert _leaves_equal(kept, new)
-  assert (int(g3.restores), int(g3.streak), int(g3.diverged)) == (2, 2, 1)
-  # a finite iteration ends the streak, the diverged flag stays
-  kept, g4, _ = guard.check(g3, _agent(4), finite, 2)
+  assert (int(g3.restores), int(g3.streak), int(g3.worst)) == (2, 2, 2)
+  # a finite iteration ends the streak; the longest streak is kept
+  kept, g4, m = guard.check(g3, _agent(4), finite)
   assert _leaves_equal(kept, _agent(4))
-  assert (int(g4.restores), int(g4.streak), int(g4.diverged)) == (2, 0, 1)
+  assert (int(g4.restores), int(g4.streak), int(g4.worst), int(m["guard/worst_streak"])) == (2, 0, 2, 2)
 
 
 def test_check_under_vmap_touches_only_the_member_that_diverged():
@@ -66,7 +64,7 @@ def test_check_under_vmap_touches_only_the_member_that_diverged():
   old = stack([_agent(i) for i in range(3)])
   new_members = [_agent(10), _poison(_agent(11)), _agent(12)]
   losses = {"critic_loss": jnp.ones(3), "actor_loss": jnp.ones(3)}
-  kept, g, m = jax.jit(jax.vmap(lambda gd, a, l: guard.check(gd, a, l, 3)))(
+  kept, g, m = jax.jit(jax.vmap(guard.check))(
       jax.vmap(guard.init)(old), stack(new_members), losses)
   for i, want in ((0, new_members[0]), (1, _agent(1)), (2, new_members[2])):
     assert _leaves_equal(jax.tree.map(lambda x: x[i], kept), want), i
@@ -74,12 +72,14 @@ def test_check_under_vmap_touches_only_the_member_that_diverged():
 
 
 def test_report_says_who_was_restored_and_stops_when_every_learner_diverged():
-  rec = {"guard/restores": [0.0, 2.0, 0.0], "guard/streak": [0.0, 1.0, 0.0], "guard/diverged": [0.0, 1.0, 0.0]}
+  rec = {"guard/restores": [0.0, 7.0, 0.0], "guard/streak": [0.0, 1.0, 0.0], "guard/worst_streak": [0.0, 5.0, 0.0]}
   line, stop, seen = guard.report(rec, [], 5)
-  assert "learner 1 went back to its last finite state" in line and stop is None and seen == [0, 2, 0]
+  assert "learner 1 went back to its last finite state" in line and stop is None and seen == [0, 7, 0]
   assert guard.report(rec, seen, 5)[0] is None  # nothing new since
-  line, stop, _ = guard.report({"guard/restores": 5.0, "guard/streak": 5.0, "guard/diverged": 1.0}, [], 5)
+  # one learner whose longest streak reached K (even if its streak has ended since): the run stops
+  line, stop, _ = guard.report({"guard/restores": 5.0, "guard/streak": 0.0, "guard/worst_streak": 5.0}, [], 5)
   assert "the learner went back" in line and stop.startswith("diverged: 5 restores in a row")
+  assert guard.report({"guard/restores": 4.0, "guard/streak": 4.0, "guard/worst_streak": 4.0}, [], 5)[1] is None
 
 
 @pytest.mark.slow
@@ -124,22 +124,3 @@ def test_nan_in_one_members_critic_leaves_the_others_bit_identical():
   # 3, num_updates included); the next two iterations trained on from there
   assert int(hit1.num_updates) == int(before.num_updates) + 2 * TINY["updates_per_iter"]
   assert int(jax.tree.map(lambda x: np.asarray(x)[0], clean.agent).num_updates) == int(before.num_updates) + 6
-
-
-@pytest.mark.slow
-def test_a_learner_that_keeps_diverging_stops_the_run(tmp_path, capfd):
-  """A critic learning rate of 1e30 overflows the critic from its second update on: every
-  iteration goes back to the last finite state, and after max_restores = 2 in a row the run
-  stops, saying so, with that finite state saved."""
-  out = str(tmp_path / "run")
-  tc = TrainConfig(**TINY, max_restores=2, stop_on="none", total_steps=400, log_every_s=0.0,
-                   checkpoint_every_s=1e9, eval_every_s=1e9)
-  s = runner.run(ENV, TD3Config(critic_lr=1e30), tc, out)
-  err = capfd.readouterr().err
-  assert s["stop_reason"].startswith("diverged: 2 restores in a row"), s["stop_reason"]
-  assert "the learner went back to its last finite state" in err and "stopped: diverged" in err
-  recs = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
-  assert recs[-1]["guard/diverged"] == 1.0 and recs[-1]["guard/streak"] >= 2
-  assert s["env_steps"] < 400  # stopped before the budget
-  agent = jax.device_get(s["state"].agent)
-  assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(agent) if np.issubdtype(x.dtype, np.floating))

@@ -1,7 +1,9 @@
 """Nothing lost on resume and on failed writes: --resume takes the newest checkpoint that restores
 (each one passed over said in one line and kept intact), --from-checkpoint STEP picks one, pruning
 never removes the newest readable checkpoint, and a checkpoint or policy write that fails part-way
-is one line naming the path while the previous checkpoint and policy load unchanged."""
+is one line naming the path while the previous checkpoint and policy load unchanged; and a run
+whose learner keeps diverging stops (the divergence guard's runner end, here because it shares this
+file's compiled iteration; the guard itself: tests/test_divergence.py)."""
 from __future__ import annotations
 
 import errno
@@ -197,3 +199,21 @@ def test_resume_goes_past_a_corrupt_checkpoint_and_from_a_chosen_one(tmp_path, c
   lines = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
   # each process logged every iteration it ran: 1-5, then 5-7 from 4, then 7-9 from 6
   assert [r["iteration"] for r in lines if "iteration" in r] == [1, 2, 3, 4, 5, 5, 6, 7, 7, 8, 9]
+
+
+@pytest.mark.slow
+def test_a_learner_that_keeps_diverging_stops_the_run(tmp_path, capfd):
+  """A critic learning rate of 1e30 overflows the critic from its second update on: every
+  iteration goes back to the last finite state, and after max_restores = 2 in a row the run
+  stops, saying so, with that finite state saved."""
+  out = str(tmp_path / "run")
+  tc = TrainConfig(**TINY, max_restores=2, total_steps=400)  # the resume test's iteration: from the cache
+  s = runner.run(ENV, TD3Config(critic_lr=1e30), tc, out)
+  err = capfd.readouterr().err
+  assert s["stop_reason"].startswith("diverged: 2 restores in a row"), s["stop_reason"]
+  assert "the learner went back to its last finite state" in err and "stopped: diverged" in err
+  recs = [json.loads(l) for l in open(os.path.join(out, "metrics.jsonl"))]
+  assert recs[-1]["guard/worst_streak"] >= 2 and recs[-1]["guard/restores"] >= 2
+  assert s["env_steps"] < 400  # stopped before the budget
+  agent = jax.device_get(s["state"].agent)
+  assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(agent) if np.issubdtype(x.dtype, np.floating))

@@ -13,9 +13,11 @@ A population's members are selected one by one (the select is vmapped): a member
 leaves the others' values exactly as they would be without it.
 
 Counters (int32, per learner): `restores` (this process's restores), `streak` (restores in a row,
-0 after a finite iteration) and `diverged` (1 once `streak` reached TrainConfig.max_restores:
-sticky; the runner stops a run whose every learner has diverged). The last finite state is not
-checkpointed: a checkpoint holds the (always finite) agent, and a resume starts the guard anew.
+0 after a finite iteration) and `worst` (the longest streak so far). A learner has diverged once
+`worst` reached TrainConfig.max_restores, which the host reads at its next log (`report`): the run
+stops when every learner has. K is not part of the compiled iteration (a resume may change it).
+The last finite state is not checkpointed: a checkpoint holds the (always finite) agent, and a
+resume starts the guard anew.
 """
 from __future__ import annotations
 
@@ -36,13 +38,13 @@ class GuardState:
   last_finite: td3.TD3State  # the TD3 state after the last iteration whose updates were finite
   restores: jax.Array        # int32: restores so far (this process)
   streak: jax.Array          # int32: restores in a row
-  diverged: jax.Array        # int32: 1 once streak reached the limit (stays 1)
+  worst: jax.Array           # int32: the longest streak so far
 
 
 def init(agent: td3.TD3State) -> GuardState:
   """A guard whose last finite state is `agent` (copied: the state is donated), counters 0."""
   zero = lambda: jnp.zeros_like(agent.num_updates)  # three buffers (called eagerly, each is donated)
-  return GuardState(last_finite=jax.tree.map(jnp.copy, agent), restores=zero(), streak=zero(), diverged=zero())
+  return GuardState(last_finite=jax.tree.map(jnp.copy, agent), restores=zero(), streak=zero(), worst=zero())
 
 
 def all_finite(tree) -> jax.Array:
@@ -51,17 +53,17 @@ def all_finite(tree) -> jax.Array:
   return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
 
 
-def check(guard: GuardState, agent: td3.TD3State, update_metrics: Dict[str, jax.Array],
-          max_restores: int) -> Tuple[td3.TD3State, GuardState, Dict[str, jax.Array]]:
+def check(guard: GuardState, agent: td3.TD3State,
+          update_metrics: Dict[str, jax.Array]) -> Tuple[td3.TD3State, GuardState, Dict[str, jax.Array]]:
   """(the agent to keep, the new guard, guard metrics) after an iteration's updates gave `agent`."""
   ok = all_finite(agent) & all_finite({k: update_metrics[k] for k in LOSSES if k in update_metrics})
   kept = jax.tree.map(lambda new, old: jnp.where(ok, new, old), agent, guard.last_finite)
   bad = (~ok).astype(jnp.int32)
   streak = jnp.where(ok, 0, guard.streak + 1)
   guard = GuardState(last_finite=kept, restores=guard.restores + bad, streak=streak,
-                     diverged=jnp.maximum(guard.diverged, (streak >= max_restores).astype(jnp.int32)))
+                     worst=jnp.maximum(guard.worst, streak))
   return kept, guard, {"guard/restored": bad, "guard/restores": guard.restores,
-                       "guard/streak": guard.streak, "guard/diverged": guard.diverged}
+                       "guard/streak": guard.streak, "guard/worst_streak": guard.worst}
 
 
 def report(rec: Dict[str, Any], seen: Sequence[float], max_restores: int) -> Tuple[Optional[str], Optional[str], list]:
@@ -70,7 +72,7 @@ def report(rec: Dict[str, Any], seen: Sequence[float], max_restores: int) -> Tup
   learner has diverged, else None; the counts now)."""
   restores = np.atleast_1d(np.asarray(rec["guard/restores"], np.float64))
   streak = np.atleast_1d(np.asarray(rec["guard/streak"], np.float64))
-  diverged = np.atleast_1d(np.asarray(rec["guard/diverged"], np.float64)) > 0
+  diverged = np.atleast_1d(np.asarray(rec["guard/worst_streak"], np.float64)) >= max_restores
   seen = np.zeros_like(restores) if len(seen) != len(restores) else np.asarray(seen, np.float64)
   line = stop = None
   if np.any(restores > seen):

@@ -118,7 +118,7 @@ def learn(t, ts: TrainState) -> Tuple[TrainState, Metrics]:
   ready = jnp.min(ts.buffer.size) >= tc.batch_size // t.num_shards
   ts, upd_m = jax.lax.cond(ready, lambda s: updates(t, s), skip, ts)
   # the divergence guard: non-finite losses or parameters -> the last finite agent (guard.py)
-  agent, guard, guard_m = guard_lib.check(ts.guard, ts.agent, upd_m, tc.max_restores)
+  agent, guard, guard_m = guard_lib.check(ts.guard, ts.agent, upd_m)
   ts = ts.replace(agent=agent, guard=guard)
   metrics = {f"td3/{k}": v for k, v in upd_m.items()}
   metrics.update(guard_m)
