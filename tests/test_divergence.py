@@ -75,6 +75,7 @@ def test_report_says_who_was_restored_and_stops_when_every_learner_diverged():
   rec = {"guard/restores": [0.0, 7.0, 0.0], "guard/streak": [0.0, 1.0, 0.0], "guard/worst_streak": [0.0, 5.0, 0.0]}
   line, stop, seen = guard.report(rec, [], 5)
   assert "learner 1 went back to its last finite state" in line and stop is None and seen == [0, 7, 0]
+  assert "diverged (5 in a row): learner 1, the run goes on until every learner has" in line
   assert guard.report(rec, seen, 5)[0] is None  # nothing new since
   # one learner whose longest streak reached K (even if its streak has ended since): the run stops
   line, stop, _ = guard.report({"guard/restores": 5.0, "guard/streak": 0.0, "guard/worst_streak": 5.0}, [], 5)

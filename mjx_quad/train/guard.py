@@ -82,6 +82,9 @@ def report(rec: Dict[str, Any], seen: Sequence[float], max_restores: int) -> Tup
             + (f"learner {', '.join(map(str, who))}" if many else "the learner")
             + " went back to its last finite state (restores "
             + " ".join(f"{int(r)}" for r in restores) + ", in a row " + " ".join(f"{int(s)}" for s in streak) + ")")
+    if many and np.any(diverged) and not np.all(diverged):
+      line += (f"; diverged ({max_restores} in a row): learner {', '.join(map(str, np.flatnonzero(diverged)))}, "
+               "the run goes on until every learner has")
   if np.all(diverged):
     stop = (f"diverged: {max_restores} restores in a row to the last finite state"
             + (" by every learner" if len(restores) > 1 else "")
