@@ -42,6 +42,9 @@ from mjx_quad.train.flags import BOOL_FIELDS, FLAGS, RESUMABLE, _pos_int
 
 def _shown(v):
   """A default as --help shows it: booleans as the 0/1 the flags take."""
+  from mjx_quad.config import DR_PRESETS, DRConfig
+  if isinstance(v, DRConfig):
+    return next((k for k, d in DR_PRESETS.items() if d == v), "custom")
   return int(v) if isinstance(v, bool) else v
 
 
@@ -60,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"{help_} [default: {shown}]")
   p.add_argument("--preset", default=presets.DEFAULT, choices=sorted(presets.PRESETS),
                  help="training recipe: fast (FastTD3-style, the default) | seed (the paper's Table 1) | "
-                      "precise (fast + the track reward tuned for the seed's COM figures) "
+                      "precise (fast + the track reward tuned for the seed's COM figures) | onboard (fast "
+                      "on a robot's own sensors under domain randomization, for a real robot) "
                       f"[default: {presets.DEFAULT}]")
   p.add_argument("--population", type=_pos_int, default=None, metavar="P",
                  help="train P learners (seeds --seed .. --seed+P-1) in one jit on one device")

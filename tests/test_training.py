@@ -226,7 +226,8 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
   d = max(np.max(np.abs(a[0] - b[0])) for a, b in zip(after.layers, before.layers))
   assert 0 < d < 0.05
 
-  # a corrupt checkpoint gives a clear error and is not skipped
+  # a corrupt newest checkpoint: the resume says so in one line and goes on from the one before,
+  # which it restores completely; the corrupt one is set aside intact (issue 53)
   ck = os.path.join(out, "checkpoints", "6")
   for dirpath, _, files in os.walk(ck):
     for f in files:
@@ -235,7 +236,11 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
           fh.write(b"\0corrupt")
   r = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--resume", out, "--total-steps", "128"],
                      cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
-  assert r.returncode == 2 and "checkpoints/6" in r.stderr and "corrupt" in r.stderr, r.stderr[-2000:]
+  assert r.returncode == 0, r.stderr[-2000:]
+  skipped = [l for l in r.stderr.splitlines() if "skipped checkpoint" in l]
+  assert len(skipped) == 1 and "checkpoints/6" in skipped[0], r.stderr[-2000:]
+  assert "resumed from" in r.stdout and "checkpoints/4" in r.stdout, r.stdout[-2000:]
+  assert os.path.isdir(os.path.join(out, "skipped_checkpoints", "6"))
 
 
 def test_train_cli_rejects_bad_input():
