@@ -135,12 +135,7 @@ def pick_gl(environ=os.environ, find_library=None):
 def main(argv=None) -> int:
   """eval.py, holding its --out directory's lock (mjx_quad.train.run_lock) until it returns."""
   from mjx_quad.train import run_lock
-  held = []
-  try:
-    return _main(argv, held)
-  finally:
-    for d in held:
-      run_lock.release(d)
+  return run_lock.run_holding(_main, argv)
 
 
 def _main(argv, held) -> int:

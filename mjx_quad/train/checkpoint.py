@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Tuple
 
 import jax
@@ -85,14 +86,28 @@ def save(directory: str, step: int, state: Any, meta: Dict[str, Any]) -> str:
                                            meta=ocp.args.JsonSave(meta)))
       m.wait_until_finished()
   except Exception as e:
-    for n in (os.listdir(directory) if os.path.isdir(directory) else ()):
-      if n.startswith(f"{step}{TMP_MARK}"):
-        shutil.rmtree(os.path.join(directory, n), ignore_errors=True)
-    if os.path.isdir(path) and not _complete(path):
-      shutil.rmtree(path, ignore_errors=True)
+    _remove_partial(directory, step, path)
     raise CheckpointWriteError(f"checkpoint not written to {path!r} ({type(e).__name__}: "
                                f"{str(e).splitlines()[0][:200] if str(e) else ''})") from None
   return path
+
+
+def _remove_partial(directory: str, step: int, path: str, settle_s: float = 2.0) -> None:
+  """Removes what a failed save of `step` left (orbax's temporary directory, an incomplete
+  checkpoint). Orbax's array writes run in threads of their own that can still create files after
+  the save has failed, so this repeats until nothing partial has reappeared for 0.2 s (at most
+  `settle_s`); seen under load in tests/test_resume.py."""
+  def partial():
+    names = os.listdir(directory) if os.path.isdir(directory) else ()
+    out = [os.path.join(directory, n) for n in names if n.startswith(f"{step}{TMP_MARK}")]
+    return out + ([path] if os.path.isdir(path) and not _complete(path) else [])
+  quiet, deadline = 0, time.monotonic() + settle_s
+  while quiet < 4 and time.monotonic() < deadline:
+    left = partial()
+    for p in left:
+      shutil.rmtree(p, ignore_errors=True)
+    quiet = 0 if left else quiet + 1
+    time.sleep(0.05)
 
 
 def verify(directory: str, step: int, tree: Any) -> None:

@@ -173,3 +173,14 @@ def hold(directory: str, what: str, say: Callable[[str], None] = print) -> Itera
     yield path
   finally:
     release(directory)
+
+
+def run_holding(main: Callable[[object, list], int], argv=None) -> int:
+  """main(argv, held) -> exit code, every directory whose lock it appended to `held` released
+  when it returns or raises (the CLIs' main: they lock their output directory before jax loads)."""
+  held: list = []
+  try:
+    return main(argv, held)
+  finally:
+    for d in held:
+      release(d)
