@@ -69,7 +69,7 @@ def test_shared_flags_have_one_spelling():
 
 # ----------------------------------------------------------------------------- run header
 def test_run_header_names_the_robot_spec_and_file():
-  from mjx_quad.train.runner import robot_header
+  from mjx_quad.train.run_header import robot_header
   assert robot_header(EnvConfig()) == "robot 'quadruped' (models/quadruped.xml, built in)"
   go2 = robot_header(dataclasses.replace(EnvConfig(), robot="go2"))
   assert go2 == "robot 'go2' (spec models/go2/go2.json, MJCF go2.xml)"

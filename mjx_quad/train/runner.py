@@ -33,7 +33,7 @@ import numpy as np
 
 from mjx_quad.evaluate import gait as gait_eval
 from mjx_quad.train import (background, checkpoint, compile_cache, distributed, fault_mix, guard as guard_lib,
-                            population, run_dir, run_lock, run_log, stopping, trainer as training)
+                            population, run_dir, run_header, run_lock, run_log, stopping, trainer as training)
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.config_json import configs_dict
 from mjx_quad.train.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
@@ -45,21 +45,6 @@ def compiles_beside_init(multi_process: bool, resume: bool, num_devices: int) ->
   init before the first iteration's compile began; on a CPU the two compiles would share the cores).
   Otherwise the first iteration compiles when it is first called."""
   return not (multi_process or resume or num_devices > 1) and jax.default_backend() != "cpu"
-
-
-def robot_header(env_config) -> str:
-  """The run header's robot: the spec's name and file (our robot's built-in model when unset)."""
-  from mjx_quad.sim import robot, robot_spec
-
-  def short(path):  # packaged files as models/..., others relative to the working directory
-    if path.startswith(robot.MODEL_DIR + os.sep):
-      return "models/" + os.path.relpath(path, robot.MODEL_DIR)
-    rel = os.path.relpath(path)
-    return path if rel.startswith("..") else rel
-  if not env_config.robot:
-    return f"robot 'quadruped' ({short(robot.DEFAULT_MODEL)}, built in)"
-  spec = robot_spec.load(env_config.robot, check_model=False)
-  return f"robot '{spec.name}' (spec {short(spec.path)}, MJCF {os.path.basename(spec.mjcf)})"
 
 
 def run(env_config: EnvConfig, td3_config: TD3Config, train_config: TrainConfig, out_dir: str,
@@ -120,24 +105,8 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
   budget = training.step_budget(tc, env_config)
   target = training.target_return(tc, env_config)
   steps_per_iter = tc.num_envs * tc.env_steps_per_iter
-  stop_txt = {"gait": f"every learner's gait eval success >= {tc.gait_success:.0%} on each case in "
-                      f"{tc.gait_consecutive} evals in a row",
-              "return": f"mean return(100) >= {target:g}", "none": "budget or time only"}[tc.stop_on]
-  say(f"mjx_quad: {robot_header(env_config)}, obs '{getattr(env_config, 'obs', 'privileged')}' "
-      f"({trainer.obs_size} numbers); {tc.num_envs} robots on {jax.devices()[0].device_kind} "
-      f"({jax.default_backend()}), fault '{env_config.fault}', reward '{env_config.reward}', "
-      f"substeps {trainer.base_env.substeps}" + (f", population of {P} learners" if trainer.population else ""))
-  say(f"  replay buffer {tc.buffer_size:,d} transitions per learner = {trainer.buffer_bytes() / 2**20:,.1f} MiB "
-      f"on device; {steps_per_iter:,d} env steps + {tc.updates_per_iter} updates x {tc.batch_size} per iteration")
-  every = f"{tc.eval_every_s:g}s"
-  if tc.eval_every_steps:
-    every = f"{tc.eval_every_steps:,d} env steps" + (" (every iteration)" if tc.eval_every_steps <= steps_per_iter else "")
-  say(f"  stop: {stop_txt}; budget {f'{budget:,d} env steps' if budget else 'none'}, "
-      f"time {f'{max_time_s:g}s' if max_time_s else 'none'}; gait eval every {every} "
-      f"({len(trainer.gait.cases)} cases x {tc.eval_episodes} starts); out {out_dir}")
-  say(f"  devices: {distributed.describe(mesh)}"
-      + (f"; {tc.num_envs // mesh.size} robots, {tc.buffer_size // mesh.size:,d} buffer rows and "
-         f"{tc.batch_size // mesh.size} samples per update on each" if mesh.size > 1 else ""))
+  for line in run_header.lines(env_config, tc, trainer, mesh, max_time_s, budget, target, out_dir):
+    say(line)
 
   t0 = time.perf_counter()
   if multi_process and trainer.mixing:
