@@ -27,6 +27,14 @@ def _upto(valid: np.ndarray) -> int:
   return int(np.sum(valid))
 
 
+def _save(plt, fig, path: str, dpi: int = 110) -> str:
+  """Saves `fig` to `path` (tight layout) and closes it."""
+  fig.tight_layout()
+  fig.savefig(path, dpi=dpi)
+  plt.close(fig)
+  return path
+
+
 def _finish(plt, fig, ax, path: str, xlabel: str, ylabel: str, title: str) -> str:
   """Labels, grid and legend of a one-axes figure; saves it to `path` and closes it."""
   ax.set_xlabel(xlabel)
@@ -34,10 +42,7 @@ def _finish(plt, fig, ax, path: str, xlabel: str, ylabel: str, title: str) -> st
   ax.set_title(title)
   ax.grid(alpha=0.3)
   ax.legend(fontsize=8)
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _save(plt, fig, path)
 
 
 def com_xy(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: str,
@@ -99,10 +104,7 @@ def attitude(path: str, traj: Dict[str, np.ndarray], i_f: int, i_h: int, title: 
   axes[0].legend(fontsize=8)
   axes[0].set_title(title)
   axes[-1].set_xlabel("time (s)")
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _save(plt, fig, path)
 
 
 def joint_velocities(path: str, traj: Dict[str, np.ndarray], i: int, title: str,
@@ -129,10 +131,7 @@ def joint_velocities(path: str, traj: Dict[str, np.ndarray], i: int, title: str,
   for ax in axes[-1]:
     ax.set_xlabel("time (s)")
   fig.suptitle(title)
-  fig.tight_layout()
-  fig.savefig(path, dpi=100)
-  plt.close(fig)
-  return path
+  return _save(plt, fig, path, dpi=100)
 
 
 def matrix_heatmap(path: str, metrics: Dict) -> str:
@@ -156,10 +155,7 @@ def matrix_heatmap(path: str, metrics: Dict) -> str:
   ax.set_title(f"success rate, {metrics['episodes']} starts x {metrics['duration_s']:g} s\n"
                f"healthy: {h['success_rate']:.0%}, v {h['mean_speed_mps']:.3f} m/s", fontsize=9)
   fig.colorbar(im, ax=ax, fraction=0.05, label="success rate (no fall)")
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _save(plt, fig, path)
 
 
 def robustness_heatmap(path: str, metrics: Dict) -> str:
@@ -181,10 +177,7 @@ def robustness_heatmap(path: str, metrics: Dict) -> str:
   ax.set_title(f"no-fall rate, {metrics['episodes']} starts per cell, {metrics['duration_s']:g} s, "
                f"{metrics['backend']}; faults from 0 s | from {lo:g}..{hi:g} s", fontsize=9)
   fig.colorbar(im, ax=ax, fraction=0.03, label="no-fall rate")
-  fig.tight_layout()
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return _save(plt, fig, path)
 
 
 def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
