@@ -45,10 +45,6 @@ from mjx_quad.sim import faults, observation, randomize, rewards, robot, world  
 from mjx_quad.config import EnvConfig
 
 State = brax_base.State
-JOINT_VEL_SCALE = observation.JOINT_VEL_SCALE
-BASE_OBS_SIZE = observation.PRIVILEGED_BASE  # height .. prev_action: what a privileged history stacks
-PATH_SOURCE = observation.PATH_SOURCE
-HISTORY_SOURCE = observation.history_source(BASE_OBS_SIZE)
 
 
 def quat_to_rpy(q: jax.Array) -> jax.Array:
@@ -175,8 +171,7 @@ class QuadrupedEnv(brax_base.Env):
     key = None
     if self._dr:  # the draw's key comes from k_q's stream, so the other draws stay as without DR
       k_dr, key, info["dr_rng"] = jax.random.split(jax.random.fold_in(k_q, 0xd0), 3)
-      info["dr"] = randomize.sample(self._dr, k_dr, robot.NUM_JOINTS, self.robot.physics_dt,
-                                    self.config.control_dt)
+      info["dr"] = randomize.sample(self._dr, k_dr, robot.NUM_JOINTS, self.robot.physics_dt)
       if self._lags:
         info["past_actions"] = jnp.zeros((self._lags, robot.NUM_JOINTS))
     obs = self._obs(data, prev_action, fault, info.get("history"), key, info.get("dr"))
@@ -284,29 +279,21 @@ class QuadrupedEnv(brax_base.Env):
     if noise_key is not None:
       m = randomize.add_noise(self._dr, noise_key, m)
     parts = observation.base_terms(self.config, m, prev_action)
+    flags = [f.astype(jnp.float32) for f in faults.active(fault, data.time + self._fault_t_tol)]
+    path = data.qpos[0:1] - self.config.target_speed * data.time
     if self.config.observe_fault:
-      free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
-      parts += [free_now.astype(jnp.float32), locked_now.astype(jnp.float32)]
+      parts += flags
     if self.config.observe_path:
-      parts.append(data.qpos[0:1] - self.config.target_speed * data.time)
+      parts.append(path)
     if history is not None:
       parts.append(history.reshape(-1))
-    if self.config.critic_obs == "privileged":
-      parts.append(self._critic_part(data, fault, dr))
+    if self.config.critic_obs == "privileged":  # the critic's term (observation.CRITIC_SOURCE)
+      parts += observation.privileged_state(data.qpos, data.qvel, self._qadr, self._dadr, self._home,
+                                            jnp) + flags + [path]
+      if dr is not None:
+        parts += [dr["friction"][None], dr["mass_scale"][None], dr["torso_mass_add"][None],
+                  dr["com_offset"], dr["motor_strength"], dr["latency"][None].astype(jnp.float32) / 10.0]
     return jnp.concatenate(parts).astype(jnp.float32)
-
-  def _critic_part(self, data: mjx.Data, fault: faults.FaultState,
-                   dr: Optional[randomize.Params]) -> jax.Array:
-    """The asymmetric critic's privileged state (observation.CRITIC_SOURCE), noise-free."""
-    qpos, qvel = data.qpos, data.qvel
-    free_now, locked_now = faults.active(fault, data.time + self._fault_t_tol)
-    parts = [qpos[2:3], qpos[1:2], qpos[3:7], qvel[0:3], qvel[3:6], qpos[self._qadr] - self._home,
-             qvel[self._dadr] * JOINT_VEL_SCALE, free_now.astype(jnp.float32),
-             locked_now.astype(jnp.float32), qpos[0:1] - self.config.target_speed * data.time]
-    if dr is not None:
-      parts += [dr["friction"][None], dr["mass_scale"][None], dr["torso_mass_add"][None],
-                dr["com_offset"], dr["motor_strength"], dr["latency"][None].astype(jnp.float32) / 10.0]
-    return jnp.concatenate(parts)
 
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
     return rewards.RewardInputs(

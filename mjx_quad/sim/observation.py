@@ -28,6 +28,7 @@ the same numbers from one definition. Imports numpy only.
 """
 from __future__ import annotations
 
+import types
 from typing import Dict, List, Tuple
 
 import numpy as np
@@ -139,6 +140,15 @@ def measure(cfg, qpos, qvel, qadr, dadr, home, xp=np) -> Dict[str, object]:
   else:
     m.update(height=qpos[2:3], lateral=qpos[1:2], quat=qpos[3:7], lin_vel=qvel[0:3])
   return m
+
+
+_PRIVILEGED = types.SimpleNamespace(obs="privileged", observe_body_vel=False)
+
+
+def privileged_state(qpos, qvel, qadr, dadr, home, xp=np) -> list:
+  """The privileged kind's base terms but the previous action, noise-free (height, lateral offset,
+  quaternion, world velocity, gyro, joint angles and scaled velocities): an asymmetric critic's."""
+  return base_terms(_PRIVILEGED, measure(_PRIVILEGED, qpos, qvel, qadr, dadr, home, xp), None)[:-1]
 
 
 def base_terms(cfg, m: Dict[str, object], prev_action) -> list:

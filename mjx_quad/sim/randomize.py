@@ -34,7 +34,7 @@ def action_lags(cfg: DRConfig, physics_dt: float, substeps: int) -> int:
   return -(-latency_substeps(cfg, physics_dt)[1] // substeps)
 
 
-def sample(cfg: DRConfig, key: jax.Array, nj: int, physics_dt: float, control_dt: float) -> Params:
+def sample(cfg: DRConfig, key: jax.Array, nj: int, physics_dt: float) -> Params:
   """One robot's draw (arrays only, so the batch's draws stack)."""
   k = jax.random.split(key, 14)
   lat = latency_substeps(cfg, physics_dt)
