@@ -69,8 +69,8 @@ class EnvConfig:
     to |dq| = w_knee and falls linearly to 0 at |dq| = w_max (a motor's back-EMF); None = off.
   action_range_deg: joint target range around the standing pose (45, the seed's).
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
-  reward: 'seed' (the paper's), 'matlab' or 'track' (see mjx_quad/sim/rewards.py).
-  reward_weights: (K1, K2, K3, K4) of the seed reward.
+  reward: 'seed' (the paper's), 'matlab', 'track' or 'onboard' (see mjx_quad/sim/rewards.py).
+  reward_weights: (K1, K2, K3, K4) of the seed reward (under 'onboard', K2 weights the yaw rate^2).
   track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
   lateral_sigma: width (m) of that kernel in y, the lateral offset from the line:
     exp(-((x - v_target*t)/track_sigma)^2 - (y/lateral_sigma)^2); None (the default) = x only.
@@ -153,8 +153,8 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.warp_worlds must be a positive integer, got {self.warp_worlds!r}")
     if self.control_mode not in ("pd", "torque"):
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
-    if self.reward not in ("seed", "matlab", "track"):
-      raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab' or 'track', got {self.reward!r}")
+    if self.reward not in ("seed", "matlab", "track", "onboard"):
+      raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab', 'track' or 'onboard', got {self.reward!r}")
     if not MIN_KERNEL_WIDTH_M <= self.track_sigma < float("inf"):
       raise ValueError(f"EnvConfig.track_sigma must be >= {MIN_KERNEL_WIDTH_M} m and finite, "
                        f"got {self.track_sigma!r}")

@@ -100,6 +100,29 @@ def test_track_by_hand():
     EnvConfig(lateral_sigma=-0.01)
 
 
+def test_onboard_by_hand_in_the_heading_frame(env_none):
+  """A torso turned 90 deg left (yaw pi/2), moving along world +y at 0.3 m/s and world -x at 0.1 m/s,
+  yawing at 0.4 rad/s: along its heading it goes 0.3 m/s, sideways (to its left, yaw-frame +y)
+  0.1 m/s; world y and x play no part."""
+  import types
+  cfg = EnvConfig(reward="onboard", reward_weights=(5.0, -0.5, -50.0, 25.0), sway_weight=-5.0)
+  h = np.pi / 4  # quaternion (cos(yaw/2), 0, 0, sin(yaw/2)) for yaw = pi/2
+  qpos = jnp.zeros(19).at[0:3].set(jnp.array([3.0, -2.0, 0.3])).at[3:7].set(jnp.array([np.cos(h), 0, 0, np.sin(h)]))
+  qvel = jnp.zeros(18).at[0:2].set(jnp.array([-0.1, 0.3])).at[5].set(0.4)
+  x = env_none._reward_inputs(types.SimpleNamespace(qpos=qpos, qvel=qvel, time=jnp.float32(1.0)), jnp.zeros(12))
+  assert float(x.v_fwd) == pytest.approx(0.3, abs=1e-6) and float(x.v_side) == pytest.approx(0.1, abs=1e-6)
+  total, terms = rewards.compute(x, cfg)
+  hand = {"r_vh": -(0.3 - 0.2) ** 2, "r_wz": 0.16, "r_Fs": 0.04 ** 2, "r_Km": 0.0025, "r_vs": 0.01}
+  assert set(terms) == set(hand)
+  for k, v in hand.items():
+    assert float(terms[k]) == pytest.approx(v, abs=1e-6), k
+  # 5*(-0.01) - 0.5*0.16 - 50*0.0016 + 25*0.0025 - 5*0.01 = -0.05 - 0.08 - 0.08 + 0.0625 - 0.05
+  assert float(total) == pytest.approx(-0.1975, abs=1e-6)
+  # a learner's K1 / K2 / K5 act on the terms that share their weights
+  assert rewards.weighted_term("r_yo", terms) == "r_wz" and rewards.weighted_term("r_v", terms) == "r_vh"
+  assert rewards.weighted_term("r_dx", terms) is None
+
+
 def test_matlab_by_hand():
   cfg = EnvConfig(reward="matlab")
   total, terms = rewards.matlab(_inputs(), cfg)

@@ -14,6 +14,7 @@ instead of in the static (hashable) config dataclasses:
   speed_weight                K1 of the seed / track reward's r_v (replaces reward_weights[0])
   lateral_weight              K2 of the seed / track reward's r_yo = y^2 (replaces reward_weights[1])
   sway_weight                 K5 of the track reward's r_vy = v_y^2 (replaces EnvConfig.sway_weight)
+                              (the onboard reward: K1, K2, K5 of its r_vh, r_wz, r_vs)
   offset_weight               K6 of the track reward's r_ya = |y| (replaces EnvConfig.offset_weight)
   track_sigma, lateral_sigma  widths of the track reward's path kernel, m (replace EnvConfig's;
                               lateral_sigma 0 = x only, EnvConfig.lateral_sigma None)
@@ -128,7 +129,7 @@ def inert_term(name: str, env: EnvConfig) -> Optional[str]:
   if name not in KERNEL and name not in REWARD_TERMS:
     return None
   term = "r_dx" if name in KERNEL else REWARD_TERMS[name]
-  return None if term == "fell" or term in rewards.term_names(env) else term
+  return None if term == "fell" or rewards.weighted_term(term, rewards.term_names(env)) else term
 
 
 def inert_env_fields(env: EnvConfig) -> Dict[str, str]:
@@ -197,7 +198,8 @@ def learner_reward(reward, metrics: Mapping[str, Any], hp: HParams, config_hp: M
   path errors r_dx and r_yo; where the widths equal the config's the reward is left exactly as the
   env paid it, and a robot whose physics went non-finite (its terms zeroed) gets no kernel change."""
   for name, term in REWARD_TERMS.items():
-    if term in metrics:
+    term = rewards.weighted_term(term, metrics)
+    if term is not None:
       reward = reward + (getattr(hp, name) - config_hp[name]) * metrics[term]
   if "r_dx" in metrics:
     paid = rewards.path_kernel(metrics["r_dx"], metrics["r_yo"], hp.track_sigma, hp.lateral_sigma)

@@ -296,10 +296,12 @@ class QuadrupedEnv(brax_base.Env):
     return jnp.concatenate(parts).astype(jnp.float32)
 
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
+    rpy = quat_to_rpy(data.qpos[3:7])
+    c, s = jnp.cos(rpy[2]), jnp.sin(rpy[2])
+    vx, vy = data.qvel[0], data.qvel[1]
     return rewards.RewardInputs(
-        v_x=data.qvel[0], y=data.qpos[1], z=data.qpos[2],
-        pitch=quat_to_rpy(data.qpos[3:7])[1], prev_action=prev_action, x=data.qpos[0], t=data.time,
-        v_y=data.qvel[1])
+        v_x=vx, y=data.qpos[1], z=data.qpos[2], pitch=rpy[1], prev_action=prev_action, x=data.qpos[0],
+        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5])
 
 
 def check_impl(impl: str) -> str:

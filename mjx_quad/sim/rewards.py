@@ -23,12 +23,20 @@
         (world y) speed squared, K5 = EnvConfig.sway_weight (<= 0 penalises side-to-side sway).
         Optional offset term (off by default): + K6*r_ya, r_ya = |y|, K6 = EnvConfig.offset_weight:
         a constant pull towards the line where K2*y^2 fades (at 10 mm K2*y^2 costs 0.002 a step).
+`onboard` (ours, for the onboard observation): the seed reward with every term a function of what
+         the robot can sense over a few steps, so that the actor can act on it. The seed's
+         r_yo = y^2 (the world lateral offset) grows without bound once the heading drifts, and an
+         actor without world position cannot see it (measured: 0 % gait, GPU, docs/real_robot.md):
+          r = K1*r_vh + K2*r_wz + K3*r_Fs + K4*r_Km + K5*r_vs
+          r_vh = -(v_fwd - v_target)^2   forward speed along the torso's heading (yaw frame)
+          r_wz = w_z^2                   the gyro's yaw rate, rad/s (K2 < 0 holds the heading)
+          r_vs = v_side^2                sideways speed in the yaw frame (K5 = EnvConfig.sway_weight)
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
 from __future__ import annotations
 
-from typing import Dict, NamedTuple, Tuple
+from typing import Dict, NamedTuple, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -45,6 +53,9 @@ class RewardInputs(NamedTuple):
   x: jax.Array = 0.0     # forward (world x) position of the torso, m (0 at reset)
   t: jax.Array = 0.0     # time since the episode started, s
   v_y: jax.Array = 0.0   # lateral (world y) velocity of the torso, m/s
+  v_fwd: jax.Array = 0.0   # torso velocity along its heading (the yaw frame's x), m/s
+  v_side: jax.Array = 0.0  # torso velocity across its heading (the yaw frame's y), m/s
+  w_z: jax.Array = 0.0     # torso yaw rate in the body frame (the gyro's z), rad/s
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -123,7 +134,26 @@ def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Arr
   return reward, terms
 
 
-VARIANTS = {"seed": seed, "matlab": matlab, "track": track}
+def onboard(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  terms = {"r_vh": -jnp.square(x.v_fwd - cfg.target_speed), "r_wz": jnp.square(x.w_z),
+           "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg), "r_vs": jnp.square(x.v_side)}
+  k1, k2, k3, k4 = cfg.reward_weights
+  reward = (k1 * terms["r_vh"] + k2 * terms["r_wz"] + k3 * terms["r_Fs"] + k4 * terms["r_Km"]
+            + cfg.sway_weight * terms["r_vs"])
+  return reward, terms
+
+
+VARIANTS = {"seed": seed, "matlab": matlab, "track": track, "onboard": onboard}
+# the onboard reward's terms that take the weight of a seed / track term (K1, K2, K5)
+SHARES_WEIGHT = {"r_vh": "r_v", "r_wz": "r_yo", "r_vs": "r_vy"}
+
+
+def weighted_term(term: str, names) -> Optional[str]:
+  """The term among `names` (a variant's terms) that the weight of seed / track term `term` acts on:
+  itself, or the onboard reward's term that shares its weight (SHARES_WEIGHT); None if neither."""
+  if term in names:
+    return term
+  return next((t for t, shared in SHARES_WEIGHT.items() if shared == term and t in names), None)
 
 # Stop targets (mean return of the last 100 episodes) that a walking policy reaches.
 # seed: the most an episode can earn is K4 * sum(Ts/Tf) = 25 (walking exactly at
@@ -131,7 +161,7 @@ VARIANTS = {"seed": seed, "matlab": matlab, "track": track}
 # reached under its own reward. matlab: MathWorks stops at 190 for v ~ 0.45 m/s;
 # at v_target-like speeds (0.2 m/s) a walking episode earns ~ 400*(0.2+0.0625-eps)
 # ~ 90-100, so 80 is the reachable default.
-DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0}
+DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0, "onboard": 20.0}
 
 
 def max_episode_return(cfg: EnvConfig) -> float:
@@ -146,5 +176,6 @@ def compute(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.A
 def term_names(cfg: EnvConfig) -> frozenset:
   """The names of the terms `compute` reports under cfg's reward variant (traced, not run)."""
   z = jnp.zeros(())
-  x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z)
+  x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z, v_fwd=z,
+                   v_side=z, w_z=z)
   return frozenset(jax.eval_shape(lambda: compute(x, cfg)[1]))

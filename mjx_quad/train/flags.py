@@ -109,7 +109,8 @@ FLAGS = [
     ("--fault", "env", "fault", str, "fault spec: none | random | FR_knee:free | FR_knee:free@0.2 | "
      "FR_knee:free@0..3 | RL_hip:locked@1.5,FR_knee:free (see mjx_quad/sim/faults.py)"),
     ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab | track (seed reward, "
-     "movement incentive paid on the reference path x = v_target*t; mjx_quad/sim/rewards.py)"),
+     "movement incentive paid on the reference path x = v_target*t) | onboard (heading-frame speed, "
+     "yaw rate: what an onboard actor can act on; mjx_quad/sim/rewards.py)"),
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
     ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
     ("--lateral-sigma", "env", "lateral_sigma", float, "--reward track: width of the path kernel in y, m "
