@@ -12,7 +12,8 @@
 #   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity)
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
 # eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
-# learner (ROBUST=0: none).
+# learner (ROBUST=0: none; MATRIX=0: no all-fault matrix either). SEEDS_<job> sets one job's
+# population (e.g. SEEDS_onboard_nodr=1).
 # EXTRA adds flags to every training run. Results: $OUT/<job>.tgz (the run dir without
 # checkpoints and tb/), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="specialist" bash benchmarks/gpu/onboard_policies.sh
@@ -31,9 +32,9 @@ declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5
                  [go2]="--robot go2 --fault random --random-onset 0..5"
                  [onboard_nodr]="--dr none" [privileged_dr]="--obs privileged" [body_vel]="--observe-body-vel 1")
 for job in $JOBS; do
-  mkdir -p $W/$job
+  mkdir -p $W/$job; P=SEEDS_$job
   ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset onboard ${ARGS[$job]} \
-      --population ${SEEDS:-3} --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
+      --population ${!P:-${SEEDS:-3}} --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
       --compile-cache $W/cache_$job --out $W/$job/run > $W/$job/train.log 2>&1
     echo "train.py rc $?" >> $W/$job/train.log ) &
 done
@@ -47,7 +48,7 @@ for job in $JOBS; do
     m=$(basename $(dirname $pol)); echo "== $job $m" >> $T
     EC="--compile-cache $W/cache_eval"  # one compile per job: its learners share the shapes
     python eval.py --policy $pol --scenario seed-sim $EV $EC --out $W/$job/eval_$m >> $T 2>&1
-    [ $job = specialist ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
+    [ $job = specialist ] || [ "${MATRIX:-1}" = 0 ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
     if [ "${ROBUST:-1}" = 1 ] && [ $m = m0 ]; then
       python eval.py --policy $pol --robustness --backend mjx $EV $EC --out $W/$job/robust_$m >> $T 2>&1
     fi
