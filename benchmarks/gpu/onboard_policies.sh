@@ -9,13 +9,16 @@
 #   all_fault   every single-joint fault (--fault random, onsets in [0, 5] s)
 #   go2         all_fault on the vendored Unitree Go2 (--robot go2)
 #   ablations of the specialist (which part makes it hard): onboard_nodr (no domain randomization),
-#   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity)
+#   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity);
+#   the reward with the estimator's velocity: vel_seed (the seed reward, K1 = 5), vel_yaw (the onboard
+#   reward, a sweep over its yaw-rate weight K2), no_yaw (the onboard reward without its yaw-rate and
+#   sideways terms, no estimator)
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
 # eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
 # learner (ROBUST=0: none; MATRIX=0: no all-fault matrix either). SEEDS_<job> sets one job's
 # population (e.g. SEEDS_onboard_nodr=1).
 # EXTRA adds flags to every training run. Results: $OUT/<job>.tgz (the run dir without
-# checkpoints and tb/), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
+# checkpoints and tb/, with the evals; <job>_policies.tgz: written before them), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="specialist" bash benchmarks/gpu/onboard_policies.sh
 set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
@@ -30,15 +33,23 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false  # concurrent jobs: each takes what i
 W=/tmp/onboard; rm -rf $W; mkdir -p $W $OUT
 declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5"
                  [go2]="--robot go2 --fault random --random-onset 0..5"
-                 [onboard_nodr]="--dr none" [privileged_dr]="--obs privileged" [body_vel]="--observe-body-vel 1")
+                 [onboard_nodr]="--dr none" [privileged_dr]="--obs privileged" [body_vel]="--observe-body-vel 1"
+                 [vel_seed]="--observe-body-vel 1 --reward seed --reward-weights 5,-20,-50,25"
+                 [vel_yaw]="--observe-body-vel 1 --sweep lateral_weight=0,-0.05,-0.2 --sway-weight -1"
+                 [no_yaw]="--reward-weights 5,0,-50,25 --sway-weight 0")
 for job in $JOBS; do
-  mkdir -p $W/$job; P=SEEDS_$job
+  mkdir -p $W/$job; P=SEEDS_$job; POP="--population ${!P:-${SEEDS:-3}}"
+  [[ "${ARGS[$job]}" == *--sweep* ]] && POP="--seeds ${!P:-1}"  # a sweep's learners: its grid x seeds
   ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset onboard ${ARGS[$job]} \
-      --population ${!P:-${SEEDS:-3}} --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
+      $POP --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
       --compile-cache $W/cache_$job --out $W/$job/run > $W/$job/train.log 2>&1
     echo "train.py rc $?" >> $W/$job/train.log ) &
 done
 wait
+for job in $JOBS; do  # the policies and logs first, so that an eval cut by the call's limit loses none
+  R=$W/$job/run
+  tar czf $OUT/${job}_policies.tgz -C $W --exclude=checkpoints --exclude=tb --exclude=replay $job
+done
 for job in $JOBS; do
   R=$W/$job/run; T=$OUT/$job.txt
   grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner" $W/$job/train.log | tail -n 40 > $T
@@ -54,6 +65,7 @@ for job in $JOBS; do
     fi
   done
   rm -rf $R/checkpoints $R/tb $R/members/*/checkpoints
+  find $W/$job -type f -size +4M -delete  # what a page may cite is small; the limit is 16 MiB a file
   tar czf $OUT/$job.tgz -C $W $job
   cat $T
 done > $OUT/log.txt 2>&1
