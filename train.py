@@ -22,7 +22,9 @@ are the dataclass defaults under the preset. Without a GPU the preset shrinks to
 
 A run stops (--stop-on gait, the default) when the deterministic policy walks: success
 (no fall in 10 s, mean speed within 20 % of the target) >= 95 % on the healthy and the faulty
-robot in two gait evals in a row (--gait-consecutive); or at --max-time / the step budget.
+robot in two gait evals in a row (--gait-consecutive), each on its own starts: once an eval passes,
+the confirming one runs at the next iteration, not a whole --eval-every later (a failed one goes
+back to the period); or at --max-time / the step budget.
 RUN/policy is the best eval's policy (worst-case success, then mean success, then the faulty
 robot's COM deviation from the healthy one); the run ends by evaluating it on seed-sim and
 seed-onset.

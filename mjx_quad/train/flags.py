@@ -209,8 +209,10 @@ FLAGS = [
      "instead of --eval-every (0 = by seconds): evals at the same training progress on any machine"),
     ("--eval-episodes", "train", "eval_episodes", _pos_int, "random starts per gait eval case"),
     ("--gait-success", "train", "gait_success", float, "gait stop: success rate needed on every case"),
-    ("--gait-consecutive", "train", "gait_consecutive", _pos_int, "gait stop: evals in a row at that "
-     "rate (a large value trains on to the time cap, exporting the best eval: success, then the COM path)"),
+    ("--gait-consecutive", "train", "gait_consecutive", _pos_int, "gait stop: N evals in a row at that "
+     "rate; after a pass the confirming evals run at the next iterations, on fresh starts, for N <= 5 (a larger "
+     "N keeps --eval-every between them; a large one trains on to the time cap, exporting the best eval: "
+     "success, then the COM path)"),
     ("--max-time", "train", "max_time_s", float, "stop (and save) after this many seconds of wall-clock"),
     ("--fault-balance", "train", "fault_balance", float, "'random' faults: balanced sampling B in [0, 1]: "
      "a share B of the faulty robots drawn in proportion to each condition's failure rate in the "

@@ -6,9 +6,9 @@ logs (every `log_every_s`), checkpoints (every `checkpoint_every_s`), or stops.
 Ctrl-C (SIGINT) and SIGTERM save a checkpoint and the policy before exiting, so
 an interruption loses at most the work since the last iteration.
 
-Stop rules (TrainConfig.stop_on): 'gait' = every learner reached its gait
-(`stopping.GaitStop`); 'return' = mean return of the last 100 episodes >= target;
-always: the step budget and the wall-clock cap. The exported policy (RUN/policy)
+Stop rules (TrainConfig.stop_on): 'gait' = every learner reached its gait (`stopping.GaitStop`;
+a pass is confirmed at the next iteration, on fresh starts); 'return' = mean return of the last 100
+episodes >= target; always: the step budget and the wall-clock cap. The exported policy (RUN/policy)
 is, with stop_on='gait', the best eval's (population: of the best learner, see
 `stopping.GaitStop.best_learner`); otherwise the last. The run directory's files
 (config, checkpoint restore, policy export) are `mjx_quad.train.run_dir`'s.
@@ -131,7 +131,7 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
   init_s = time.perf_counter() - t0
 
   log = run_log.RunLog(out_dir, enabled=main_process)
-  gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive)
+  gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive, confirm_soon=tc.stop_on == "gait")
   best_exports = tc.stop_on == "gait"
   best_snaps: Dict[int, Any] = {}  # learner -> (snapshot, export extras) of its best eval
   exported = [None]  # the learner whose best is in RUN/policy
@@ -192,11 +192,11 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
       tc.eval_compile_ahead == "on" or (tc.eval_compile_ahead == "auto" and jax.default_backend() != "cpu"))
   warmup = [background.Background(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
 
-  def evaluate(wall_s: float, env_steps: int):
+  def evaluate(wall_s: float, env_steps: int, starts: int = 0):  # starts: Trainer.eval_inputs
     if warmup:
       warmup[0].wait()
       warmup.clear()  # after the join: a Ctrl-C inside it leaves the thread to `finally`
-    per = per_learner(jax.device_get(trainer.run_evaluation(ts)))
+    per = per_learner(jax.device_get(trainer.run_evaluation(ts, starts=starts)))
     summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
     improved = gait.update(summaries, wall_s, env_steps)
     if main_process and best_exports:
@@ -212,15 +212,15 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
         ok = soft_export(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
         exported[0] = best if ok else None
     rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
-           "learners": summaries,
+           "learners": summaries, "confirming": bool(starts),
            "reached": [r is not None for r in gait.reached]}
     if td3_config.actor_avg > 0:  # policy averaging: the online actor's eval beside it, for comparison
       rec["online_learners"] = [gait_eval.summary(x, trainer.gait.cases)
-                                for x in per_learner(jax.device_get(trainer.run_evaluation(ts, online=True)))]
+                                for x in per_learner(jax.device_get(trainer.run_evaluation(ts, True, starts)))]
     if trainer.mixing:
       rec["fault_mix"] = remix(per)
     log.write(rec)
-    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases)
+    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases) + (" (confirming: fresh starts)" if starts else "")
         + ("" if "online_learners" not in rec else
            " | online actor min " + " ".join(f"{s['min_success']:.0%}" for s in rec["online_learners"])))
 
@@ -280,12 +280,12 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
       else:
         eval_due = now - last_eval_t >= tc.eval_every_s
       flags = {"log": now - last_log_t >= tc.log_every_s, "ckpt": now - last_ckpt_t >= tc.checkpoint_every_s,
-               "eval": eval_due, "timed_out": timed_out, "interrupted": bool(interrupted)}
+               "eval": eval_due or gait.confirm_next, "timed_out": timed_out, "interrupted": bool(interrupted)}
       if multi_process:  # every process must take the same branches: saves are collective
         flags = distributed.agree(flags, any_of=("interrupted",))
       intr = list(interrupted) or (["signal on another process"] if flags["interrupted"] else [])
       if flags["eval"]:
-        evaluate(now - t_start, env_steps)
+        evaluate(now - t_start, env_steps, it if gait.confirm_next else 0)  # a confirming eval: fresh starts
         last_eval_t = time.perf_counter()
         if tc.stop_on == "gait" and gait.all_reached:
           stop_reason = "gait reached" + (" by every learner" if trainer.population else "")

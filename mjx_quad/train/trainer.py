@@ -170,11 +170,22 @@ class Trainer:
     """Learner i's state (the state itself for a single learner)."""
     return jax.tree.map(lambda x: x[i], ts) if self.population else ts
 
-  def run_evaluation(self, ts: "TrainState", online: bool = False) -> Dict[str, jax.Array]:
+  def run_evaluation(self, ts: "TrainState", online: bool = False, starts: int = 0) -> Dict[str, jax.Array]:
     """The gait eval of every learner's deterministic policy ([C] leaves, or [P, C]): the policy
-    it exports (`td3.policy_params`), or with `online` the online actor."""
+    it exports (`td3.policy_params`), or with `online` the online actor; on `eval_inputs(starts)`."""
     params = ts.agent.actor_params if online else td3.policy_params(ts.agent)  # the same tree
-    return (self._evaluate_compiled or self.evaluate)(params, ts.obs_stats, self.gait.inputs)
+    return (self._evaluate_compiled or self.evaluate)(params, ts.obs_stats, self.eval_inputs(starts))
+
+  def eval_inputs(self, starts: int = 0) -> gait_eval.Inputs:
+    """The gait eval's inputs. starts 0: its fixed starts (gait_eval.EVAL_SEED, the same at every
+    eval, so successive evals compare); else fresh ones from that key folded with `starts` (the
+    runner's iteration count: a confirming eval, `stopping.GaitStop.confirm_next`, independent of
+    the eval it confirms). The same cases and shapes: the eval does not compile again."""
+    base = self.gait.inputs
+    if not starts:
+      return base
+    keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(gait_eval.EVAL_SEED), starts), self.gait.episodes)
+    return base._replace(keys=jnp.tile(keys, (len(self.gait.cases), 1)))
 
   def evaluation_spec(self, ts: "TrainState"):
     """Shapes, dtypes and shardings of the gait eval's state arguments: all `compile_evaluation`
