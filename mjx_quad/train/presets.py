@@ -105,8 +105,8 @@ CPU_TD3["precise"] = dict(CPU_TD3["fast"])
 
 ONBOARD = {
     "env": dict({k: v for k, v in FAST["env"].items() if k not in TRACK or k == "observe_fault"},
-                reward="onboard", reward_weights=(5.0, -0.5, -50.0, 25.0), sway_weight=-5.0,
-                observe_fault=True, obs="onboard", history=3, dr=DR_PRESETS["default"],
+                reward="onboard", reward_weights=(5.0, -0.2, -50.0, 25.0), sway_weight=-1.0,
+                observe_fault=True, obs="onboard", observe_body_vel=True, history=3, dr=DR_PRESETS["default"],
                 critic_obs="privileged"),
     "td3": dict(FAST["td3"]),
     "train": dict(FAST["train"]),
