@@ -27,7 +27,8 @@ success per pair and per pair class (front / rear / side / diagonal legs x the t
 
 --robustness [VARIANTS] runs the robustness suite (mjx_quad/evaluate/robustness.py, docs/robustness.md):
 each named perturbation (latency, motor strength, friction, mass, pushes, sensor noise, rough floor,
-accurate solver; default all) x healthy + the 24 single faults at onset 0 s and at a mid-gait onset
+accurate solver; default all) x healthy + the 24 single faults (with --fault JOINT:KIND[,...]: those
+alone, e.g. a specialist's own) at onset 0 s and at a mid-gait onset
 (uniform in --onset, default 1..5 s, per start) over --episodes starts (default 4), on --backend
 (default mujoco: native, CPU, float64; mjx skips the native-only variants); writes
 EVALDIR/robustness.json, robustness.txt and robustness.png (no-fall rate per variant x case).
@@ -187,7 +188,12 @@ def _main(argv, held) -> int:
     return _err(f"--onset must be a time >= 0 or a range LO..HI with 0 <= LO <= HI, got {args.onset!r}")
   onset = parts[0] if len(parts) == 1 else (parts[0], parts[1])
   try:
-    if args.fault is not None:
+    rob_only = None
+    if args.fault is not None and args.robustness is not None:  # the suite's cases: healthy + these
+      from mjx_quad.evaluate import robustness
+      rob_only = [c.strip() for c in args.fault.split(",")]
+      robustness.case_specs(0.0, rob_only)
+    elif args.fault is not None:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
@@ -213,11 +219,11 @@ def _main(argv, held) -> int:
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))
 
-  run_scenario = args.scenario is not None or args.fault is not None or not (
+  run_scenario = args.scenario is not None or (args.fault is not None and rob_only is None) or not (
       args.matrix or args.double or args.detect or args.robustness is not None)
   if args.scenario is not None:
     name, spec = args.scenario, ev.SCENARIOS[args.scenario]
-  elif args.fault is not None:
+  elif args.fault is not None and rob_only is None:
     name, spec = args.fault, args.fault
   else:
     pf = lp.meta.get("fault") or "none"
@@ -329,12 +335,13 @@ def _main(argv, held) -> int:
           f"{m['detect_s']:.1f} s detector)")
     if args.robustness is not None:
       E = args.episodes or 4
-      say(f"eval: robustness suite, {len(variants)} variant(s) x 49 cases x {E} starts x "
+      n_cases = len(robustness.case_specs(rob_onset, rob_only))
+      say(f"eval: robustness suite, {len(variants)} variant(s) x {n_cases} cases x {E} starts x "
           f"{steps * lp.control_dt:g} s, backend {rob_backend}, seed {args.seed}")
       t0 = time.time()
       m = robustness.run_suite(lp, variants, episodes=E, seed=args.seed, backend=rob_backend,
                                duration_s=args.duration, init_noise=args.init_noise,
-                               mid_onset_s=rob_onset, say=say)
+                               mid_onset_s=rob_onset, only=rob_only, say=say)
       m["rollout_s"] = time.time() - t0
       text = robustness.variant_table(variants) + "\n\n" + robustness.table(m)
       with open(os.path.join(out, "robustness.txt.tmp"), "w") as f:

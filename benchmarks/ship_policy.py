@@ -5,7 +5,8 @@
         --device "one NVIDIA H100 80GB HBM3"
 
 Takes RUN_DIR/policy (the run's best learner; `--member i`: RUN_DIR/members/m<i>/policy), the eval
-directories RUN_DIR/eval/<name>/ (for a member: RUN_DIR/members/m<i>/eval/<name>/) written by eval.py (metrics.json, matrix.json, PNGs), the run's
+directories RUN_DIR/eval/<name>/ (for a member: RUN_DIR/members/m<i>/eval/<name>/) written by eval.py
+(metrics.json, matrix.json, double.json, robustness.json, PNGs), the run's
 metrics.jsonl / sweep.json / train log, draws the learning curve, and writes a README whose tables
 are read from those files (nothing is typed in by hand but the title, command and device).
 """
@@ -75,6 +76,26 @@ def double_rows(d: Dict[str, Any]) -> List[str]:
   return out
 
 
+def robustness_rows(m: Dict[str, Any]) -> List[str]:
+  """The variant table of an eval.py robustness.json: no-fall rate overall and per case, speed."""
+  cases = m["cases"]
+  out = [f"{len(cases)} cases x {m['episodes']} starts per variant, {m['duration_s']:g} s, backend "
+         f"{m['backend']}, mid-gait onset {m['mid_onset_s'][0]:g}..{m['mid_onset_s'][1]:g} s "
+         "(definitions: `python eval.py --help`, docs/robustness.md):", "",
+         "| variant | no fall | " + " | ".join(f"`{c}`" for c in cases) + " | healthy speed m/s |",
+         "| --- | ---: |" + " ---: |" * len(cases) + " ---: |"] if len(cases) <= 5 else [
+         f"{len(cases)} cases x {m['episodes']} starts per variant, {m['duration_s']:g} s, backend {m['backend']}:", "",
+         "| variant | no fall | worst case | healthy speed m/s |", "| --- | ---: | --- | ---: |"]
+  for name, r in m["variants"].items():
+    if len(cases) <= 5:
+      per = " | ".join(f"{r['cases'][c]['no_fall']:.0%}" for c in cases)
+      out.append(f"| {name} | {r['overall_no_fall']:.0%} | {per} | {r['healthy_speed_mps']:.3f} |")
+    else:
+      out.append(f"| {name} | {r['overall_no_fall']:.0%} | {r['worst_case']} {r['worst_no_fall']:.0%} | "
+                 f"{r['healthy_speed_mps']:.3f} |")
+  return out
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--run", required=True)
@@ -105,6 +126,7 @@ def main(argv=None) -> int:
   evals: Dict[str, Dict[str, Any]] = {}
   matrices: Dict[str, Dict[str, Any]] = {}
   doubles: Dict[str, Dict[str, Any]] = {}
+  robust: Dict[str, Dict[str, Any]] = {}
   # evals of THIS policy: RUN/eval holds those of RUN/policy (the best learner), a member's own
   # evals live in RUN/members/m<i>/eval
   edir = os.path.join(a.run, "eval") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "eval")
@@ -112,7 +134,7 @@ def main(argv=None) -> int:
     d = os.path.join(edir, name)
     os.makedirs(os.path.join(a.dest, "eval", name), exist_ok=True)
     for f in os.listdir(d):
-      if f.endswith((".json", ".png")):
+      if f.endswith((".json", ".png", ".txt")):
         shutil.copy2(os.path.join(d, f), os.path.join(a.dest, "eval", name, f))
     if os.path.exists(os.path.join(d, "metrics.json")):
       evals[name] = _load(os.path.join(d, "metrics.json"))
@@ -120,6 +142,8 @@ def main(argv=None) -> int:
       matrices[name] = _load(os.path.join(d, "matrix.json"))
     if os.path.exists(os.path.join(d, "double.json")):
       doubles[name] = _load(os.path.join(d, "double.json"))
+    if os.path.exists(os.path.join(d, "robustness.json")):
+      robust[name] = _load(os.path.join(d, "robustness.json"))
   curve = None
   if os.path.exists(os.path.join(a.run, "metrics.jsonl")):
     from benchmarks import learning_curve
@@ -158,6 +182,10 @@ def main(argv=None) -> int:
       lines += [f"![{name}](eval/{name}/matrix.png)", ""]
   for name, d in doubles.items():
     lines += [f"### `{name}`", ""] + double_rows(d) + [""]
+  for name, r in robust.items():
+    lines += [f"### `{name}`", ""] + robustness_rows(r) + [""]
+    if os.path.exists(os.path.join(a.dest, "eval", name, "robustness.png")):
+      lines += [f"![{name}](eval/{name}/robustness.png)", ""]
   with open(os.path.join(a.dest, "README.md"), "w") as f:
     f.write("\n".join(lines))
   print(f"wrote {a.dest}")

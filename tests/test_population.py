@@ -160,3 +160,27 @@ def test_iqm_and_its_bootstrap_interval_by_hand():
   assert "iqm" not in s and s["median"] == 0.2  # too few seeds for an IQM
   s = population.spread([0.1, 0.2, 0.3, 0.4, None])
   assert s["n"] == 4 and s["iqm"] == pytest.approx(0.25) and len(s["iqm_ci95"]) == 2
+
+
+def test_learner_reward_under_the_onboard_reward_moves_the_terms_sharing_the_weights():
+  # K1, K2, K5 of a learner act on the onboard reward's r_vh, r_wz, r_vs (rewards.SHARES_WEIGHT): what
+  # an env configured with the learner's values pays must be what learner_reward makes of the default's
+  x = rewards.RewardInputs(v_x=jnp.float32(0.1), y=jnp.float32(0.3), z=jnp.float32(0.25),
+                           pitch=jnp.float32(0.0), prev_action=jnp.zeros(12), v_fwd=jnp.float32(0.12),
+                           v_side=jnp.float32(0.05), w_z=jnp.float32(0.4))
+  base = EnvConfig(reward="onboard", reward_weights=(5.0, -0.2, -50.0, 25.0), sway_weight=-1.0)
+  paid, terms = rewards.onboard(x, base)
+  metrics = dict(terms, fell=jnp.float32(0.0), nonfinite=jnp.float32(0.0))
+  config_hp = hparams.defaults(base, TD3)
+  for values in ({"lateral_weight": -0.05}, {"speed_weight": 2.0, "sway_weight": 0.0}):
+    env, _ = hparams.apply_to_configs(base, TD3, values)
+    want, _ = rewards.onboard(x, env)
+    got = hparams.learner_reward(paid, metrics, hparams.make(base, TD3, values), config_hp, 25.0)
+    assert float(got) == pytest.approx(float(want), abs=1e-6), values
+    assert abs(float(want) - float(paid)) > 1e-3, values
+  # by hand: K2 -0.2 -> -0.05 on w_z^2 = 0.16 adds 0.15 * 0.16
+  got = hparams.learner_reward(paid, metrics, hparams.make(base, TD3, {"lateral_weight": -0.05}), config_hp, 25.0)
+  assert float(got - paid) == pytest.approx(0.15 * 0.16, abs=1e-6)
+  # the track kernel's widths have no term here: refused
+  with pytest.raises(ValueError, match="track_sigma = 0.01 has no effect under reward 'onboard'"):
+    hparams.make(base, TD3, {"track_sigma": 0.01})

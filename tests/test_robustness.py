@@ -110,6 +110,24 @@ def test_cases_and_their_onsets():
     assert np.asarray(getattr(fault, kind)).reshape(49, 3, 12)[c, :, j].all()
 
 
+def test_a_specialists_own_cases():
+  """--fault FR_knee:free,RL_hip:locked with --robustness: healthy + those two at 0 s and mid-gait."""
+  fault, mid = robustness.case_faults((1.0, 5.0), 7, 2, ["FR_knee:free", "RL_hip:locked"])
+  specs = robustness.case_specs((1.0, 5.0), ["FR_knee:free", "RL_hip:locked"])
+  assert specs == ["none", "FR_knee:free", "RL_hip:locked", "FR_knee:free@1..5", "RL_hip:locked@1..5"]
+  on = np.asarray(fault.onset_s).reshape(5, 2, 12)
+  knee, hip = robot.joint_index("FR_knee"), robot.joint_index("RL_hip")
+  np.testing.assert_array_equal(on[1, :, knee], 0.0)
+  np.testing.assert_array_equal(on[3, :, knee], mid)
+  np.testing.assert_array_equal(on[4, :, hip], mid)
+  assert np.asarray(fault.free).reshape(5, 2, 12)[[1, 3], :, knee].all()
+  assert np.asarray(fault.locked).reshape(5, 2, 12)[[2, 4], :, hip].all()
+  assert not (np.asarray(fault.free) | np.asarray(fault.locked)).reshape(5, 2, 12)[0].any()
+  for bad in (["FR_knee:free@1"], ["FR_kne:free"], []):
+    with pytest.raises(ev.EvalError, match="robustness cases must be single faults"):
+      robustness.case_specs(0.0, bad)
+
+
 def test_variant_summary_by_hand():
   cells = {"none": robustness.cell([{"fell": False, "mean_speed_mps": 0.2}, {"fell": False, "mean_speed_mps": 0.18}]),
            "A:free": robustness.cell([{"fell": True, "mean_speed_mps": 0.1}, {"fell": False, "mean_speed_mps": 0.2}]),

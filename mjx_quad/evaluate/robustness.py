@@ -151,20 +151,29 @@ def variant_table(variants: Sequence[Variant]) -> str:
   return "\n".join(lines)
 
 
-def case_specs(mid_onset_s) -> List[str]:
-  """healthy + the 24 single faults at onset 0 + the same at the mid-gait onset (49 cases)."""
-  return matrix_specs(0.0) + matrix_specs(mid_onset_s)[1:]
+def case_specs(mid_onset_s, only: Optional[Sequence[str]] = None) -> List[str]:
+  """healthy + the 24 single faults at onset 0 + the same at the mid-gait onset (49 cases); with
+  `only` (JOINT:KIND names, e.g. a specialist's own fault), healthy + those faults at both onsets."""
+  first, mid = matrix_specs(0.0), matrix_specs(mid_onset_s)
+  if only is not None:
+    unknown = [c for c in only if c not in first[1:]]
+    if unknown or not only:
+      raise EvalError(f"robustness cases must be single faults JOINT:KIND without an onset (e.g. "
+                      f"FR_knee:free), got {', '.join(unknown) or repr(only)}")
+    keep = [i for i, c in enumerate(first) if i == 0 or c in only]
+    first, mid = [first[i] for i in keep], [mid[i] for i in keep]
+  return first + mid[1:]
 
 
-def case_faults(mid_onset_s, seed: int, episodes: int):
+def case_faults(mid_onset_s, seed: int, episodes: int, only: Optional[Sequence[str]] = None):
   """The batched FaultState of every case x episode (case-major) and the episodes' mid onsets."""
   from mjx_quad.sim import faults
-  specs = case_specs(mid_onset_s)
+  specs = case_specs(mid_onset_s, only)
   mid = matrix_onsets(mid_onset_s, seed, episodes)
   one = {s: faults.parse(s.split("@")[0]) for s in specs}
   fault = stack_faults([one[s] for s in specs for _ in range(episodes)])
   on = np.asarray(fault.onset_s)
-  late = (np.arange(len(specs) * episodes) >= len(matrix_specs(0.0)) * episodes)[:, None]
+  late = (np.arange(len(specs) * episodes) >= (len(specs) + 1) // 2 * episodes)[:, None]
   at = np.where(late, np.tile(mid, len(specs))[:, None], on)
   return fault.replace(onset_s=np.where(np.isfinite(on), at, on).astype(np.float32)), mid
 
@@ -191,16 +200,18 @@ def summarize_variant(cells: Dict[str, Dict[str, Any]], target_speed: float) -> 
 def run_suite(lp: LoadedPolicy, variants: Sequence[Variant], *, episodes: int = 4, seed: int = 0,
               backend: str = "mujoco", duration_s: Optional[float] = None,
               init_noise: Optional[float] = None, mid_onset_s=DEFAULT_MID_ONSET_S,
+              only: Optional[Sequence[str]] = None,
               say: Callable[[str], None] = lambda m: None) -> Dict[str, Any]:
-  """Every variant x case over the same `episodes` starts; the robustness.json dict."""
+  """Every variant x case over the same `episodes` starts; the robustness.json dict. `only`: the
+  faults (JOINT:KIND) whose cases run beside healthy (default: all 24)."""
   if episodes < 1:
     raise EvalError(f"--episodes must be >= 1, got {episodes!r}")
   steps = steps_for(lp, duration_s)
   dt, dur = lp.control_dt, steps * lp.control_dt
   check_onset(mid_onset_s, dur, f"the mid-gait onset {mid_onset_s!r} s of --robustness",
               "; give an earlier --onset or a longer --duration")
-  specs = case_specs(mid_onset_s)
-  fault, mid = case_faults(mid_onset_s, seed, episodes)
+  specs = case_specs(mid_onset_s, only)
+  fault, mid = case_faults(mid_onset_s, seed, episodes, only)
   E = episodes
   keys = np.tile(start_keys(seed, E), (len(specs), 1))
   noise = lp.env_config.init_noise if init_noise is None else float(init_noise)
