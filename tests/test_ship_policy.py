@@ -85,3 +85,22 @@ def test_learning_curve_of_a_population_has_one_line_per_learner(tmp_path, monke
   learning_curve.main([str(path), "--out", str(tmp_path / "c.png")])
   com = {lab: y for _, y, lab in lines if lab and "|d" in lab}
   assert com == {"learner 0: |dx|": [12.0], "learner 0: |dy|": [4.0], "learner 1: |dx|": [3.0], "learner 1: |dy|": [7.5]}
+
+
+def test_robustness_rows_read_the_suites_json():
+  cell = lambda nf, v: {"no_fall": nf, "mean_speed_mps": v}
+  m = {"cases": ["none", "FR_knee:free", "FR_knee:free@1..5"], "episodes": 4, "duration_s": 10.0,
+       "backend": "mujoco", "mid_onset_s": [1.0, 5.0],
+       "variants": {"nominal": {"overall_no_fall": 1.0, "healthy_speed_mps": 0.175, "worst_case": "none",
+                                "worst_no_fall": 1.0, "cases": {"none": cell(1.0, 0.17), "FR_knee:free": cell(1.0, 0.18),
+                                                                "FR_knee:free@1..5": cell(1.0, 0.18)}},
+                    "motor_x0.6": {"overall_no_fall": 1 / 12, "healthy_speed_mps": 0.131, "worst_case": "FR_knee:free",
+                                   "worst_no_fall": 0.0, "cases": {"none": cell(0.25, 0.13), "FR_knee:free": cell(0.0, 0.1),
+                                                                   "FR_knee:free@1..5": cell(0.0, 0.1)}}}}
+  rows = ship_policy.robustness_rows(m)
+  assert rows[0].startswith("3 cases x 4 starts per variant, 10 s, backend mujoco, mid-gait onset 1..5 s")
+  assert "| nominal | 100% | 100% | 100% | 100% | 0.175 |" in rows
+  assert "| motor_x0.6 | 8% | 25% | 0% | 0% | 0.131 |" in rows
+  # 49 cases: one column for the worst case instead of one per case
+  many = dict(m, cases=[f"c{i}" for i in range(49)])
+  assert "| motor_x0.6 | 8% | FR_knee:free 0% | 0.131 |" in ship_policy.robustness_rows(many)

@@ -30,7 +30,7 @@ SHIPPED = sorted(d for d in os.listdir(POLICIES) if os.path.isfile(os.path.join(
 
 def test_the_shipped_policies_are_found():
   assert {"fr_knee_free", "random_faults", "random_faults_flags", "random_faults_no_flags",
-          "go2_fr_knee_free"} <= set(SHIPPED), SHIPPED
+          "go2_fr_knee_free", "onboard_fr_knee_free"} <= set(SHIPPED), SHIPPED
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -3,7 +3,7 @@ motor, the action's timing, the sensors and the torso (pure functions; vmapped w
 
 The draw is made at every reset and carried in `state.info['dr']`; the model fields it changes
 are built per robot inside the step (`model`), so a vmapped batch steps each robot's own
-physics. What each DRConfig field means is in its docstring (mjx_quad/config.py).
+physics. What each DRConfig field means is in its docstring (mjx_quad/dr_config.py).
 """
 from __future__ import annotations
 

@@ -151,7 +151,7 @@ FLAGS = [
      "velocity of a state estimator (with its noise under --dr)"),
     ("--dr", "env", "dr", _dr, "domain randomization preset: none | default | hard (friction, masses, COM, "
      "joint damping/armature/friction, motor strength, kp/kd error, latency 0-50 ms, sensor noise, pushes; "
-     "mjx_quad/config.py DR_PRESETS)"),
+     "mjx_quad/dr_config.py DR_PRESETS)"),
     ("--random-healthy-prob", "fault", "healthy_prob", float, "'random' faults: share of healthy robots"),
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
     ("--random-onset", "fault", "onset_range_s", _range, "'random' faults: onset range lo..hi in s "

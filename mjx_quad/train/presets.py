@@ -26,15 +26,18 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       0.48 M env steps at the median of 6 seeds (5-15 min on 2 cores, 2026-12-23; the seed reward
       took 36 min); benchmarks/gpu/train_and_eval.sh holds the GPU sweeps behind these numbers.
 onboard  `fast` for a real robot: the onboard observation (IMU gravity, gyro, joint encoders,
-      previous action, fault flags, a 3-step history; no world position, velocity or height)
-      under the default domain randomization (latency 0-50 ms, motor strength 0.55-1.05, friction
-      0.3-1.25, masses, sensor noise, pushes: mjx_quad/config.py DR_PRESETS). The path error is
-      not observable onboard, so the reward is the seed's (K1 = 5) with the fall penalty, and
-      the critic is asymmetric (critic_obs 'privileged': it also sees height, world velocity,
-      lateral offset, fault flags and the DR draw; the actor and the exported policy do not).
-      Measured on one H100 (2026-12-25, FR-knee specialist, 300 s, three jobs sharing the card):
-      with the critic seeing only the onboard observation, 0 % gait success at every eval, with
-      or without DR; the privileged observation under DR reached 81 % healthy.
+      previous action, fault flags, a 3-step history; no world position, velocity or height) with a
+      state estimator's body-frame velocity, under the default domain randomization (latency 0-50 ms,
+      motor strength 0.55-1.05, friction 0.3-1.25, masses, sensor noise, pushes:
+      mjx_quad/dr_config.py DR_PRESETS). The path error is not observable onboard, so the reward is
+      `onboard` (heading-frame speed K1 = 5, gyro yaw rate^2 K2 = -0.2, sideways speed^2 K5 = -1, the
+      seed's height and movement terms) with the fall penalty, and the critic is asymmetric
+      (critic_obs 'privileged': it also sees height, world velocity, lateral offset, fault flags and
+      the DR draw; the actor and the exported policy do not). Measured on one H100 (2026-12-25,
+      FR-knee specialist, 6 learners sharing the card, docs/real_robot.md): 270 s gave 2 of 3 seeds
+      that walk the fault without a fall (seed-sim), none at the gait stop; without the estimator's
+      velocity, or with the seed reward's unobservable y^2, no seed walked the fault; with K2 = -0.5
+      and K5 = -5 a flailing robot's step cost more than a fall and every learner fell in 0.3 s.
 precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
       the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
       (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
