@@ -102,6 +102,10 @@ class EnvConfig:
     orientation, gyro, joint encoders, previous action; see mjx_quad/sim/observation.py).
   observe_body_vel: onboard only: append the torso's body-frame linear velocity, as a state
     estimator would give it (noise: OBS_NOISE_SCALE['lin_vel'] * dr.noise_level).
+  observe_heading: onboard only: append the torso's heading (cos, sin of its yaw relative to the
+    start: the IMU's orientation, zeroed by the deploy Controller at its first reading).
+  heading_weight: K7 of the `onboard` reward's heading term K7*(1 - cos yaw) (0 = off, the default;
+    negative holds the start's heading, which the actor sees only with observe_heading).
   dr: domain randomization (DRConfig; the default: none).
   critic_obs: 'same' (the critic sees what the actor sees) or 'privileged' (an asymmetric critic:
     the observation ends with a critic-only term of privileged state, mjx_quad/sim/observation.py
@@ -136,6 +140,8 @@ class EnvConfig:
   history: int = 0
   obs: str = "privileged"
   observe_body_vel: bool = False
+  observe_heading: bool = False
+  heading_weight: float = 0.0
   dr: DRConfig = DRConfig()
   critic_obs: str = "same"
   min_height: float = 0.15
@@ -192,6 +198,11 @@ class EnvConfig:
       raise ValueError("EnvConfig.observe_path reads the world position: not with obs 'onboard'")
     if self.observe_body_vel and self.obs != "onboard":
       raise ValueError("EnvConfig.observe_body_vel is an onboard term (obs 'onboard')")
+    if self.observe_heading and self.obs != "onboard":
+      raise ValueError("EnvConfig.observe_heading is an onboard term (obs 'onboard')")
+    if self.heading_weight != 0.0 and self.reward != "onboard":
+      raise ValueError(f"EnvConfig.heading_weight {self.heading_weight!r} acts on the onboard reward's "
+                       f"heading term: reward 'onboard' (got {self.reward!r})")
     if self.critic_obs not in ("same", "privileged"):
       raise ValueError(f"EnvConfig.critic_obs must be 'same' or 'privileged', got {self.critic_obs!r}")
     if not isinstance(self.dr, DRConfig):

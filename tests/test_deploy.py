@@ -403,3 +403,33 @@ def test_policies_that_need_privileged_terms_are_refused(policy_dir, tmp_path):
     Controller(body)
   with pytest.raises(ControllerError, match=r"policy directory not found"):
     Controller(str(tmp_path / "nowhere"))
+
+
+def test_a_heading_policy_zeroes_the_yaw_at_its_first_reading(tmp_path):
+  """observe_heading: the term is (cos, sin) of the IMU's yaw minus the yaw of the first reading
+  after reset(), by hand from the quaternion's ZYX yaw; a gravity reading alone is refused."""
+  cfg = EnvConfig(obs="onboard", history=0, observe_fault=False, observe_heading=True)
+  env = QuadrupedEnv(cfg)
+  assert [t[0] for t in env.obs_layout()][-1] == "heading" and env.observation_size == 42 + 2
+  rng = np.random.default_rng(5)
+  d = env.observation_size
+  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
+                                      "bias": np.zeros(b, np.float32)}
+                       for i, (a, b) in enumerate([(d, 16), (16, 12)])}}
+  path = str(tmp_path / "heading")
+  export.save_policy(path, params, env=env)
+  c = Controller(path)
+
+  def quat_of(yaw, pitch=0.0):  # (w, x, y, z) of Rz(yaw) Ry(pitch)
+    return np.array([np.cos(yaw / 2) * np.cos(pitch / 2), -np.sin(yaw / 2) * np.sin(pitch / 2),
+                     np.cos(yaw / 2) * np.sin(pitch / 2), np.sin(yaw / 2) * np.cos(pitch / 2)])
+
+  x = dict(gyro=np.zeros(3), joint_pos=env.robot.home_joints, joint_vel=np.zeros(12))
+  for yaw, pitch, want in ((0.7, 0.1, 0.0), (1.0, 0.2, 0.3), (0.7 - 0.5, 0.0, -0.5), (np.pi - 0.1, 0.0, np.pi - 0.8)):
+    c.step(quat=quat_of(yaw, pitch), **x)
+    np.testing.assert_allclose(c.term("heading"), [np.cos(want), np.sin(want)], atol=1e-9)
+  c.reset()
+  c.step(quat=quat_of(-2.0), **x)
+  np.testing.assert_allclose(c.term("heading"), [1.0, 0.0], atol=1e-12)
+  with pytest.raises(ControllerError, match="observes the heading"):
+    c.step(gravity=[0.0, 0.0, -1.0], **x)

@@ -191,3 +191,19 @@ def test_asymmetric_critic_sees_privileged_state_the_actor_does_not(tmp_path):
   pol = export.load_policy(str(tmp_path / "p"))
   assert pol.obs_size == env.actor_observation_size
   np.testing.assert_allclose(pol(np.asarray(st.obs[:env.actor_observation_size])), np.asarray(a_full), atol=1e-5)
+
+
+def test_heading_is_the_zyx_yaw_by_scipy():
+  from scipy.spatial.transform import Rotation
+  from mjx_quad.sim import observation
+  rng = np.random.default_rng(11)
+  for _ in range(20):
+    yaw, pitch, roll = rng.uniform(-3.1, 3.1), rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2)
+    x, y, z, w = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+    q = np.array([w, x, y, z])
+    assert float(observation.yaw(q)) == pytest.approx(yaw, abs=1e-9)
+    np.testing.assert_allclose(observation.heading(q), [np.cos(yaw), np.sin(yaw)], atol=1e-9)
+  with pytest.raises(ValueError, match="observe_heading is an onboard term"):
+    EnvConfig(observe_heading=True)
+  with pytest.raises(ValueError, match="heading_weight -0.1 acts on the onboard reward.s heading term"):
+    EnvConfig(heading_weight=-0.1)

@@ -112,12 +112,17 @@ def test_onboard_by_hand_in_the_heading_frame(env_none):
   x = env_none._reward_inputs(types.SimpleNamespace(qpos=qpos, qvel=qvel, time=jnp.float32(1.0)), jnp.zeros(12))
   assert float(x.v_fwd) == pytest.approx(0.3, abs=1e-6) and float(x.v_side) == pytest.approx(0.1, abs=1e-6)
   total, terms = rewards.compute(x, cfg)
-  hand = {"r_vh": -(0.3 - 0.2) ** 2, "r_wz": 0.16, "r_Fs": 0.04 ** 2, "r_Km": 0.0025, "r_vs": 0.01}
+  hand = {"r_vh": -(0.3 - 0.2) ** 2, "r_wz": 0.16, "r_Fs": 0.04 ** 2, "r_Km": 0.0025, "r_vs": 0.01,
+          "r_hd": 1.0}
   assert set(terms) == set(hand)
   for k, v in hand.items():
     assert float(terms[k]) == pytest.approx(v, abs=1e-6), k
   # 5*(-0.01) - 0.5*0.16 - 50*0.0016 + 25*0.0025 - 5*0.01 = -0.05 - 0.08 - 0.08 + 0.0625 - 0.05
   assert float(total) == pytest.approx(-0.1975, abs=1e-6)
+  # with the heading term: K7 = -0.1 on 1 - cos(pi/2) = 1
+  import dataclasses
+  with_heading = rewards.compute(x, dataclasses.replace(cfg, heading_weight=-0.1))[0]
+  assert float(with_heading) == pytest.approx(-0.1975 - 0.1, abs=1e-5)
   # a learner's K1 / K2 / K5 act on the terms that share their weights
   assert rewards.weighted_term("r_yo", terms) == "r_wz" and rewards.weighted_term("r_v", terms) == "r_vh"
   assert rewards.weighted_term("r_dx", terms) is None

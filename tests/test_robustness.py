@@ -26,7 +26,7 @@ from mjx_quad.sim import faults, robot  # noqa: E402
 
 native = importlib.import_module("mjx_quad.evaluate.rollout_native")
 eval_cli = load_eval_cli("eval_cli_robustness")
-ONBOARD = EnvConfig(obs="onboard", observe_body_vel=True, history=2, observe_fault=True)
+ONBOARD = EnvConfig(obs="onboard", observe_body_vel=True, observe_heading=True, history=2, observe_fault=True)
 DT, S, LIMIT = 0.005, 5, 25.0
 
 
@@ -309,7 +309,7 @@ def test_sensor_noise_is_on_the_measured_values_and_in_the_history(lp):
     o, s = terms[name]
     np.testing.assert_array_equal(noisy[:, o:o + s], clean[:, o:o + s])
   o, s = terms["history"]
-  base = 45
+  base = 47
   np.testing.assert_array_equal(noisy[1, o:o + base], noisy[0, :base])  # the noisy values, newest first
   np.testing.assert_array_equal(noisy[2, o + base:o + 2 * base], noisy[0, :base])
 
@@ -321,7 +321,7 @@ def test_native_onboard_observation_equals_the_mjx_envs(lp):
   from mjx_quad.sim.env import QuadrupedEnv
   env = QuadrupedEnv(ONBOARD)
   nr = ev.NativeRobot(lp)
-  assert nr.base == 45 and nr.history == 2
+  assert nr.base == 47 and nr.history == 2
   rng = np.random.default_rng(3)
   m = env.mj_model
   d = mujoco.MjData(m)
@@ -332,7 +332,7 @@ def test_native_onboard_observation_equals_the_mjx_envs(lp):
   d.qvel[:] = rng.normal(0, 1.0, m.nv)
   d.time = 0.3
   prev = rng.uniform(-1, 1, 12).astype(np.float32)
-  hist = rng.normal(size=(2, 45)).astype(np.float32)
+  hist = rng.normal(size=(2, 47)).astype(np.float32)
   fault = faults.parse("FR_knee:free@0.2,RL_hip:locked@0.5")
   want = np.asarray(env._obs(mjx.put_data(m, d), jnp.asarray(prev), fault, jnp.asarray(hist)))
   fd = ev.fault_dicts(ev.stack_faults([fault]))[0]
@@ -343,6 +343,9 @@ def test_native_onboard_observation_equals_the_mjx_envs(lp):
   d.qvel[0:3] = [1.0, 0.0, 0.0]
   o, s = [(t["offset"], t["size"]) for t in lp.meta["observation"]["terms"] if t["name"] == "lin_vel_body"][0]
   np.testing.assert_allclose(nr.obs(d, prev, *nr.active(fd, d.time), hist)[o:o + s], [0.0, -1.0, 0.0], atol=1e-6)
+  # ... and heads 90 deg left of the start: (cos, sin) = (0, 1)
+  o, s = [(t["offset"], t["size"]) for t in lp.meta["observation"]["terms"] if t["name"] == "heading"][0]
+  np.testing.assert_allclose(nr.obs(d, prev, *nr.active(fd, d.time), hist)[o:o + s], [0.0, 1.0], atol=1e-6)
 
 
 @pytest.mark.slow

@@ -11,7 +11,8 @@ the observation exactly as the training env does (mjx_quad/sim/observation.py de
 policy.json records them): gravity R(q)^T (0, 0, -1) from the IMU quaternion (w, x, y, z), or the
 projected gravity itself; gyro (rad/s, torso frame); joint encoders minus the standing pose;
 joint velocities times policy.json's scale; the previous action; the fault flags; an optional
-body-frame velocity estimate; and the history of these base terms (newest first, zeros before
+body-frame velocity estimate; an optional heading (cos, sin of the IMU's yaw minus its yaw at the
+first step after `reset()`, so the robot's start heading is 0 as in training); and the history of these base terms (newest first, zeros before
 the first step). It keeps that history and the previous action itself; `reset()` starts an
 episode. The observation normaliser and its clip are the policy's (`export.load_policy`).
 
@@ -27,7 +28,7 @@ import numpy as np
 
 from mjx_quad.deploy import export
 
-BASE_TERMS = ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action", "lin_vel_body")
+BASE_TERMS = ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action", "lin_vel_body", "heading")
 FLAG_TERMS = ("fault_free", "fault_locked")
 FAULT_KINDS = ("free", "locked")
 
@@ -115,7 +116,7 @@ class Controller:
   # ----- the observation layout --------------------------------------------
   def _plan(self, obs_meta: dict) -> None:
     n = self.n
-    sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3,
+    sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3, heading=2,
                  fault_free=n, fault_locked=n)
     terms = sorted(obs_meta["terms"], key=lambda t: t["offset"])
     self.obs_size = int(obs_meta["size"])
@@ -159,6 +160,7 @@ class Controller:
       self.history_steps = steps
     self.observes_fault = "fault_free" in self.terms
     self.observes_body_vel = "lin_vel_body" in self.terms
+    self.observes_heading = "heading" in self.terms
 
   # ----- episode state ------------------------------------------------------
   def reset(self) -> None:
@@ -167,6 +169,7 @@ class Controller:
     self._history = np.zeros((self.history_steps, self.base_size))
     self.obs = np.zeros(self.obs_size)              # the last observation (raw, policy layout)
     self.steps = 0
+    self.yaw0 = None                                # the heading's zero: the first reading's yaw
 
   @property
   def policy_index(self) -> np.ndarray:
@@ -247,6 +250,8 @@ class Controller:
     world; or gravity: gravity's unit direction in the torso frame; fault_free, fault_locked:
     0/1 per joint (default: no fault known); body_vel: the torso's velocity in the torso frame
     (m/s) from a state estimator, for a policy that observes it."""
+    if self.observes_heading and quat is None:
+      raise ControllerError("policy observes the heading (yaw relative to the start): pass quat, not gravity")
     g = self._gravity(quat, gravity)
     w = self._vec("gyro", gyro)
     q = self._vec("joint_pos", joint_pos, joints=True)[self._to_policy]
@@ -265,6 +270,11 @@ class Controller:
     obs[t["prev_action"]] = self.prev_action * s["prev_action"]
     if self.observes_body_vel:
       obs[t["lin_vel_body"]] = self._vec("body_vel", body_vel) * s["lin_vel_body"]
+    if self.observes_heading:
+      wq, xq, yq, zq = np.asarray(quat, np.float64) / np.linalg.norm(quat)
+      psi = np.arctan2(2.0 * (wq * zq + xq * yq), 1.0 - 2.0 * (yq * yq + zq * zq))
+      self.yaw0 = psi if self.yaw0 is None else self.yaw0
+      obs[t["heading"]] = np.array([np.cos(psi - self.yaw0), np.sin(psi - self.yaw0)]) * s["heading"]
     if self.observes_fault:
       free, locked = self._flags("fault_free", fault_free), self._flags("fault_locked", fault_locked)
       both = np.flatnonzero((free > 0) & (locked > 0))

@@ -2,7 +2,7 @@
 policy.json alone (its observation terms and sources, its action mapping) and the MJCF by name.
 
 Observations: the privileged terms and the onboard ones (gravity, gyro, encoders, previous action,
-body-frame velocity, fault flags, a history of any base size), each read through
+body-frame velocity, heading, fault flags, a history of any base size), each read through
 mjx_quad/sim/observation.py's `measure` with numpy, the same definition the MJX env uses; a term
 whose source this backend does not know is a PolicyError. Torque: PD (or direct) with clipping,
 under a perturbation's draw with its gain error and motor strength (mjx_quad/evaluate/perturb.py).
@@ -29,13 +29,14 @@ PATH_SOURCE = observation.PATH_SOURCE  # = env.PATH_SOURCE
 NATIVE_SOURCES = {
     "height": "qpos[2]", "lateral": "qpos[1]", "quat": "qpos[3:7]", "lin_vel": "qvel[0:3]",
     "ang_vel": "qvel[3:6]", "gravity": observation.GRAVITY_SOURCE, "lin_vel_body": observation.BODY_VEL_SOURCE,
+    "heading": observation.HEADING_SOURCE,
     "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints", "joint_vel": "qvel[jnt_dofadr[joints]]",
     "prev_action": "previous action", "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)", "path_error": PATH_SOURCE,
 }
 # base terms (what a history stacks) -> the key of observation.measure's dict
 MEASURED = {"height": "height", "lateral": "lateral", "quat": "quat", "lin_vel": "lin_vel",
-            "ang_vel": "gyro", "gravity": "gravity", "lin_vel_body": "lin_vel",
+            "ang_vel": "gyro", "gravity": "gravity", "lin_vel_body": "lin_vel", "heading": "heading",
             "joint_pos": "joint_pos", "joint_vel": "joint_vel"}
 
 
@@ -109,7 +110,8 @@ class NativeRobot:
     names = [t[0] for t in self.terms]
     # what observation.measure computes: the onboard kind has gravity, the privileged the quaternion
     self.obs_kind = types.SimpleNamespace(obs="onboard" if "gravity" in names else "privileged",
-                                          observe_body_vel="lin_vel_body" in names)
+                                          observe_body_vel="lin_vel_body" in names,
+                                          observe_heading="heading" in names)
     self.history = next((size // self.base for name, _, size, _ in self.terms if name == "history"), 0)
     cfg = lp.env_config
     self.target_speed = cfg.target_speed

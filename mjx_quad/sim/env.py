@@ -99,6 +99,9 @@ class QuadrupedEnv(brax_base.Env):
     self._act = r.actuator_id
     self._eq = r.lock_eq_id
     self._home_qpos = jnp.asarray(r.home_qpos, jnp.float32)
+    if config.observe_heading and abs(float(observation.yaw(np.asarray(r.home_qpos[3:7], np.float64)))) > 1e-6:
+      raise ValueError("EnvConfig.observe_heading needs a home pose at yaw 0 (the heading is the yaw "
+                       f"relative to the start), got quaternion {list(r.home_qpos[3:7])}")
     self._home = jnp.asarray(r.home_joints, jnp.float32)
     self._qpos0 = jnp.asarray(self.mj_model.qpos0[self._qadr], jnp.float32)
     self._eq_data0 = jnp.asarray(self.mj_model.eq_data, jnp.float32)
@@ -301,7 +304,7 @@ class QuadrupedEnv(brax_base.Env):
     vx, vy = data.qvel[0], data.qvel[1]
     return rewards.RewardInputs(
         v_x=vx, y=data.qpos[1], z=data.qpos[2], pitch=rpy[1], prev_action=prev_action, x=data.qpos[0],
-        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5])
+        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5], yaw=rpy[2])
 
 
 def check_impl(impl: str) -> str:

@@ -14,6 +14,9 @@ Two kinds (`EnvConfig.obs`):
     prev_action  12   the policy's previous action, in [-1, 1] (the controller's own state)
     lin_vel_body  3   only with EnvConfig.observe_body_vel: R(q)^T v, a state estimator's
                       body-frame velocity (MJCF `velocimeter`; m/s)
+    heading       2   only with EnvConfig.observe_heading: (cos, sin) of the torso's yaw relative
+                      to the start, from the IMU's orientation (MJCF `framequat`; the Controller
+                      zeroes it at its first reading; the packaged robots start at yaw 0)
 
   then, as in both kinds, the fault flags (EnvConfig.observe_fault: a fault detector's or a
   known fault's output) and the history of the base terms above (EnvConfig.history).
@@ -37,6 +40,7 @@ JOINT_VEL_SCALE = 0.1
 PRIVILEGED_BASE = 48   # height .. prev_action: what a privileged history stacks
 GRAVITY_SOURCE = "R(qpos[3:7])^T [0, 0, -1]"
 BODY_VEL_SOURCE = "R(qpos[3:7])^T qvel[0:3]"
+HEADING_SOURCE = "(cos, sin) of yaw(qpos[3:7]) (ZYX), the start's yaw 0"
 PATH_SOURCE = "qpos[0] - target_speed * time"
 
 # the MJCF sensor that gives each term on a robot (None: the controller's own state, or no
@@ -48,6 +52,7 @@ SENSORS = {
     "joint_pos": "jointpos (each action joint), minus home_joints",
     "joint_vel": "jointvel (each action joint)",
     "lin_vel_body": "velocimeter (torso), from a state estimator",
+    "heading": "framequat (torso): its yaw minus the yaw at the controller's first reading",
     "prev_action": None,
     "fault_free": "fault detector (mjx_quad.detect) or a known fault",
     "fault_locked": "fault detector (mjx_quad.detect) or a known fault",
@@ -70,6 +75,8 @@ def base_layout(cfg) -> List[Tuple[str, int, float, str]]:
     out = [("gravity", 3, 1.0, GRAVITY_SOURCE), ("ang_vel", 3, 1.0, "qvel[3:6]")] + joints
     if cfg.observe_body_vel:
       out.append(("lin_vel_body", 3, 1.0, BODY_VEL_SOURCE))
+    if getattr(cfg, "observe_heading", False):
+      out.append(("heading", 2, 1.0, HEADING_SOURCE))
     return out
   return [("height", 1, 1.0, "qpos[2]"), ("lateral", 1, 1.0, "qpos[1]"),
           ("quat", 4, 1.0, "qpos[3:7]"), ("lin_vel", 3, 1.0, "qvel[0:3]"),
@@ -128,6 +135,18 @@ def gravity(quat, xp=np):
                         xp)
 
 
+def yaw(quat, xp=np):
+  """The yaw (ZYX) of a unit quaternion (w, x, y, z), rad."""
+  w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+  return xp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def heading(quat, xp=np):
+  """(cos, sin) of the yaw: the heading term, continuous through +-pi."""
+  psi = yaw(quat, xp)
+  return xp.stack([xp.cos(psi), xp.sin(psi)], axis=-1)
+
+
 def measure(cfg, qpos, qvel, qadr, dadr, home, xp=np) -> Dict[str, object]:
   """The measured quantities the observation's base terms are made of, before noise and scaling.
 
@@ -137,6 +156,8 @@ def measure(cfg, qpos, qvel, qadr, dadr, home, xp=np) -> Dict[str, object]:
     m["gravity"] = gravity(qpos[3:7], xp)
     if cfg.observe_body_vel:
       m["lin_vel"] = rotate_to_body(qpos[3:7], qvel[0:3], xp)
+    if getattr(cfg, "observe_heading", False):
+      m["heading"] = heading(qpos[3:7], xp)
   else:
     m.update(height=qpos[2:3], lateral=qpos[1:2], quat=qpos[3:7], lin_vel=qvel[0:3])
   return m
@@ -155,5 +176,6 @@ def base_terms(cfg, m: Dict[str, object], prev_action) -> list:
   """The base terms' arrays, in `base_layout` order, from `measure`'s dict."""
   joints = [m["joint_pos"], m["joint_vel"] * JOINT_VEL_SCALE, prev_action]
   if cfg.obs == "onboard":
-    return [m["gravity"], m["gyro"]] + joints + ([m["lin_vel"]] if cfg.observe_body_vel else [])
+    return ([m["gravity"], m["gyro"]] + joints + ([m["lin_vel"]] if cfg.observe_body_vel else [])
+            + ([m["heading"]] if getattr(cfg, "observe_heading", False) else []))
   return [m["height"], m["lateral"], m["quat"], m["lin_vel"], m["gyro"]] + joints

@@ -31,6 +31,9 @@
           r_vh = -(v_fwd - v_target)^2   forward speed along the torso's heading (yaw frame)
           r_wz = w_z^2                   the gyro's yaw rate, rad/s (K2 < 0 holds the heading)
           r_vs = v_side^2                sideways speed in the yaw frame (K5 = EnvConfig.sway_weight)
+         and + K7*r_hd, r_hd = 1 - cos(yaw), the heading's error from the start's (about yaw^2 / 2 near
+         it, at most 2, so a robot turned away never pays more than 2*|K7| a step; K7 =
+         EnvConfig.heading_weight, 0 by default: observable only with EnvConfig.observe_heading).
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
@@ -56,6 +59,7 @@ class RewardInputs(NamedTuple):
   v_fwd: jax.Array = 0.0   # torso velocity along its heading (the yaw frame's x), m/s
   v_side: jax.Array = 0.0  # torso velocity across its heading (the yaw frame's y), m/s
   w_z: jax.Array = 0.0     # torso yaw rate in the body frame (the gyro's z), rad/s
+  yaw: jax.Array = 0.0     # torso heading relative to the start (ZYX yaw), rad
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -136,10 +140,11 @@ def track(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Arr
 
 def onboard(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
   terms = {"r_vh": -jnp.square(x.v_fwd - cfg.target_speed), "r_wz": jnp.square(x.w_z),
-           "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg), "r_vs": jnp.square(x.v_side)}
+           "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg), "r_vs": jnp.square(x.v_side),
+           "r_hd": 1.0 - jnp.cos(x.yaw)}
   k1, k2, k3, k4 = cfg.reward_weights
   reward = (k1 * terms["r_vh"] + k2 * terms["r_wz"] + k3 * terms["r_Fs"] + k4 * terms["r_Km"]
-            + cfg.sway_weight * terms["r_vs"])
+            + cfg.sway_weight * terms["r_vs"] + cfg.heading_weight * terms["r_hd"])
   return reward, terms
 
 
@@ -177,5 +182,5 @@ def term_names(cfg: EnvConfig) -> frozenset:
   """The names of the terms `compute` reports under cfg's reward variant (traced, not run)."""
   z = jnp.zeros(())
   x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z, v_fwd=z,
-                   v_side=z, w_z=z)
+                   v_side=z, w_z=z, yaw=z)
   return frozenset(jax.eval_shape(lambda: compute(x, cfg)[1]))

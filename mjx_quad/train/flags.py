@@ -149,6 +149,10 @@ FLAGS = [
      "previous action; mjx_quad/sim/observation.py)"),
     ("--observe-body-vel", "env", "observe_body_vel", int, "--obs onboard, 1: also the body-frame linear "
      "velocity of a state estimator (with its noise under --dr)"),
+    ("--observe-heading", "env", "observe_heading", int, "--obs onboard, 1: also the heading (cos, sin of "
+     "the IMU's yaw relative to the start)"),
+    ("--heading-weight", "env", "heading_weight", float, "--reward onboard: K7 of its heading term K7*(1 - cos yaw) "
+     "(0 = off)"),
     ("--dr", "env", "dr", _dr, "domain randomization preset: none | default | hard (friction, masses, COM, "
      "joint damping/armature/friction, motor strength, kp/kd error, latency 0-50 ms, sensor noise, pushes; "
      "mjx_quad/dr_config.py DR_PRESETS)"),
@@ -231,5 +235,5 @@ FLAGS = [
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
-BOOL_FIELDS = ("observe_fault", "observe_path", "observe_body_vel", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
+BOOL_FIELDS = ("observe_fault", "observe_path", "observe_body_vel", "observe_heading", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
                "split_iteration")
