@@ -505,7 +505,7 @@ MUTATIONS: List[Mutation] = [
     Mutation("eval_line_prints_nan_speed", "mjx_quad/train/run_log.py",
              "if math.isfinite(s[c + '/speed'])", "if True",
              ("tests/test_run_log.py",)),
-    Mutation("warp_init_prints_the_missing_driver", "mjx_quad/sim/env.py",
+    Mutation("warp_init_prints_the_missing_driver", "mjx_quad/sim/mjx_impl.py",
              "    _quiet_import.warp_init(warp)\n", "    warp.init()\n",
              ("tests/test_warp.py::test_warp_start_prints_nothing",)),
     # ---------------------------------------------------------------- the end of the main job

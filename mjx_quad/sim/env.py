@@ -35,13 +35,13 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_quad.sim import quiet_import as _quiet_import
 from mjx_quad.sim.quiet_import import mjx as _quiet_mjx
 
 mjx = _quiet_mjx()  # before brax, which imports it too
 from brax.envs import base as brax_base  # noqa: E402
 
-from mjx_quad.sim import faults, observation, randomize, rewards, robot, world  # noqa: E402
+from mjx_quad.sim import faults, mjx_impl, observation, randomize, rewards, robot, world  # noqa: E402
+from mjx_quad.sim.mjx_impl import check_impl  # noqa: E402,F401  (re-exported)
 from mjx_quad.config import EnvConfig
 
 State = brax_base.State
@@ -73,25 +73,10 @@ class QuadrupedEnv(brax_base.Env):
           f"control_dt {config.control_dt!r} must be a whole multiple of the model timestep "
           f"{self.robot.physics_dt!r}")
     impl = check_impl(config.impl)
-    self.mjx_model = mjx.put_model(self.mj_model, impl=impl)
+    self.mjx_model, sizes = mjx_impl.model_and_sizes(self.mj_model, impl, config.warp_worlds)
     d = mujoco.MjData(self.mj_model)
     mujoco.mj_resetDataKeyframe(self.mj_model, d, self.robot.home_key_id)
     mujoco.mj_forward(self.mj_model, d)
-    sizes = {}
-    if impl == "warp":
-      # the solver's and its line search's iteration caps are our choice (world.py), not overflows
-      # to report (MJX-JAX stops there silently); a GPU kernel's printf also serialises its
-      # threads. Buffer overflows (contacts, constraint rows) still warn
-      from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
-      o = self.mjx_model.opt
-      warn = int(o._impl.warn_overflow) & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
-      self.mjx_model = self.mjx_model.replace(opt=o.replace(_impl=o._impl.replace(warn_overflow=warn)))
-      # contact buffers are shared by all robots of a vmapped batch (naconmax counts every
-      # world's): room for each robot's whole fixed contact set of MJX-JAX, for up to
-      # config.warp_worlds robots; constraint rows (njmax) are per robot
-      dj = mjx.make_data(self.mj_model)
-      sizes = dict(naconmax=int(dj._impl.contact.dist.shape[0]) * config.warp_worlds,
-                   njmax=int(dj._impl.efc_J.shape[0]))
     self._data0 = mjx.put_data(self.mj_model, d, impl=impl, **sizes)
     r = self.robot
     self._qadr = r.qpos_adr
@@ -305,15 +290,3 @@ class QuadrupedEnv(brax_base.Env):
     return rewards.RewardInputs(
         v_x=vx, y=data.qpos[1], z=data.qpos[2], pitch=rpy[1], prev_action=prev_action, x=data.qpos[0],
         t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5], yaw=rpy[2])
-
-
-def check_impl(impl: str) -> str:
-  """The MJX implementation, or a one-line error when 'warp' cannot be imported here."""
-  if impl == "warp":  # MJX 3.17 carries MuJoCo Warp itself (mujoco.mjx.third_party); it needs warp
-    try:
-      import warp
-    except ImportError as e:
-      raise ValueError(f"impl 'warp' needs the package warp-lang (pip install -e '.[warp]'): {e}") from None
-    warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)  # no banner, no kernel-load lines
-    _quiet_import.warp_init(warp)
-  return impl

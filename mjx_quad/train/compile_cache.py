@@ -73,7 +73,7 @@ def enable(arg: Optional[str], say=print) -> Optional[str]:
     return None
   _update(jax, "jax_enable_compilation_cache", True)
   jax.config.update("jax_compilation_cache_dir", path)
-  # read by warp.init, which runs after this (env.check_impl at the env's construction)
+  # read by warp.init, which runs after this (mjx_impl.check_impl at the env's construction)
   os.environ.setdefault(WARP_ENV_VAR, os.path.join(path, "warp"))
   return path
 
