@@ -22,8 +22,9 @@ else seed-sim.
 --matrix runs healthy + every single-joint fault (12 joints x free/locked) over --episodes random
 starts each, all in one batched MJX rollout, and writes EVALDIR/matrix.json and matrix.png.
 --double runs healthy + every pair of joints on two different legs x free/locked each (216 double
-faults, mjx_quad/evaluate/pairs.py) over --episodes starts (default 4), and writes EVALDIR/double.json:
-success per pair and per pair class (front / rear / side / diagonal legs x the two kinds).
+faults, mjx_quad/evaluate/pairs.py) over --episodes starts (default 4), all in one batch on --backend
+(mjx, or mujoco: native MuJoCo, the same double.json), and writes EVALDIR/double.json: success per
+pair and per pair class (front / rear / side / diagonal legs x the two kinds).
 
 --robustness [VARIANTS] runs the robustness suite (mjx_quad/evaluate/robustness.py, docs/robustness.md):
 each named perturbation (latency, motor strength, friction, mass, pushes, sensor noise, rough floor,
@@ -67,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "RL_hip:locked=0.6@1.5, 'random', ...); a distribution is sampled per episode")
   p.add_argument("--matrix", action="store_true", help="the fault-tolerance matrix (25 scenarios)")
   p.add_argument("--double", action="store_true",
-                 help="the double-fault matrix: 216 pairs of joints on different legs, success per pair class")
+                 help="the double-fault matrix: 216 pairs of joints on different legs, success per pair class "
+                      "(either --backend)")
   p.add_argument("--detect", action="store_true",
                  help="measure the fault detector on every single-joint fault + healthy robots (detect.json)")
   p.add_argument("--robustness", nargs="?", const="all", default=None, metavar="VARIANTS",
@@ -310,7 +312,7 @@ def _main(argv, held) -> int:
       m["files"] = ["double.json"]
       ev.write_json(os.path.join(out, "double.json"), m)
       say(eval_pairs.double_table(m))
-      say(f"wrote {out}/double.json ({m['rollout_s']:.1f} s rollout incl. compile)")
+      say(f"wrote {out}/double.json ({m['rollout_s']:.1f} s rollout{' incl. compile' if args.backend == 'mjx' else ''})")
     if args.detect:
       E, H = args.episodes or 4, args.healthy_episodes or 32
       dur = steps * lp.control_dt

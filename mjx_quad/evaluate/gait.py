@@ -23,7 +23,13 @@ Cases (`cases_for`): a fault spec with onset ranges runs at each range's lower b
 where the range allows it, ONSET_DELAY_S (0.2 s, the seed's seed-onset scenario) after it --
 a fault that strikes once the robot walks, which the lower bound alone does not test (measured:
 a CPU policy with 100 % on the lower bound fell 1.3 s into seed-onset) -- plus the healthy
-robot; `random` runs the whole single-fault matrix (25 cases); `none` runs the healthy robot.
+robot; `random` runs the whole single-fault matrix (25 cases), and where its sampler lets two
+joints fail (FaultConfig.max_joints >= 2, `--random-max-joints`) 24 double faults after them: 2
+pairs of each of the 12 pair classes (front / rear / side / diagonal legs x free+free /
+free+locked / locked+locked), drawn once from a fixed seed with onsets in the random-onset range
+(`pairs.gait_pair_cases`); `none` runs the healthy robot. Every case counts in `min_success`,
+so the gait stop and the best policy read the double faults too; `summary` adds the single and
+the double cases' success apart and per pair class.
 The fault states and start keys are built once, on the host, and passed to the jitted function
 as arguments (`GaitEval.inputs`).
 """
@@ -39,6 +45,7 @@ import numpy as np
 from mjx_quad.sim import faults
 from mjx_quad.config import EnvConfig
 from mjx_quad.evaluate import matrix_specs
+from mjx_quad.evaluate import pairs
 
 SPEED_TOL = 0.2
 MIN_SPEED_BAND = 0.02  # m/s: the success band when v_target is ~0
@@ -53,7 +60,9 @@ def cases_for(env_config: EnvConfig) -> List[str]:
   """The eval cases of a training fault spec (see the module docstring)."""
   spec = env_config.fault.strip()
   if spec == "random":
-    return matrix_specs()
+    cfg = env_config.fault_sampler
+    return matrix_specs() + (pairs.gait_pair_cases(cfg.onset_range_s, env_config.episode_s)
+                             if pairs.trains_pairs(cfg) else [])
   if spec == "none":
     return ["none"]
   at_lo = _RANGE.sub(lambda m: f"@{m.group(1)}", spec)
@@ -143,7 +152,9 @@ class GaitEval:
 
 def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
   """Scalars of one learner's eval ({metric: [C]} on the host): the score and the stop test use
-  `min_success` (the worst case)."""
+  `min_success` (the worst case). A matrix with double faults adds 'single/min_success',
+  'single/mean_success' (healthy and the single faults), 'double/min_success',
+  'double/mean_success' and 'double/<class>/success' (the mean over that pair class's cases)."""
   s = np.asarray(m["success"], np.float64)
   speed = np.asarray(m["speed"], np.float64)
   out = {"min_success": float(s.min()), "mean_success": float(s.mean()),
@@ -153,6 +164,15 @@ def summary(m: Dict[str, np.ndarray], cases: List[str]) -> Dict[str, float]:
     for c, spec in enumerate(cases):
       for k in METRICS:
         out[f"{spec}/{k}"] = float(np.asarray(m[k])[c])
+    return out
+  classes = [pairs.case_class(c) for c in cases]
+  if any(classes):  # the matrix with double faults: single and double apart, and per pair class
+    double = np.array([c is not None for c in classes])
+    for part, sel in (("single", ~double), ("double", double)):
+      if sel.any():
+        out[f"{part}/min_success"], out[f"{part}/mean_success"] = float(s[sel].min()), float(s[sel].mean())
+    for name in dict.fromkeys(c for c in classes if c):  # first-seen order: RELATIONS x KIND_PAIRS
+      out[f"double/{name}/success"] = float(np.mean([x for x, c in zip(s, classes) if c == name]))
   return out
 
 

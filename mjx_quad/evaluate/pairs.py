@@ -11,6 +11,10 @@ in one batch on either backend. Success is reported per condition and per **pair
 i.e. 4 x 3 = 12 classes ("diagonal:free+locked", ...). Episode e's two onsets are drawn once (in
 --onset's range, independently for the lower and the higher joint index) and shared by every
 condition: a paired comparison, as in the single-fault matrix.
+
+The gait eval inside training samples the same classes (`gait_pair_cases`): for a 'random' run
+that lets two or more joints fail, GAIT_PAIRS_PER_CLASS pairs of each class, drawn once from a
+fixed seed, each joint with its own onset in the run's random-onset range, as fault specs.
 """
 from __future__ import annotations
 
@@ -33,6 +37,10 @@ _RELATION = {frozenset(("FR", "FL")): "front", frozenset(("RR", "RL")): "rear",
              frozenset(("FR", "RR")): "side", frozenset(("FL", "RL")): "side",
              frozenset(("FR", "RL")): "diagonal", frozenset(("FL", "RR")): "diagonal"}
 Condition = Tuple[int, str, int, str]  # (joint a, kind a, joint b, kind b), a < b, different legs
+GAIT_PAIRS_PER_CLASS = 2  # the gait eval's double-fault cases: 2 x 12 classes = 24
+GAIT_PAIR_SEED = 54       # their draw: fixed, so every eval of every run checks the same pairs
+GAIT_ONSET_MARGIN_S = 1.0  # their onsets end this long before the episode does (a fault that
+                           # strikes, not one past the end of a range like 0..12 s)
 
 
 def leg_of(j: int) -> str:
@@ -54,6 +62,55 @@ def pair_spec(c: Condition) -> str:
 def pair_class(c: Condition) -> str:
   a, ka, b, kb = c
   return f"{_RELATION[frozenset((leg_of(a), leg_of(b)))]}:{'+'.join(sorted((ka, kb)))}"
+
+
+def class_conditions() -> Dict[str, List[Condition]]:
+  """Each pair class (RELATIONS x KIND_PAIRS order) -> its conditions, in pair_conditions order."""
+  out: Dict[str, List[Condition]] = {f"{r}:{k}": [] for r in RELATIONS for k in KIND_PAIRS}
+  for c in pair_conditions():
+    out[pair_class(c)].append(c)
+  return out
+
+
+def trains_pairs(cfg) -> bool:
+  """Whether a 'random' run's sampler (a FaultConfig) lets two joints fail together: max_joints
+  >= 2 and eligible joints on two legs or more (the sampler's cap, faults.sample)."""
+  legs = {leg_of(robot.joint_index(j)) for j in cfg.joints} if cfg.joints else set(robot.LEGS)
+  return min(cfg.max_joints, len(legs)) >= 2
+
+
+def gait_pair_cases(onset_range_s: Tuple[float, float], episode_s: float,
+                    per_class: int = GAIT_PAIRS_PER_CLASS, seed: int = GAIT_PAIR_SEED) -> List[str]:
+  """The gait eval's double faults: per class (RELATIONS x KIND_PAIRS order) `per_class` distinct
+  pairs drawn from `seed`, each joint's onset uniform in onset_range_s (its top capped at
+  GAIT_ONSET_MARGIN_S before the episode's end, not below its bottom), rounded to 1 ms, as fault
+  specs ('FR_knee:free@1.234,RL_hip:locked@0.5'; no '@' at onset 0). The pairs do not depend on
+  the onset range (their own random stream)."""
+  lo, hi = float(onset_range_s[0]), float(onset_range_s[1])
+  hi = max(lo, min(hi, episode_s - GAIT_ONSET_MARGIN_S))
+  pick = np.random.default_rng([seed, 0x9a1])
+  when = np.random.default_rng([seed, 0x0e5])
+  cases = []
+  for conds in class_conditions().values():
+    for i in pick.choice(len(conds), size=per_class, replace=False):
+      a, ka, b, kb = conds[i]
+      t = [min(max(round(lo + (hi - lo) * u, 3), lo), hi) for u in when.random(2)]
+      cases.append(",".join(f"{robot.JOINT_NAMES[j]}:{k}" + (f"@{t_:g}" if t_ > 0 else "")
+                            for j, k, t_ in ((a, ka, t[0]), (b, kb, t[1]))))
+  return cases
+
+
+def case_class(spec: str) -> Optional[str]:
+  """The pair class of a fault spec of two joints on different legs ('FR_knee:free@1,RL_hip:locked'
+  -> 'diagonal:free+locked'); None for any other spec ('none', one joint, three, one leg)."""
+  parts = [p.split("@")[0].strip() for p in spec.split(",")]
+  if len(parts) != 2 or any(p.count(":") != 1 for p in parts):
+    return None
+  (ja, ka), (jb, kb) = [(n.strip(), k.split("=")[0].strip()) for n, k in (p.split(":") for p in parts)]
+  if ja not in robot.JOINT_NAMES or jb not in robot.JOINT_NAMES or {ka, kb} - set(KINDS):
+    return None
+  a, b = robot.joint_index(ja), robot.joint_index(jb)
+  return None if leg_of(a) == leg_of(b) else pair_class((a, ka, b, kb))
 
 
 def pair_onsets(onset_s, seed: int, episodes: int) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 Both act on a `--fault random` run through the condition weights and the onset scale that every
 robot carries across its resets (`AutoReset(mix=True)`, `faults.sample(weights, onset_scale)`).
-After each gait eval (the 25-case matrix, `gait_eval.cases_for`), `update` turns one learner's
+After each gait eval (the 25-case matrix, `gait_eval.cases_for`; a run with two-joint faults
+evaluates double faults after those 25, which do not steer the mix), `update` turns one learner's
 per-case success into its next mix; the trainer writes it into the learner's robots
 (`Trainer.set_fault_mix`), between iterations, so no host sync enters the iteration.
 
@@ -49,13 +50,21 @@ def weights(cfg: FaultConfig, success: np.ndarray, balance: float, share: float)
   return np.concatenate([[1.0 - share], share * pf]).astype(np.float32)
 
 
+def matrix_success(success: np.ndarray) -> np.ndarray:
+  """The single-fault matrix's part of an eval's per-case success: its first NUM_CONDITIONS
+  (faults.condition_names order); double-fault cases after them are left out."""
+  success = np.asarray(success, np.float64)
+  if success.ndim != 1 or success.shape[0] < faults.NUM_CONDITIONS:
+    raise ValueError(f"fault mix needs the {faults.NUM_CONDITIONS}-case matrix eval, got {success.shape}")
+  return success[:faults.NUM_CONDITIONS]
+
+
 def update(cfg: FaultConfig, balance: float, curriculum: bool, success: np.ndarray,
            level: float) -> Tuple[np.ndarray, float, float]:
   """One learner's next (weights, onset_scale, level) from its eval's per-case success
-  ([NUM_CONDITIONS], faults.condition_names order) and its current level."""
-  success = np.asarray(success, np.float64)
-  if success.shape != (faults.NUM_CONDITIONS,):
-    raise ValueError(f"fault mix needs the {faults.NUM_CONDITIONS}-case matrix eval, got {success.shape}")
+  (the matrix's NUM_CONDITIONS first, faults.condition_names order: `matrix_success`) and its
+  current level."""
+  success = matrix_success(success)
   if curriculum:
     level = max(float(level), float(np.mean(success[1:])))
   onset_scale = level if curriculum else 1.0

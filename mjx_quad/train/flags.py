@@ -160,7 +160,8 @@ FLAGS = [
     ("--random-locked-prob", "fault", "locked_prob", float, "'random' faults: share of locked (vs free) joints"),
     ("--random-onset", "fault", "onset_range_s", _range, "'random' faults: onset range lo..hi in s "
      "(lo,hi: deprecated)"),
-    ("--random-max-joints", "fault", "max_joints", _pos_int, "'random' faults: at most this many joints fail"),
+    ("--random-max-joints", "fault", "max_joints", _pos_int, "'random' faults: at most this many joints fail "
+     "(>= 2: the gait eval adds 24 fixed double faults, 2 per pair class; mjx_quad/evaluate/pairs.py)"),
     # TD3 (Table 1)
     ("--actor-lr", "td3", "actor_lr", float, "actor learning rate (Table 1: 0.0004)"),
     ("--critic-lr", "td3", "critic_lr", float, "critic learning rate (Table 1: 0.002)"),

@@ -57,8 +57,23 @@ def line(rec: Dict[str, Any]) -> str:
           f"closs {_stat(rec.get('td3/critic_loss', 0.0), '.3g')} | {terms}")
 
 
+def pairs_part(s: Dict[str, Any]) -> str:
+  """An eval with double faults (gait.summary's 'double/...' keys): the single and double cases'
+  worst success and each pair class's mean, by leg relation (free+free/free+locked/locked+locked);
+  '' without them."""
+  if "double/mean_success" not in s:
+    return ""
+  rel: Dict[str, list] = {}
+  for k, v in s.items():  # 'double/<relation>:<kinds>/success', in the summary's class order
+    if k.startswith("double/") and k.endswith("/success") and ":" in k:
+      rel.setdefault(k.split("/")[1].split(":")[0], []).append(f"{v:.0%}"[:-1])
+  return (f" | single min {s['single/min_success']:.0%} | pairs min {s['double/min_success']:.0%} mean "
+          f"{s['double/mean_success']:.0%} (ff/fl/ll %): " + " ".join(f"{r} {'/'.join(x)}" for r, x in rel.items()))
+
+
 def eval_line(wall_s: float, summaries, cases) -> str:
-  """One line per eval: each learner's worst-case success (and per case for one learner)."""
+  """One line per eval: each learner's worst-case success (and per case for one learner; per pair
+  class where the eval has double faults: `pairs_part`)."""
   if len(summaries) == 1:
     s = summaries[0]
     per = " ".join(f"{c}: {s[c + '/success']:.0%} " + (f"v {s[c + '/speed']:+.3f}" if math.isfinite(s[c + '/speed'])
@@ -68,9 +83,11 @@ def eval_line(wall_s: float, summaries, cases) -> str:
     if math.isfinite(s.get("com_dx_mm", float("nan"))):
       com = f" | COM vs healthy dx {s['com_dx_mm']:.0f} dy {s['com_dy_mm']:.0f} mm"
     return (f"[{wall_s:7.1f}s] gait eval: success min {s['min_success']:.0%} mean "
-            f"{s['mean_success']:.0%} | {per}{com}")
+            f"{s['mean_success']:.0%} | {per}{com}{pairs_part(s)}")
   mins = " ".join(f"{s['min_success']:.0%}" for s in summaries)
-  return f"[{wall_s:7.1f}s] gait eval, worst-case success per learner: {mins}"
+  pairs = ("" if "double/mean_success" not in summaries[0] else
+           " | pairs mean per learner: " + " ".join(f"{s['double/mean_success']:.0%}" for s in summaries))
+  return f"[{wall_s:7.1f}s] gait eval, worst-case success per learner: {mins}{pairs}"
 
 
 class RunLog:

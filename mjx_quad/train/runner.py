@@ -232,7 +232,7 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
                             scale[i] if tc.curriculum else 0.0) for i, p in enumerate(per)]
     ts = trainer.set_fault_mix(ts, np.stack([w for w, _, _ in new]), np.array([s for _, s, _ in new]))
     return [{"fault_share": float(1.0 - w[0]), "onset_scale": float(s), "level": float(lv),
-             "success": [float(x) for x in p["success"]],
+             "success": [float(x) for x in fault_mix.matrix_success(p["success"])],
              "top": [trainer.gait.cases[c] for c in np.argsort(-w[1:])[:3] + 1]}
             for (w, s, lv), p in zip(new, per)]
 

@@ -88,8 +88,8 @@ class Trainer:
     self.config_hp = hparams.defaults(env_config, td3_config)  # Python floats: what the env pays
     self.gait = gait_eval.GaitEval(self.base_env, gait_eval.cases_for(env_config),
                                    train_config.eval_episodes)
-    if self.mixing and tuple(self.gait.cases) != faults.condition_names():
-      raise AssertionError("the fault mix reads the gait eval's cases as faults.condition_names()")
+    if self.mixing and tuple(self.gait.cases[:faults.NUM_CONDITIONS]) != faults.condition_names():
+      raise AssertionError("the fault mix reads the gait eval's first cases as faults.condition_names()")
     # XLA compile options of these jits alone (TrainConfig.xla_options; None: XLA's defaults)
     self.compiler_options = xla_options.jit_options(train_config.xla_options)
     jit = functools.partial(jax.jit, compiler_options=self.compiler_options)
