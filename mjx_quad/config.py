@@ -13,6 +13,7 @@ from `train_config.py`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Optional, Tuple
 
 from mjx_quad.dr_config import (  # noqa: F401  (its names are part of the config vocabulary)
@@ -200,6 +201,8 @@ class EnvConfig:
       raise ValueError("EnvConfig.observe_body_vel is an onboard term (obs 'onboard')")
     if self.observe_heading and self.obs != "onboard":
       raise ValueError("EnvConfig.observe_heading is an onboard term (obs 'onboard')")
+    if not math.isfinite(self.heading_weight):
+      raise ValueError(f"EnvConfig.heading_weight must be finite, got {self.heading_weight!r}")
     if self.heading_weight != 0.0 and self.reward != "onboard":
       raise ValueError(f"EnvConfig.heading_weight {self.heading_weight!r} acts on the onboard reward's "
                        f"heading term: reward 'onboard' (got {self.reward!r})")

@@ -225,7 +225,7 @@ MUTATIONS: List[Mutation] = [
              "vx, vy = data.qvel[0], data.qvel[1]", "vx, vy = data.qvel[0], data.qvel[0]",
              ("tests/test_path_obs.py",)),
     Mutation("heading_not_zeroed_at_the_first_reading", "mjx_quad/deploy/controller.py",
-             "self.yaw0 = psi if self.yaw0 is None else self.yaw0", "self.yaw0 = 0.0",
+             "yaw0 = psi if yaw0 is None else yaw0", "yaw0 = 0.0",
              ("tests/test_deploy.py::test_a_heading_policy_zeroes_the_yaw_at_its_first_reading",)),
     Mutation("heading_yaw_drops_the_xy_term", "mjx_quad/sim/observation.py",
              "2.0 * (w * z + x * y)", "2.0 * (w * z)",

@@ -408,9 +408,10 @@ def test_policies_that_need_privileged_terms_are_refused(policy_dir, tmp_path):
 def test_a_heading_policy_zeroes_the_yaw_at_its_first_reading(tmp_path):
   """observe_heading: the term is (cos, sin) of the IMU's yaw minus the yaw of the first reading
   after reset(), by hand from the quaternion's ZYX yaw; a gravity reading alone is refused."""
-  cfg = EnvConfig(obs="onboard", history=0, observe_fault=False, observe_heading=True)
+  cfg = EnvConfig(obs="onboard", history=0, observe_fault=True, observe_heading=True)
   env = QuadrupedEnv(cfg)
-  assert [t[0] for t in env.obs_layout()][-1] == "heading" and env.observation_size == 42 + 2
+  names = [t[0] for t in env.obs_layout()]
+  assert names[names.index("prev_action") + 1] == "heading" and env.observation_size == 42 + 2 + 24
   rng = np.random.default_rng(5)
   d = env.observation_size
   params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
@@ -430,6 +431,14 @@ def test_a_heading_policy_zeroes_the_yaw_at_its_first_reading(tmp_path):
     np.testing.assert_allclose(c.term("heading"), [np.cos(want), np.sin(want)], atol=1e-9)
   c.reset()
   c.step(quat=quat_of(-2.0), **x)
+  np.testing.assert_allclose(c.term("heading"), [1.0, 0.0], atol=1e-12)
+  # a refused first step (its fault flags contradict each other, found after the heading is built)
+  # sets no zero: the first accepted one does
+  c.reset()
+  both = np.eye(12)[0]
+  with pytest.raises(ControllerError, match="flagged both free and locked"):
+    c.step(quat=quat_of(1.0), fault_free=both, fault_locked=both, **x)
+  c.step(quat=quat_of(0.0), **x)
   np.testing.assert_allclose(c.term("heading"), [1.0, 0.0], atol=1e-12)
   with pytest.raises(ControllerError, match="observes the heading"):
     c.step(gravity=[0.0, 0.0, -1.0], **x)

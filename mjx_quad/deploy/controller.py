@@ -270,11 +270,12 @@ class Controller:
     obs[t["prev_action"]] = self.prev_action * s["prev_action"]
     if self.observes_body_vel:
       obs[t["lin_vel_body"]] = self._vec("body_vel", body_vel) * s["lin_vel_body"]
-    if self.observes_heading:
+    yaw0 = self.yaw0
+    if self.observes_heading:  # the zero is kept only once the step is accepted (below)
       wq, xq, yq, zq = np.asarray(quat, np.float64) / np.linalg.norm(quat)
       psi = np.arctan2(2.0 * (wq * zq + xq * yq), 1.0 - 2.0 * (yq * yq + zq * zq))
-      self.yaw0 = psi if self.yaw0 is None else self.yaw0
-      obs[t["heading"]] = np.array([np.cos(psi - self.yaw0), np.sin(psi - self.yaw0)]) * s["heading"]
+      yaw0 = psi if yaw0 is None else yaw0
+      obs[t["heading"]] = np.array([np.cos(psi - yaw0), np.sin(psi - yaw0)]) * s["heading"]
     if self.observes_fault:
       free, locked = self._flags("fault_free", fault_free), self._flags("fault_locked", fault_locked)
       both = np.flatnonzero((free > 0) & (locked > 0))
@@ -288,7 +289,7 @@ class Controller:
       self._history[0] = obs[:self.base_size]
     a = np.clip(np.asarray(self.policy(obs), np.float64), -1.0, 1.0)  # as the env: clipped,
     a[np.isnan(a)] = 0.0                                                # NaN -> 0
-    self.obs, self.prev_action = obs, a
+    self.obs, self.prev_action, self.yaw0 = obs, a, yaw0
     self.steps += 1
     if self.mode == "pd":
       target, tau_ff = (self._home + a * self._range)[self._to_sdk], self._zeros

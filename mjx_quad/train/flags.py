@@ -111,11 +111,11 @@ FLAGS = [
     ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab | track (seed reward, "
      "movement incentive paid on the reference path x = v_target*t) | onboard (heading-frame speed, "
      "yaw rate: what an onboard actor can act on; mjx_quad/sim/rewards.py)"),
-    ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward"),
+    ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward (--reward onboard: K2 weights the yaw rate^2)"),
     ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
     ("--lateral-sigma", "env", "lateral_sigma", float, "--reward track: width of the path kernel in y, m "
      "(unset = the kernel sees x only)"),
-    ("--sway-weight", "env", "sway_weight", float, "--reward track: K5 of its sway term K5*v_y^2 (0 = off)"),
+    ("--sway-weight", "env", "sway_weight", float, "--reward track: K5 of its sway term K5*v_y^2; --reward onboard: of its sideways-speed term (0 = off)"),
     ("--offset-weight", "env", "offset_weight", float, "--reward track: K6 of its offset term K6*|y| (0 = off)"),
     ("--target-speed", "env", "target_speed", float, "v_target of r_v, m/s"),
     ("--nominal-height", "env", "nominal_height", float, "z_nom of r_Fs, m"),
