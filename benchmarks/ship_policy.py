@@ -77,22 +77,22 @@ def double_rows(d: Dict[str, Any]) -> List[str]:
 
 
 def robustness_rows(m: Dict[str, Any]) -> List[str]:
-  """The variant table of an eval.py robustness.json: no-fall rate overall and per case, speed."""
+  """The variant table of an eval.py robustness.json: no-fall rate overall and per case (one column
+  each for up to 5 cases, else the worst case), healthy speed."""
   cases = m["cases"]
-  out = [f"{len(cases)} cases x {m['episodes']} starts per variant, {m['duration_s']:g} s, backend "
-         f"{m['backend']}, mid-gait onset {m['mid_onset_s'][0]:g}..{m['mid_onset_s'][1]:g} s "
-         "(definitions: `python eval.py --help`, docs/robustness.md):", "",
-         "| variant | no fall | " + " | ".join(f"`{c}`" for c in cases) + " | healthy speed m/s |",
-         "| --- | ---: |" + " ---: |" * len(cases) + " ---: |"] if len(cases) <= 5 else [
-         f"{len(cases)} cases x {m['episodes']} starts per variant, {m['duration_s']:g} s, backend {m['backend']}:", "",
-         "| variant | no fall | worst case | healthy speed m/s |", "| --- | ---: | --- | ---: |"]
+  wide = len(cases) <= 5
+  head = f"{len(cases)} cases x {m['episodes']} starts per variant, {m['duration_s']:g} s, backend {m['backend']}"
+  if wide:
+    out = [f"{head}, mid-gait onset {m['mid_onset_s'][0]:g}..{m['mid_onset_s'][1]:g} s "
+           "(definitions: `python eval.py --help`, docs/robustness.md):", "",
+           "| variant | no fall | " + " | ".join(f"`{c}`" for c in cases) + " | healthy speed m/s |",
+           "| --- | ---: |" + " ---: |" * len(cases) + " ---: |"]
+  else:
+    out = [f"{head}:", "", "| variant | no fall | worst case | healthy speed m/s |", "| --- | ---: | --- | ---: |"]
   for name, r in m["variants"].items():
-    if len(cases) <= 5:
-      per = " | ".join(f"{r['cases'][c]['no_fall']:.0%}" for c in cases)
-      out.append(f"| {name} | {r['overall_no_fall']:.0%} | {per} | {r['healthy_speed_mps']:.3f} |")
-    else:
-      out.append(f"| {name} | {r['overall_no_fall']:.0%} | {r['worst_case']} {r['worst_no_fall']:.0%} | "
-                 f"{r['healthy_speed_mps']:.3f} |")
+    mid = (" | ".join(f"{r['cases'][c]['no_fall']:.0%}" for c in cases) if wide
+           else f"{r['worst_case']} {r['worst_no_fall']:.0%}")
+    out.append(f"| {name} | {r['overall_no_fall']:.0%} | {mid} | {r['healthy_speed_mps']:.3f} |")
   return out
 
 

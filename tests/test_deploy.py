@@ -281,6 +281,15 @@ def test_deploy_loop_without_noise_sees_what_the_env_sees(env, policy_dir):
   assert any(r["free"].any() for r in rec)
 
 
+def _random_controller(env, path, rng, hidden):
+  """A Controller on a random one-hidden-layer MLP for env's observation, saved to path."""
+  sizes = [(env.observation_size, hidden), (hidden, 12)]
+  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
+                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
+  export.save_policy(path, params, env=env)
+  return Controller(path)
+
+
 def test_a_body_velocity_policy_without_fault_flags(tmp_path):
   """observe_body_vel on, observe_fault off, history 1: the estimator's velocity is the term
   lin_vel_body, in the history too; fault flags are refused, a missing velocity too."""
@@ -289,12 +298,7 @@ def test_a_body_velocity_policy_without_fault_flags(tmp_path):
   rng = np.random.default_rng(4)
   d = env.observation_size
   assert d == 2 * 45
-  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
-                                      "bias": np.zeros(b, np.float32)}
-                       for i, (a, b) in enumerate([(d, 32), (32, 12)])}}
-  path = str(tmp_path / "body_vel")
-  export.save_policy(path, params, env=env)
-  c = Controller(path)
+  c = _random_controller(env, str(tmp_path / "body_vel"), rng, 32)
   qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
   prev_base = np.zeros(45)
   for k in range(3):
@@ -413,13 +417,7 @@ def test_a_heading_policy_zeroes_the_yaw_at_its_first_reading(tmp_path):
   names = [t[0] for t in env.obs_layout()]
   assert names[names.index("prev_action") + 1] == "heading" and env.observation_size == 42 + 2 + 24
   rng = np.random.default_rng(5)
-  d = env.observation_size
-  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
-                                      "bias": np.zeros(b, np.float32)}
-                       for i, (a, b) in enumerate([(d, 16), (16, 12)])}}
-  path = str(tmp_path / "heading")
-  export.save_policy(path, params, env=env)
-  c = Controller(path)
+  c = _random_controller(env, str(tmp_path / "heading"), rng, 16)
 
   def quat_of(yaw, pitch=0.0):  # (w, x, y, z) of Rz(yaw) Ry(pitch)
     return np.array([np.cos(yaw / 2) * np.cos(pitch / 2), -np.sin(yaw / 2) * np.sin(pitch / 2),

@@ -75,7 +75,7 @@ def base_layout(cfg) -> List[Tuple[str, int, float, str]]:
     out = [("gravity", 3, 1.0, GRAVITY_SOURCE), ("ang_vel", 3, 1.0, "qvel[3:6]")] + joints
     if cfg.observe_body_vel:
       out.append(("lin_vel_body", 3, 1.0, BODY_VEL_SOURCE))
-    if getattr(cfg, "observe_heading", False):
+    if cfg.observe_heading:
       out.append(("heading", 2, 1.0, HEADING_SOURCE))
     return out
   return [("height", 1, 1.0, "qpos[2]"), ("lateral", 1, 1.0, "qpos[1]"),
@@ -156,14 +156,14 @@ def measure(cfg, qpos, qvel, qadr, dadr, home, xp=np) -> Dict[str, object]:
     m["gravity"] = gravity(qpos[3:7], xp)
     if cfg.observe_body_vel:
       m["lin_vel"] = rotate_to_body(qpos[3:7], qvel[0:3], xp)
-    if getattr(cfg, "observe_heading", False):
+    if cfg.observe_heading:
       m["heading"] = heading(qpos[3:7], xp)
   else:
     m.update(height=qpos[2:3], lateral=qpos[1:2], quat=qpos[3:7], lin_vel=qvel[0:3])
   return m
 
 
-_PRIVILEGED = types.SimpleNamespace(obs="privileged", observe_body_vel=False)
+_PRIVILEGED = types.SimpleNamespace(obs="privileged", observe_body_vel=False, observe_heading=False)
 
 
 def privileged_state(qpos, qvel, qadr, dadr, home, xp=np) -> list:
@@ -177,5 +177,5 @@ def base_terms(cfg, m: Dict[str, object], prev_action) -> list:
   joints = [m["joint_pos"], m["joint_vel"] * JOINT_VEL_SCALE, prev_action]
   if cfg.obs == "onboard":
     return ([m["gravity"], m["gyro"]] + joints + ([m["lin_vel"]] if cfg.observe_body_vel else [])
-            + ([m["heading"]] if getattr(cfg, "observe_heading", False) else []))
+            + ([m["heading"]] if cfg.observe_heading else []))
   return [m["height"], m["lateral"], m["quat"], m["lin_vel"], m["gyro"]] + joints
