@@ -107,6 +107,13 @@ class EnvConfig:
     start: the IMU's orientation, zeroed by the deploy Controller at its first reading).
   heading_weight: K7 of the `onboard` reward's heading term K7*(1 - cos yaw) (0 = off, the default;
     negative holds the start's heading, which the actor sees only with observe_heading).
+  observe_odometry: onboard only, with observe_body_vel: append the dead-reckoned path error
+    (x_hat - target_speed*t, y_hat): the estimator's body-frame velocity rotated by the IMU's
+    orientation and summed over the control steps since the start (its noise accumulates as a
+    real odometer's drift does; the deploy Controller integrates it the same way).
+  pay_on_path: the `onboard` reward pays its movement incentive K4*r_Km only on the reference path,
+    times the `track` reward's kernel of widths track_sigma / lateral_sigma (the true position: a
+    training signal; the actor sees the path only through observe_odometry). False: paid always.
   dr: domain randomization (DRConfig; the default: none).
   critic_obs: 'same' (the critic sees what the actor sees) or 'privileged' (an asymmetric critic:
     the observation ends with a critic-only term of privileged state, mjx_quad/sim/observation.py
@@ -143,6 +150,8 @@ class EnvConfig:
   observe_body_vel: bool = False
   observe_heading: bool = False
   heading_weight: float = 0.0
+  observe_odometry: bool = False
+  pay_on_path: bool = False
   dr: DRConfig = DRConfig()
   critic_obs: str = "same"
   min_height: float = 0.15
@@ -201,6 +210,12 @@ class EnvConfig:
       raise ValueError("EnvConfig.observe_body_vel is an onboard term (obs 'onboard')")
     if self.observe_heading and self.obs != "onboard":
       raise ValueError("EnvConfig.observe_heading is an onboard term (obs 'onboard')")
+    if self.observe_odometry and not (self.obs == "onboard" and self.observe_body_vel):
+      raise ValueError("EnvConfig.observe_odometry integrates the estimator's body velocity: it needs "
+                       "obs 'onboard' and observe_body_vel")
+    if self.pay_on_path and self.reward != "onboard":
+      raise ValueError(f"EnvConfig.pay_on_path acts on the onboard reward's movement incentive: reward "
+                       f"'onboard' (got {self.reward!r}; 'track' pays on the path already)")
     if not math.isfinite(self.heading_weight):
       raise ValueError(f"EnvConfig.heading_weight must be finite, got {self.heading_weight!r}")
     if self.heading_weight != 0.0 and self.reward != "onboard":

@@ -266,8 +266,10 @@ def test_deploy_loop_without_noise_sees_what_the_env_sees(env, policy_dir):
   rec = deploy_loop(policy_dir, steps=10, noise=0.0, latency_substeps=0, seed=2)
   fault = faults.parse(FAULT)
   data0 = env._data0
-  obs_fn = jax.jit(lambda qpos, qvel, t, prev, hist: env._obs(
-      data0.replace(qpos=qpos, qvel=qvel, time=t), prev, fault, hist))
+  def obs_fn(qpos, qvel, t, prev, hist):
+    data = data0.replace(qpos=qpos, qvel=qvel, time=t)
+    return env._obs(data, env._measure(data), prev, fault, hist)
+  obs_fn = jax.jit(obs_fn)
   pol = export.load_policy(policy_dir)
   hist, prev = np.zeros((2, 42), np.float32), np.zeros(12, np.float32)
   for k, r in enumerate(rec):

@@ -334,7 +334,8 @@ def test_native_onboard_observation_equals_the_mjx_envs(lp):
   prev = rng.uniform(-1, 1, 12).astype(np.float32)
   hist = rng.normal(size=(2, 47)).astype(np.float32)
   fault = faults.parse("FR_knee:free@0.2,RL_hip:locked@0.5")
-  want = np.asarray(env._obs(mjx.put_data(m, d), jnp.asarray(prev), fault, jnp.asarray(hist)))
+  data = mjx.put_data(m, d)
+  want = np.asarray(env._obs(data, env._measure(data), jnp.asarray(prev), fault, jnp.asarray(hist)))
   fd = ev.fault_dicts(ev.stack_faults([fault]))[0]
   got = nr.obs(d, prev, *nr.active(fd, d.time), hist)
   np.testing.assert_allclose(got, want, atol=2e-6)

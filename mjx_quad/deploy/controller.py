@@ -12,7 +12,9 @@ policy.json records them): gravity R(q)^T (0, 0, -1) from the IMU quaternion (w,
 projected gravity itself; gyro (rad/s, torso frame); joint encoders minus the standing pose;
 joint velocities times policy.json's scale; the previous action; the fault flags; an optional
 body-frame velocity estimate; an optional heading (cos, sin of the IMU's yaw minus its yaw at the
-first step after `reset()`, so the robot's start heading is 0 as in training); and the history of these base terms (newest first, zeros before
+first step after `reset()`, so the robot's start heading is 0 as in training); an optional odometry
+(the body velocity estimate rotated into the start's frame and summed at the control rate since
+`reset()`, against the reference path x = target_speed * t); and the history of these base terms (newest first, zeros before
 the first step). It keeps that history and the previous action itself; `reset()` starts an
 episode. The observation normaliser and its clip are the policy's (`export.load_policy`).
 
@@ -94,6 +96,8 @@ class Controller:
     self.joint_names, self._to_policy = _joint_order(joint_names, self.policy_joints, model)
     self._to_sdk = np.argsort(self._to_policy)
     self.control_dt = float(meta.get("control_dt", 0.025))
+    # the forward speed the policy was trained to walk at: the odometry term's reference path
+    self.target_speed = float((meta.get("env_config") or {}).get("target_speed", 0.2))
     self.mode = act.get("mode", "pd")
     if self.mode not in ("pd", "torque"):
       raise ControllerError(f"policy.json action.mode {self.mode!r} is neither 'pd' nor 'torque'")
@@ -117,7 +121,7 @@ class Controller:
   def _plan(self, obs_meta: dict) -> None:
     n = self.n
     sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3, heading=2,
-                 fault_free=n, fault_locked=n)
+                 fault_free=n, fault_locked=n, odometry=2)
     terms = sorted(obs_meta["terms"], key=lambda t: t["offset"])
     self.obs_size = int(obs_meta["size"])
     self.terms: Dict[str, slice] = {}
@@ -161,6 +165,9 @@ class Controller:
     self.observes_fault = "fault_free" in self.terms
     self.observes_body_vel = "lin_vel_body" in self.terms
     self.observes_heading = "heading" in self.terms
+    self.observes_odometry = "odometry" in self.terms
+    if self.observes_odometry and not self.observes_body_vel:
+      raise ControllerError("policy observes the odometry but not the body velocity it integrates")
 
   # ----- episode state ------------------------------------------------------
   def reset(self) -> None:
@@ -170,6 +177,7 @@ class Controller:
     self.obs = np.zeros(self.obs_size)              # the last observation (raw, policy layout)
     self.steps = 0
     self.yaw0 = None                                # the heading's zero: the first reading's yaw
+    self.odo = np.zeros(2)                          # the odometer (x_hat, y_hat), m, start frame
 
   @property
   def policy_index(self) -> np.ndarray:
@@ -250,8 +258,9 @@ class Controller:
     world; or gravity: gravity's unit direction in the torso frame; fault_free, fault_locked:
     0/1 per joint (default: no fault known); body_vel: the torso's velocity in the torso frame
     (m/s) from a state estimator, for a policy that observes it."""
-    if self.observes_heading and quat is None:
-      raise ControllerError("policy observes the heading (yaw relative to the start): pass quat, not gravity")
+    if (self.observes_heading or self.observes_odometry) and quat is None:
+      raise ControllerError(f"policy observes the {'heading' if self.observes_heading else 'odometry'} "
+                            f"(relative to the start's yaw): pass quat, not gravity")
     g = self._gravity(quat, gravity)
     w = self._vec("gyro", gyro)
     q = self._vec("joint_pos", joint_pos, joints=True)[self._to_policy]
@@ -270,12 +279,23 @@ class Controller:
     obs[t["prev_action"]] = self.prev_action * s["prev_action"]
     if self.observes_body_vel:
       obs[t["lin_vel_body"]] = self._vec("body_vel", body_vel) * s["lin_vel_body"]
-    yaw0 = self.yaw0
-    if self.observes_heading:  # the zero is kept only once the step is accepted (below)
+    yaw0, odo = self.yaw0, self.odo
+    if self.observes_heading or self.observes_odometry:  # the zero is kept once the step is accepted
       wq, xq, yq, zq = np.asarray(quat, np.float64) / np.linalg.norm(quat)
       psi = np.arctan2(2.0 * (wq * zq + xq * yq), 1.0 - 2.0 * (yq * yq + zq * zq))
       yaw0 = psi if yaw0 is None else yaw0
+    if self.observes_heading:
       obs[t["heading"]] = np.array([np.cos(psi - yaw0), np.sin(psi - yaw0)]) * s["heading"]
+    if self.observes_odometry:  # dead reckoning: R_z(-yaw0) R(q) v_est, summed after the first step
+      if self.steps:
+        v = np.asarray(body_vel, np.float64)
+        u = np.array([xq, yq, zq])
+        tv = 2.0 * np.cross(u, v)
+        vw = v + wq * tv + np.cross(u, tv)  # R(q) v
+        c, sn = np.cos(yaw0), np.sin(yaw0)
+        odo = odo + self.control_dt * np.array([c * vw[0] + sn * vw[1], c * vw[1] - sn * vw[0]])
+      obs[t["odometry"]] = np.array([odo[0] - self.target_speed * self.steps * self.control_dt,
+                                     odo[1]]) * s["odometry"]
     if self.observes_fault:
       free, locked = self._flags("fault_free", fault_free), self._flags("fault_locked", fault_locked)
       both = np.flatnonzero((free > 0) & (locked > 0))
@@ -289,7 +309,7 @@ class Controller:
       self._history[0] = obs[:self.base_size]
     a = np.clip(np.asarray(self.policy(obs), np.float64), -1.0, 1.0)  # as the env: clipped,
     a[np.isnan(a)] = 0.0                                                # NaN -> 0
-    self.obs, self.prev_action, self.yaw0 = obs, a, yaw0
+    self.obs, self.prev_action, self.yaw0, self.odo = obs, a, yaw0, odo
     self.steps += 1
     if self.mode == "pd":
       target, tau_ff = (self._home + a * self._range)[self._to_sdk], self._zeros

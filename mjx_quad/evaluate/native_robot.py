@@ -2,7 +2,7 @@
 policy.json alone (its observation terms and sources, its action mapping) and the MJCF by name.
 
 Observations: the privileged terms and the onboard ones (gravity, gyro, encoders, previous action,
-body-frame velocity, heading, fault flags, a history of any base size), each read through
+body-frame velocity, heading, odometry, fault flags, a history of any base size), each read through
 mjx_quad/sim/observation.py's `measure` with numpy, the same definition the MJX env uses; a term
 whose source this backend does not know is a PolicyError. Torque: PD (or direct) with clipping,
 under a perturbation's draw with its gain error and motor strength (mjx_quad/evaluate/perturb.py).
@@ -29,7 +29,7 @@ PATH_SOURCE = observation.PATH_SOURCE  # = env.PATH_SOURCE
 NATIVE_SOURCES = {
     "height": "qpos[2]", "lateral": "qpos[1]", "quat": "qpos[3:7]", "lin_vel": "qvel[0:3]",
     "ang_vel": "qvel[3:6]", "gravity": observation.GRAVITY_SOURCE, "lin_vel_body": observation.BODY_VEL_SOURCE,
-    "heading": observation.HEADING_SOURCE,
+    "heading": observation.HEADING_SOURCE, "odometry": observation.ODOMETRY_SOURCE,
     "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints", "joint_vel": "qvel[jnt_dofadr[joints]]",
     "prev_action": "previous action", "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)", "path_error": PATH_SOURCE,
@@ -112,6 +112,7 @@ class NativeRobot:
     self.obs_kind = types.SimpleNamespace(obs="onboard" if "gravity" in names else "privileged",
                                           observe_body_vel="lin_vel_body" in names,
                                           observe_heading="heading" in names)
+    self.observes_odometry = "odometry" in names
     self.history = next((size // self.base for name, _, size, _ in self.terms if name == "history"), 0)
     cfg = lp.env_config
     self.target_speed = cfg.target_speed
@@ -132,19 +133,25 @@ class NativeRobot:
     on = t + self.fault_t_tol >= fault_b["onset_s"]
     return fault_b["free"] & on, fault_b["locked"] & on
 
-  def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
-          history: Optional[np.ndarray] = None, noise=None) -> np.ndarray:
-    """The policy's observation of MjData `d`; noise (DRConfig, numpy Generator): sensor noise on
-    the measured quantities before scaling (perturb.add_noise)."""
+  def measure(self, d, noise=None) -> Dict[str, np.ndarray]:
+    """What the sensors read in MjData `d` (observation.measure); noise (DRConfig, numpy Generator):
+    sensor noise on the measured quantities before scaling (perturb.add_noise)."""
     m = observation.measure(self.obs_kind, d.qpos, d.qvel, self.qadr, self.dadr, self.home, np)
-    if noise is not None:
-      m = perturb.add_noise(noise[0], noise[1], m)
+    return m if noise is None else perturb.add_noise(noise[0], noise[1], m)
+
+  def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
+          history: Optional[np.ndarray] = None, noise=None, odo: Optional[np.ndarray] = None,
+          m: Optional[Dict[str, np.ndarray]] = None) -> np.ndarray:
+    """The policy's observation of MjData `d` from `m` (default: `measure(d, noise)`); odo: the
+    odometer's (x_hat, y_hat) for a policy that observes it (observation.odometry_step)."""
+    m = self.measure(d, noise) if m is None else m
     parts = {
         "prev_action": lambda: prev_action,
         "fault_free": lambda: free_now.astype(np.float64),
         "fault_locked": lambda: locked_now.astype(np.float64),
         "path_error": lambda: d.qpos[0:1] - self.target_speed * d.time,
         "history": lambda: history.reshape(-1),
+        "odometry": lambda: observation.odometry_term(odo, self.target_speed, d.time),
     }
     out = np.zeros(self.lp.policy.obs_size, np.float64)
     for name, off, size, scale in self.terms:

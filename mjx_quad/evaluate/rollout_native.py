@@ -19,6 +19,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from mjx_quad.evaluate import perturb
+from mjx_quad.sim import observation
 from mjx_quad.evaluate.metrics import finish_trajectory
 from mjx_quad.evaluate.native_robot import (  # noqa: F401  (part of this backend's names)
     MEASURED, NATIVE_SOURCES, PATH_SOURCE, NativeRobot)
@@ -129,12 +130,17 @@ def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out
   prev = np.zeros((B, nj), np.float32)
   H, base_n = nr.history, nr.base
   hist = np.zeros((B, H, base_n), np.float32)
+  odo = np.zeros((B, 2))  # the odometer of a policy that observes it: 0 at the first step
   past: List[np.ndarray] = []  # every control step's actions [B, 12], for the latency
   zeros = np.zeros(nj)
   for k in range(steps):
     if actions is None or "obs" in record:  # (scripted actions: observed only to be recorded)
-      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b],
-                             None if noise_rng is None else (p.dr, noise_rng[b])) for b in range(B)])
+      ms = [nr.measure(datas[b], None if noise_rng is None else (p.dr, noise_rng[b])) for b in range(B)]
+      if nr.observes_odometry and k > 0:  # dead reckoning on the estimator's (noisy) velocity
+        odo = np.stack([observation.odometry_step(odo[b], datas[b].qpos[3:7], ms[b]["lin_vel"], nr.control_dt)
+                        for b in range(B)])
+      obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b], odo=odo[b],
+                             m=ms[b]) for b in range(B)])
       if H:  # this step's base observation becomes the newest history entry
         hist = np.concatenate([obs[:, None, :base_n], hist[:, :-1]], axis=1)
       for b in range(B if "obs" in record else 0):

@@ -84,9 +84,10 @@ class QuadrupedEnv(brax_base.Env):
     self._act = r.actuator_id
     self._eq = r.lock_eq_id
     self._home_qpos = jnp.asarray(r.home_qpos, jnp.float32)
-    if config.observe_heading and abs(float(observation.yaw(np.asarray(r.home_qpos[3:7], np.float64)))) > 1e-6:
-      raise ValueError("EnvConfig.observe_heading needs a home pose at yaw 0 (the heading is the yaw "
-                       f"relative to the start), got quaternion {list(r.home_qpos[3:7])}")
+    if ((config.observe_heading or config.observe_odometry)
+        and abs(float(observation.yaw(np.asarray(r.home_qpos[3:7], np.float64)))) > 1e-6):
+      raise ValueError("EnvConfig.observe_heading / observe_odometry need a home pose at yaw 0 (the start's "
+                       f"frame is the world's), got quaternion {list(r.home_qpos[3:7])}")
     self._home = jnp.asarray(r.home_joints, jnp.float32)
     self._qpos0 = jnp.asarray(self.mj_model.qpos0[self._qadr], jnp.float32)
     self._eq_data0 = jnp.asarray(self.mj_model.eq_data, jnp.float32)
@@ -162,7 +163,11 @@ class QuadrupedEnv(brax_base.Env):
       info["dr"] = randomize.sample(self._dr, k_dr, robot.NUM_JOINTS, self.robot.physics_dt)
       if self._lags:
         info["past_actions"] = jnp.zeros((self._lags, robot.NUM_JOINTS))
-    obs = self._obs(data, prev_action, fault, info.get("history"), key, info.get("dr"))
+    odo = None
+    if self.config.observe_odometry:  # the odometer starts at 0 (the first step adds nothing)
+      odo = info["odo"] = jnp.zeros(2)
+    obs = self._obs(data, self._measure(data, key), prev_action, fault, info.get("history"),
+                    info.get("dr"), odo)
     _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
     metrics = {k: jnp.zeros(()) for k in terms}
     metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
@@ -202,7 +207,12 @@ class QuadrupedEnv(brax_base.Env):
     history = None
     if cfg.history:  # this step's observation becomes the newest history entry
       history = jnp.concatenate([state.obs[None, :self._base], state.info["history"][:-1]])
-    obs = jnp.where(finite, self._obs(data, action, fault, history, key, dr), 0.0)
+    m = self._measure(data, key)
+    odo = None
+    if cfg.observe_odometry:  # dead reckoning on the estimator's (noisy) velocity
+      odo = jnp.where(finite, observation.odometry_step(state.info["odo"], data.qpos[3:7], m["lin_vel"],
+                                                        cfg.control_dt, jnp), 0.0)
+    obs = jnp.where(finite, self._obs(data, m, action, fault, history, dr, odo), 0.0)
     # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
     metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
@@ -210,6 +220,8 @@ class QuadrupedEnv(brax_base.Env):
                 truncation=truncated.astype(jnp.float32), **info_dr)
     if cfg.history:
       info["history"] = history
+    if odo is not None:
+      info["odo"] = odo
     return state.replace(pipeline_state=data, obs=obs, reward=reward,
                          done=(terminated | truncated).astype(jnp.float32),
                          metrics=metrics, info=info)
@@ -260,12 +272,14 @@ class QuadrupedEnv(brax_base.Env):
     (data, lock_q), _ = jax.lax.scan(substep, (data, lock_q), jnp.arange(self.substeps))
     return data, lock_q
 
-  def _obs(self, data: mjx.Data, prev_action: jax.Array, fault: faults.FaultState,
-           history: Optional[jax.Array] = None, noise_key: Optional[jax.Array] = None,
-           dr: Optional[randomize.Params] = None) -> jax.Array:
+  def _measure(self, data: mjx.Data, noise_key: Optional[jax.Array] = None) -> dict:
+    """What the robot's sensors read now (observation.measure), with the draw's noise if a key."""
     m = observation.measure(self.config, data.qpos, data.qvel, self._qadr, self._dadr, self._home, jnp)
-    if noise_key is not None:
-      m = randomize.add_noise(self._dr, noise_key, m)
+    return m if noise_key is None else randomize.add_noise(self._dr, noise_key, m)
+
+  def _obs(self, data: mjx.Data, m: dict, prev_action: jax.Array, fault: faults.FaultState,
+           history: Optional[jax.Array] = None, dr: Optional[randomize.Params] = None,
+           odo: Optional[jax.Array] = None) -> jax.Array:
     parts = observation.base_terms(self.config, m, prev_action)
     flags = [f.astype(jnp.float32) for f in faults.active(fault, data.time + self._fault_t_tol)]
     path = data.qpos[0:1] - self.config.target_speed * data.time
@@ -273,6 +287,8 @@ class QuadrupedEnv(brax_base.Env):
       parts += flags
     if self.config.observe_path:
       parts.append(path)
+    if odo is not None:
+      parts.append(observation.odometry_term(odo, self.config.target_speed, data.time, jnp))
     if history is not None:
       parts.append(history.reshape(-1))
     if self.config.critic_obs == "privileged":  # the critic's term (observation.CRITIC_SOURCE)

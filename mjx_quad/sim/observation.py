@@ -19,7 +19,11 @@ Two kinds (`EnvConfig.obs`):
                       zeroes it at its first reading; the packaged robots start at yaw 0)
 
   then, as in both kinds, the fault flags (EnvConfig.observe_fault: a fault detector's or a
-  known fault's output) and the history of the base terms above (EnvConfig.history).
+  known fault's output), for the onboard kind with EnvConfig.observe_odometry the dead-reckoned
+  path error (odometry, 2: x_hat - target_speed * t and y_hat, m, in the start's frame, where
+  (x_hat, y_hat) sums control_dt * (R(q) v_est)_xy over the control steps since the start: the
+  estimator's noisy body velocity integrated, as an odometer drifts), and the history of the base
+  terms above (EnvConfig.history).
 
 The reward still reads privileged state (world velocity, height, lateral offset): it is a
 training signal, never needed on the robot.
@@ -42,6 +46,8 @@ GRAVITY_SOURCE = "R(qpos[3:7])^T [0, 0, -1]"
 BODY_VEL_SOURCE = "R(qpos[3:7])^T qvel[0:3]"
 HEADING_SOURCE = "(cos, sin) of yaw(qpos[3:7]) (ZYX), the start's yaw 0"
 PATH_SOURCE = "qpos[0] - target_speed * time"
+ODOMETRY_SOURCE = ("(x_hat - target_speed * time, y_hat); (x_hat, y_hat) = sum over the control steps "
+                   "after the first of control_dt * (R(qpos[3:7]) v_est)_xy, v_est = lin_vel_body as observed")
 
 # the MJCF sensor that gives each term on a robot (None: the controller's own state, or no
 # onboard sensor: a privileged term)
@@ -53,6 +59,8 @@ SENSORS = {
     "joint_vel": "jointvel (each action joint)",
     "lin_vel_body": "velocimeter (torso), from a state estimator",
     "heading": "framequat (torso): its yaw minus the yaw at the controller's first reading",
+    "odometry": ("velocimeter (torso) from a state estimator, rotated to the start's frame by framequat "
+                 "(torso) and summed over the control steps (dead reckoning)"),
     "prev_action": None,
     "fault_free": "fault detector (mjx_quad.detect) or a known fault",
     "fault_locked": "fault detector (mjx_quad.detect) or a known fault",
@@ -95,6 +103,8 @@ def layout(cfg) -> List[Tuple[str, int, float, str]]:
             ("fault_locked", 12, 1.0, "locked & (time >= onset)")]
   if cfg.observe_path:
     out.append(("path_error", 1, 1.0, PATH_SOURCE))
+  if cfg.observe_odometry:
+    out.append(("odometry", 2, 1.0, ODOMETRY_SOURCE))
   if cfg.history:
     out.append(("history", cfg.history * base_size(cfg), 1.0, history_source(base_size(cfg))))
   if critic_size(cfg):
@@ -139,6 +149,24 @@ def yaw(quat, xp=np):
   """The yaw (ZYX) of a unit quaternion (w, x, y, z), rad."""
   w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
   return xp.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def rotate_to_world(quat, v, xp=np):
+  """R(q) v: a body-frame vector in the world frame, for the body with orientation q = (w, x, y, z)."""
+  w, u = quat[..., :1], quat[..., 1:4]
+  t = 2.0 * xp.cross(u, v)
+  return v + w * t + xp.cross(u, t)
+
+
+def odometry_step(odo, quat, lin_vel_body, dt, xp=np):
+  """Dead reckoning, one control step: odo + dt * (R(q) v_body)_xy (the start's frame is the world's:
+  the packaged robots start at yaw 0; the Controller rotates by minus its first reading's yaw)."""
+  return odo + dt * rotate_to_world(quat, lin_vel_body, xp)[..., :2]
+
+
+def odometry_term(odo, target_speed, t, xp=np):
+  """The odometry term: the dead-reckoned position against the reference path x = target_speed * t."""
+  return xp.stack([odo[..., 0] - target_speed * t, odo[..., 1]], axis=-1)
 
 
 def heading(quat, xp=np):

@@ -34,6 +34,9 @@
          and + K7*r_hd, r_hd = 1 - cos(yaw), the heading's error from the start's (about yaw^2 / 2 near
          it, at most 2, so a robot turned away never pays more than 2*|K7| a step; K7 =
          EnvConfig.heading_weight, 0 by default: observable only with EnvConfig.observe_heading).
+         With EnvConfig.pay_on_path the movement incentive is paid on the reference path only, as
+         `track` pays it: K4*r_Km*r_track (its kernel of track_sigma / lateral_sigma; the actor
+         sees its path through EnvConfig.observe_odometry).
 
 Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
 """
@@ -142,8 +145,13 @@ def onboard(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.A
   terms = {"r_vh": -jnp.square(x.v_fwd - cfg.target_speed), "r_wz": jnp.square(x.w_z),
            "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg), "r_vs": jnp.square(x.v_side),
            "r_hd": 1.0 - jnp.cos(x.yaw)}
+  km = terms["r_Km"]
+  if cfg.pay_on_path:  # the movement incentive only on the reference path, as `track` pays it
+    terms["r_dx"], terms["r_yo"] = r_dx(x, cfg), r_yo(x, cfg)
+    terms["r_track"] = path_kernel(terms["r_dx"], terms["r_yo"], cfg.track_sigma, cfg.lateral_sigma)
+    km = km * terms["r_track"]
   k1, k2, k3, k4 = cfg.reward_weights
-  reward = (k1 * terms["r_vh"] + k2 * terms["r_wz"] + k3 * terms["r_Fs"] + k4 * terms["r_Km"]
+  reward = (k1 * terms["r_vh"] + k2 * terms["r_wz"] + k3 * terms["r_Fs"] + k4 * km
             + cfg.sway_weight * terms["r_vs"] + cfg.heading_weight * terms["r_hd"])
   return reward, terms
 
@@ -155,10 +163,10 @@ SHARES_WEIGHT = {"r_vh": "r_v", "r_wz": "r_yo", "r_vs": "r_vy"}
 
 def weighted_term(term: str, names) -> Optional[str]:
   """The term among `names` (a variant's terms) that the weight of seed / track term `term` acts on:
-  itself, or the onboard reward's term that shares its weight (SHARES_WEIGHT); None if neither."""
-  if term in names:
-    return term
-  return next((t for t, shared in SHARES_WEIGHT.items() if shared == term and t in names), None)
+  the onboard reward's term that shares its weight (SHARES_WEIGHT), else itself; None if neither.
+  (The onboard reward with pay_on_path reports r_yo too, for its path kernel: K2 stays on r_wz.)"""
+  shared = next((t for t, sh in SHARES_WEIGHT.items() if sh == term and t in names), None)
+  return shared if shared is not None else (term if term in names else None)
 
 # Stop targets (mean return of the last 100 episodes) that a walking policy reaches.
 # seed: the most an episode can earn is K4 * sum(Ts/Tf) = 25 (walking exactly at

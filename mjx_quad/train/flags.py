@@ -153,6 +153,10 @@ FLAGS = [
      "the IMU's yaw relative to the start)"),
     ("--heading-weight", "env", "heading_weight", float, "--reward onboard: K7 of its heading term K7*(1 - cos yaw) "
      "(0 = off)"),
+    ("--observe-odometry", "env", "observe_odometry", int, "--obs onboard with --observe-body-vel 1, 1: also the "
+     "dead-reckoned path error (the estimator's velocity integrated since the start, its noise drifting)"),
+    ("--pay-on-path", "env", "pay_on_path", int, "--reward onboard, 1: pay its movement incentive on the reference "
+     "path only (the track reward's kernel, --track-sigma / --lateral-sigma)"),
     ("--dr", "env", "dr", _dr, "domain randomization preset: none | default | hard (friction, masses, COM, "
      "joint damping/armature/friction, motor strength, kp/kd error, latency 0-50 ms, sensor noise, pushes; "
      "mjx_quad/dr_config.py DR_PRESETS)"),
@@ -236,5 +240,6 @@ FLAGS = [
     ("--curriculum", "train", "curriculum", int, "'random' faults, 1: the fault share (from a half) and the "
      "onset range (from the episode start) grow with the gait eval's success"),
 ]
-BOOL_FIELDS = ("observe_fault", "observe_path", "observe_body_vel", "observe_heading", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
+BOOL_FIELDS = ("observe_fault", "observe_path", "observe_body_vel", "observe_heading", "observe_odometry",
+               "pay_on_path", "normalize_obs", "save_buffer", "critic_layer_norm", "curriculum",
                "split_iteration")
