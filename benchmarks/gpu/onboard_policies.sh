@@ -12,11 +12,10 @@
 #   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity);
 #   the reward with the estimator's velocity: vel_seed (the seed reward, K1 = 5), vel_yaw (the onboard
 #   reward, a sweep over its yaw-rate weight K2), no_yaw (the onboard reward without its yaw-rate and
-#   sideways terms, no estimator), heading (the specialist that sees its heading and pays K7 -0.1 on
-#   1 - cos yaw: to hold a line; at most 0.2 a step, under the 0.3 at which a fall pays more),
-#   odometry (heading, plus the dead-reckoned path error observed and the movement incentive paid
-#   on the reference path: a 2 cm / 3 cm kernel; for the COM target), all_fault_heading (all_fault
-#   with heading's two switches)
+#   sideways terms, no estimator), no_heading (the specialist without the heading the preset
+#   observes and pays K7 -0.1 on 1 - cos yaw since 2026-12-25), odometry (the specialist that also
+#   observes the dead-reckoned path error and is paid its movement incentive on the reference path:
+#   a 2 cm / 3 cm kernel; trained to its time cap: for the COM target)
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
 # eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
 # learner (ROBUST=0: none; MATRIX=0: no all-fault matrix either). SEEDS_<job> sets one job's
@@ -41,9 +40,8 @@ declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5
                  [vel_seed]="--observe-body-vel 1 --reward seed --reward-weights 5,-20,-50,25"
                  [vel_yaw]="--observe-body-vel 1 --sweep lateral_weight=0,-0.05,-0.2 --sway-weight -1"
                  [no_yaw]="--reward-weights 5,0,-50,25 --sway-weight 0"
-                 [heading]="--observe-heading 1 --heading-weight -0.1"
-                 [odometry]="--observe-heading 1 --heading-weight -0.1 --observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000"
-                 [all_fault_heading]="--fault random --random-onset 0..5 --observe-heading 1 --heading-weight -0.1")
+                 [no_heading]="--observe-heading 0 --heading-weight 0"
+                 [odometry]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000")
 for job in $JOBS; do
   mkdir -p $W/$job; P=SEEDS_$job; POP="--population ${!P:-${SEEDS:-3}}"
   [[ "${ARGS[$job]}" == *--sweep* ]] && POP="--seeds ${!P:-1}"  # a sweep's learners: its grid x seeds

@@ -27,17 +27,21 @@ fast  a FastTD3-style recipe: fast target updates (tau 0.05), gamma 0.97, per-ro
       took 36 min); benchmarks/gpu/train_and_eval.sh holds the GPU sweeps behind these numbers.
 onboard  `fast` for a real robot: the onboard observation (IMU gravity, gyro, joint encoders,
       previous action, fault flags, a 3-step history; no world position, velocity or height) with a
-      state estimator's body-frame velocity, under the default domain randomization (latency 0-50 ms,
+      state estimator's body-frame velocity and the heading (the IMU's yaw relative to the start,
+      paid K7 = -0.1 on 1 - cos yaw), under the default domain randomization (latency 0-50 ms,
       motor strength 0.55-1.05, friction 0.3-1.25, masses, sensor noise, pushes:
       mjx_quad/dr_config.py DR_PRESETS). The path error is not observable onboard, so the reward is
       `onboard` (heading-frame speed K1 = 5, gyro yaw rate^2 K2 = -0.2, sideways speed^2 K5 = -1, the
       seed's height and movement terms) with the fall penalty, and the critic is asymmetric
       (critic_obs 'privileged': it also sees height, world velocity, lateral offset, fault flags and
       the DR draw; the actor and the exported policy do not). Measured on one H100 (2026-12-25,
-      FR-knee specialist, 6 learners sharing the card, docs/real_robot.md): 270 s gave 2 of 3 seeds
-      that walk the fault without a fall (seed-sim), none at the gait stop; without the estimator's
-      velocity, or with the seed reward's unobservable y^2, no seed walked the fault; with K2 = -0.5
-      and K5 = -5 a flailing robot's step cost more than a fall and every learner fell in 0.3 s.
+      FR-knee specialist, docs/real_robot.md): with the heading, 3 learners alone on the card for
+      420 s (22.9 M env steps each) all walked the fault in 32 of 32 seed-sim starts, and in native
+      MuJoCo the median seed stayed up in 100 % of the cells under every perturbation but the pushes
+      (83 % at 1.0 m/s); without it, 6 learners sharing the card for 270 s (4.0 M each) gave 1 of 3
+      seeds that walks the fault (the two runs differ in steps as well: not separated). Without the
+      estimator's velocity, or with the seed reward's unobservable y^2, no seed walked the fault; with
+      K2 = -0.5 and K5 = -5 a flailing robot's step cost more than a fall and every learner fell in 0.3 s.
 precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
       the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
       (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
@@ -109,8 +113,8 @@ CPU_TD3["precise"] = dict(CPU_TD3["fast"])
 ONBOARD = {
     "env": dict({k: v for k, v in FAST["env"].items() if k not in TRACK or k == "observe_fault"},
                 reward="onboard", reward_weights=(5.0, -0.2, -50.0, 25.0), sway_weight=-1.0,
-                observe_fault=True, obs="onboard", observe_body_vel=True, history=3, dr=DR_PRESETS["default"],
-                critic_obs="privileged"),
+                observe_fault=True, obs="onboard", observe_body_vel=True, observe_heading=True,
+                heading_weight=-0.1, history=3, dr=DR_PRESETS["default"], critic_obs="privileged"),
     "td3": dict(FAST["td3"]),
     "train": dict(FAST["train"]),
 }
