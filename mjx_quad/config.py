@@ -8,7 +8,7 @@ of `jax.jit` and never changes under a compiled function.
 
 This module holds the environment's (EnvConfig, FaultConfig) and re-exports the rest of the
 vocabulary: domain randomization's from `dr_config.py`, the learner's (TD3Config, TrainConfig)
-from `train_config.py`.
+from `train_config.py`, velocity commands' (CommandConfig) from `command_config.py`.
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from typing import Optional, Tuple
 from mjx_quad.dr_config import (  # noqa: F401  (its names are part of the config vocabulary)
     DR_PRESETS, OBS_NOISE_SCALE, DRConfig, Range, dr_preset)
 from mjx_quad.train_config import TD3Config, TrainConfig  # noqa: F401  (likewise)
+from mjx_quad.command_config import COMMAND_PRESETS, CommandConfig, command_preset  # noqa: F401  (likewise)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +75,8 @@ class EnvConfig:
     to |dq| = w_knee and falls linearly to 0 at |dq| = w_max (a motor's back-EMF); None = off.
   action_range_deg: joint target range around the standing pose (45, the seed's).
   kp, kd: PD gains (N*m/rad, N*m*s/rad).
-  reward: 'seed' (the paper's), 'matlab', 'track' or 'onboard' (see mjx_quad/sim/rewards.py).
+  reward: 'seed' (the paper's), 'matlab', 'track', 'onboard' or 'command' (velocity-command tracking,
+    with commands; see mjx_quad/sim/rewards.py).
   reward_weights: (K1, K2, K3, K4) of the seed reward (under 'onboard', K2 weights the yaw rate^2).
   track_sigma: width (m) of the `track` reward's path kernel exp(-((x - v_target*t)/sigma)^2).
   lateral_sigma: width (m) of that kernel in y, the lateral offset from the line:
@@ -114,6 +116,8 @@ class EnvConfig:
   pay_on_path: the `onboard` reward pays its movement incentive K4*r_Km only on the reference path,
     times the `track` reward's kernel of widths track_sigma / lateral_sigma (the true position: a
     training signal; the actor sees the path only through observe_odometry). False: paid always.
+  commands: velocity commands (CommandConfig: vx, vy, yaw rate drawn per robot at reset and at random
+    times; observed as the term `command`), or None (the default): walk straight at target_speed.
   dr: domain randomization (DRConfig; the default: none).
   critic_obs: 'same' (the critic sees what the actor sees) or 'privileged' (an asymmetric critic:
     the observation ends with a critic-only term of privileged state, mjx_quad/sim/observation.py
@@ -152,6 +156,7 @@ class EnvConfig:
   heading_weight: float = 0.0
   observe_odometry: bool = False
   pay_on_path: bool = False
+  commands: Optional[CommandConfig] = None
   dr: DRConfig = DRConfig()
   critic_obs: str = "same"
   min_height: float = 0.15
@@ -173,8 +178,15 @@ class EnvConfig:
       raise ValueError(f"EnvConfig.warp_worlds must be a positive integer, got {self.warp_worlds!r}")
     if self.control_mode not in ("pd", "torque"):
       raise ValueError(f"EnvConfig.control_mode must be 'pd' or 'torque', got {self.control_mode!r}")
-    if self.reward not in ("seed", "matlab", "track", "onboard"):
-      raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab', 'track' or 'onboard', got {self.reward!r}")
+    if self.reward not in ("seed", "matlab", "track", "onboard", "command"):
+      raise ValueError(f"EnvConfig.reward must be 'seed', 'matlab', 'track', 'onboard' or 'command', "
+                       f"got {self.reward!r}")
+    if self.commands is not None and not isinstance(self.commands, CommandConfig):
+      raise ValueError(f"EnvConfig.commands must be a CommandConfig or None, got {self.commands!r}")
+    if self.reward == "command" and self.commands is None:
+      raise ValueError("EnvConfig.reward 'command' tracks velocity commands: it needs EnvConfig.commands")
+    if self.commands is not None and self.reward != "command":
+      raise ValueError(f"EnvConfig.commands are tracked by reward 'command' only (got {self.reward!r})")
     if not MIN_KERNEL_WIDTH_M <= self.track_sigma < float("inf"):
       raise ValueError(f"EnvConfig.track_sigma must be >= {MIN_KERNEL_WIDTH_M} m and finite, "
                        f"got {self.track_sigma!r}")

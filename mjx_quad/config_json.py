@@ -10,7 +10,7 @@ from typing import Any, Dict
 
 import numpy as np
 
-from mjx_quad.config import DRConfig, EnvConfig, FaultConfig, TD3Config, TrainConfig
+from mjx_quad.config import CommandConfig, DRConfig, EnvConfig, FaultConfig, TD3Config, TrainConfig
 
 
 def to_jsonable(x):
@@ -54,6 +54,8 @@ def _coerce(cls, d: dict):
       v = _coerce(FaultConfig, v)
     elif k == "dr" and isinstance(v, dict):
       v = _coerce(DRConfig, v)
+    elif k == "commands" and isinstance(v, dict):
+      v = _coerce(CommandConfig, v)
     elif isinstance(v, list):
       v = tuple(v)
     out[k] = v

@@ -130,8 +130,8 @@ MUTATIONS: List[Mutation] = [
              "reward = jnp.where(finite, reward, 0.0)",
              (f"{LK}::test_rewards_are_the_seed_reward_plus_fall_penalty",)),
     Mutation("nonfinite_obs_not_zeroed", "mjx_quad/sim/env.py",
-             "obs = jnp.where(finite, self._obs(data, m, action, fault, history, dr, odo), 0.0)",
-             "obs = self._obs(data, m, action, fault, history, dr, odo)",
+             "obs = jnp.where(finite, self._obs(data, m, action, fault, history, dr, odo, cmd), 0.0)",
+             "obs = self._obs(data, m, action, fault, history, dr, odo, cmd)",
              (f"{LK}::test_buffer_rows_terminated_truncated_by_hand",)),
     # ---------------------------------------------------------------- export.py: ONNX / numpy policy
     Mutation("onnx_clip_node_deleted", "mjx_quad/deploy/export.py",

@@ -24,6 +24,7 @@ NaN/inf, joint names unlike policy.json's, a policy term no onboard sensor gives
 """
 from __future__ import annotations
 
+import warnings
 from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
@@ -98,6 +99,8 @@ class Controller:
     self.control_dt = float(meta.get("control_dt", 0.025))
     # the forward speed the policy was trained to walk at: the odometry term's reference path
     self.target_speed = float((meta.get("env_config") or {}).get("target_speed", 0.2))
+    cmds = (meta.get("env_config") or {}).get("commands") or {}  # the trained command ranges
+    self._cmd_range = [tuple(cmds.get(k) or (-np.inf, np.inf)) for k in ("vx", "vy", "yaw_rate")]
     self.mode = act.get("mode", "pd")
     if self.mode not in ("pd", "torque"):
       raise ControllerError(f"policy.json action.mode {self.mode!r} is neither 'pd' nor 'torque'")
@@ -121,7 +124,7 @@ class Controller:
   def _plan(self, obs_meta: dict) -> None:
     n = self.n
     sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3, heading=2,
-                 fault_free=n, fault_locked=n, odometry=2)
+                 fault_free=n, fault_locked=n, odometry=2, command=3)
     terms = sorted(obs_meta["terms"], key=lambda t: t["offset"])
     self.obs_size = int(obs_meta["size"])
     self.terms: Dict[str, slice] = {}
@@ -166,6 +169,7 @@ class Controller:
     self.observes_body_vel = "lin_vel_body" in self.terms
     self.observes_heading = "heading" in self.terms
     self.observes_odometry = "odometry" in self.terms
+    self.observes_command = "command" in self.terms
     if self.observes_odometry and not self.observes_body_vel:
       raise ControllerError("policy observes the odometry but not the body velocity it integrates")
 
@@ -241,6 +245,16 @@ class Controller:
     # R(q)^T (0, 0, -1) = -(the third row of R(q))
     return np.array([2.0 * (w * y - x * z), -2.0 * (w * x + y * z), 2.0 * (x * x + y * y) - 1.0])
 
+  def _command(self, x) -> np.ndarray:
+    c = self._vec("command", x)
+    lo, hi = np.array([r[0] for r in self._cmd_range]), np.array([r[1] for r in self._cmd_range])
+    out = np.clip(c, lo, hi)
+    for i in np.flatnonzero(out != c):
+      name = ("vx", "vy", "yaw_rate")[i]
+      warnings.warn(f"command {name} {c[i]:g} is outside the trained range [{lo[i]:g}, {hi[i]:g}]: "
+                    f"clipped to {out[i]:g}", stacklevel=3)
+    return out
+
   def _flags(self, name: str, x) -> np.ndarray:
     if x is None:
       return self._zeros  # no fault known
@@ -250,14 +264,16 @@ class Controller:
     return f[self._to_policy]
 
   def step(self, *, joint_pos, joint_vel, gyro, quat=None, gravity=None, fault_free=None,
-           fault_locked=None, body_vel=None) -> Command:
+           fault_locked=None, body_vel=None, command=None) -> Command:
     """One control step from the readings of now (SDK joint order; see the module docstring).
 
     joint_pos, joint_vel: absolute encoder angles (rad) and velocities (rad/s); gyro: torso
     angular velocity in the torso frame (rad/s); quat: IMU orientation (w, x, y, z), body to
     world; or gravity: gravity's unit direction in the torso frame; fault_free, fault_locked:
     0/1 per joint (default: no fault known); body_vel: the torso's velocity in the torso frame
-    (m/s) from a state estimator, for a policy that observes it."""
+    (m/s) from a state estimator, for a policy that observes it; command: the joystick (vx, vy m/s,
+    yaw rate rad/s, heading frame) for a policy that follows one (outside the trained ranges it is
+    clipped to them, with a warning that names the value)."""
     if (self.observes_heading or self.observes_odometry) and quat is None:
       raise ControllerError(f"policy observes the {'heading' if self.observes_heading else 'odometry'} "
                             f"(relative to the start's yaw): pass quat, not gravity")
@@ -296,6 +312,12 @@ class Controller:
         odo = odo + self.control_dt * np.array([c * vw[0] + sn * vw[1], c * vw[1] - sn * vw[0]])
       obs[t["odometry"]] = np.array([odo[0] - self.target_speed * self.steps * self.control_dt,
                                      odo[1]]) * s["odometry"]
+    if (command is not None) != self.observes_command:
+      raise ControllerError("policy follows velocity commands: pass command (vx, vy, yaw rate)"
+                            if self.observes_command else "policy does not follow velocity commands: "
+                            "do not pass command")
+    if self.observes_command:
+      obs[t["command"]] = self._command(command) * s["command"]
     if self.observes_fault:
       free, locked = self._flags("fault_free", fault_free), self._flags("fault_locked", fault_locked)
       both = np.flatnonzero((free > 0) & (locked > 0))

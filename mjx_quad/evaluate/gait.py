@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_quad.sim import faults
+from mjx_quad.sim import commands, faults
 from mjx_quad.config import EnvConfig
 from mjx_quad.evaluate import matrix_specs
 from mjx_quad.evaluate import pairs
@@ -87,11 +87,14 @@ class Inputs(NamedTuple):
 
 
 class GaitEval:
-  """Builds the eval batch for `env` (the training env; faults are passed to its reset)."""
+  """Builds the eval batch for `env` (the training env; faults are passed to its reset; a command
+  policy's env is rebuilt to walk straight ahead, `commands.straight_ahead`)."""
 
   def __init__(self, env, cases: List[str], episodes: int, steps: int = 0):
     if episodes < 1:
       raise ValueError(f"eval episodes must be >= 1, got {episodes!r}")
+    if env.config.commands is not None:
+      env = type(env)(commands.straight_ahead(env.config))
     self.env = env
     self.cases = list(cases)
     self.episodes = episodes

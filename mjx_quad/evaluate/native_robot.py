@@ -16,7 +16,7 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from mjx_quad.sim import observation, robot
+from mjx_quad.sim import commands, observation, robot
 from mjx_quad.evaluate import perturb
 from mjx_quad.evaluate.metrics import quat_to_rpy_np
 from mjx_quad.evaluate.rollout_mjx import LoadedPolicy
@@ -30,6 +30,7 @@ NATIVE_SOURCES = {
     "height": "qpos[2]", "lateral": "qpos[1]", "quat": "qpos[3:7]", "lin_vel": "qvel[0:3]",
     "ang_vel": "qvel[3:6]", "gravity": observation.GRAVITY_SOURCE, "lin_vel_body": observation.BODY_VEL_SOURCE,
     "heading": observation.HEADING_SOURCE, "odometry": observation.ODOMETRY_SOURCE,
+    "command": observation.COMMAND_SOURCE,
     "joint_pos": "qpos[jnt_qposadr[joints]] - home_joints", "joint_vel": "qvel[jnt_dofadr[joints]]",
     "prev_action": "previous action", "fault_free": "free & (time >= onset)",
     "fault_locked": "locked & (time >= onset)", "path_error": PATH_SOURCE,
@@ -113,6 +114,9 @@ class NativeRobot:
                                           observe_body_vel="lin_vel_body" in names,
                                           observe_heading="heading" in names)
     self.observes_odometry = "odometry" in names
+    # a command policy walks its schedule (straight ahead at target_speed unless one is named)
+    cmds = commands.straight_ahead(lp.env_config).commands
+    self.schedule = cmds.schedule if cmds is not None else None
     self.history = next((size // self.base for name, _, size, _ in self.terms if name == "history"), 0)
     cfg = lp.env_config
     self.target_speed = cfg.target_speed
@@ -152,6 +156,7 @@ class NativeRobot:
         "path_error": lambda: d.qpos[0:1] - self.target_speed * d.time,
         "history": lambda: history.reshape(-1),
         "odometry": lambda: observation.odometry_term(odo, self.target_speed, d.time),
+        "command": lambda: commands.schedule_at(self.schedule, d.time, np),
     }
     out = np.zeros(self.lp.policy.obs_size, np.float64)
     for name, off, size, scale in self.terms:

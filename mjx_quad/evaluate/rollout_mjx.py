@@ -127,11 +127,13 @@ def eval_env_config(lp: LoadedPolicy, init_noise: Optional[float] = None,
   """The policy's EnvConfig with the fault handled per robot ('none' here; FaultStates are passed
   explicitly to reset, so one compiled rollout serves every fault), on MJX's JAX implementation
   (whatever `impl` the policy trained with: evals compare like with like, and need no warp), on
-  nominal physics: the training's domain randomization is off unless `dr` names a (fixed) draw."""
+  nominal physics: the training's domain randomization is off unless `dr` names a (fixed) draw; a
+  policy that follows velocity commands walks its schedule, else straight ahead at target_speed."""
+  from mjx_quad.sim import commands
   kw = {"fault": "none", "impl": "jax", "dr": DRConfig() if dr is None else dr, "critic_obs": "same"}
   if init_noise is not None:
     kw["init_noise"] = float(init_noise)
-  return dataclasses.replace(lp.env_config, **kw)
+  return commands.straight_ahead(dataclasses.replace(lp.env_config, **kw))
 
 
 _ENVS: Dict[Any, Any] = {}

@@ -40,7 +40,7 @@ from mjx_quad.sim.quiet_import import mjx as _quiet_mjx
 mjx = _quiet_mjx()  # before brax, which imports it too
 from brax.envs import base as brax_base  # noqa: E402
 
-from mjx_quad.sim import faults, mjx_impl, observation, randomize, rewards, robot, world  # noqa: E402
+from mjx_quad.sim import commands, faults, mjx_impl, observation, randomize, rewards, robot, world  # noqa: E402
 from mjx_quad.sim.mjx_impl import check_impl  # noqa: E402,F401  (re-exported)
 from mjx_quad.config import EnvConfig
 
@@ -166,9 +166,12 @@ class QuadrupedEnv(brax_base.Env):
     odo = None
     if self.config.observe_odometry:  # the odometer starts at 0 (the first step adds nothing)
       odo = info["odo"] = jnp.zeros(2)
+    if self.config.commands is not None:  # from k_q's stream too: the other draws stay as without
+      info["cmd_rng"], k_cmd = jax.random.split(jax.random.fold_in(k_q, 0xc0))
+      info["command"], info["command_t"] = commands.at_reset(self.config.commands, k_cmd)
     obs = self._obs(data, self._measure(data, key), prev_action, fault, info.get("history"),
-                    info.get("dr"), odo)
-    _, terms = rewards.compute(self._reward_inputs(data, prev_action), self.config)
+                    info.get("dr"), odo, info.get("command"))
+    _, terms = rewards.compute(self._reward_inputs(data, prev_action, info.get("command")), self.config)
     metrics = {k: jnp.zeros(()) for k in terms}
     metrics.update(nonfinite=jnp.zeros(()), fell=jnp.zeros(()))
     return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
@@ -195,7 +198,7 @@ class QuadrupedEnv(brax_base.Env):
     data, lock_q = self._physics(model, data, state.info["lock_q"], action, fault, dr,
                                  state.info.get("past_actions"))
     finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-    rin = self._reward_inputs(data, action)
+    rin = self._reward_inputs(data, action, state.info.get("command"))  # the command it acted on
     reward, terms = rewards.compute(rin, cfg)
     rpy = quat_to_rpy(data.qpos[3:7])
     fell = ((data.qpos[2] < cfg.min_height) | (jnp.abs(rpy[0]) > self._max_tilt)
@@ -212,7 +215,12 @@ class QuadrupedEnv(brax_base.Env):
     if cfg.observe_odometry:  # dead reckoning on the estimator's (noisy) velocity
       odo = jnp.where(finite, observation.odometry_step(state.info["odo"], data.qpos[3:7], m["lin_vel"],
                                                         cfg.control_dt, jnp), 0.0)
-    obs = jnp.where(finite, self._obs(data, m, action, fault, history, dr, odo), 0.0)
+    cmd = info_cmd = None
+    if cfg.commands is not None:  # the command of the next step (a fresh draw once its time came)
+      k_next, k_cmd = jax.random.split(state.info["cmd_rng"])
+      cmd, due = commands.step(cfg.commands, k_cmd, state.info["command"], state.info["command_t"], data.time)
+      info_cmd = {"cmd_rng": k_next, "command": cmd, "command_t": due}
+    obs = jnp.where(finite, self._obs(data, m, action, fault, history, dr, odo, cmd), 0.0)
     # keep keys that wrappers (e.g. brax's evaluator) put into the metrics, so the pytree is stable
     metrics = dict(state.metrics, **{k: jnp.where(finite, v, 0.0) for k, v in terms.items()})
     metrics.update(nonfinite=(~finite).astype(jnp.float32), fell=(fell & finite).astype(jnp.float32))
@@ -222,6 +230,8 @@ class QuadrupedEnv(brax_base.Env):
       info["history"] = history
     if odo is not None:
       info["odo"] = odo
+    if info_cmd is not None:
+      info.update(info_cmd)
     return state.replace(pipeline_state=data, obs=obs, reward=reward,
                          done=(terminated | truncated).astype(jnp.float32),
                          metrics=metrics, info=info)
@@ -279,7 +289,7 @@ class QuadrupedEnv(brax_base.Env):
 
   def _obs(self, data: mjx.Data, m: dict, prev_action: jax.Array, fault: faults.FaultState,
            history: Optional[jax.Array] = None, dr: Optional[randomize.Params] = None,
-           odo: Optional[jax.Array] = None) -> jax.Array:
+           odo: Optional[jax.Array] = None, cmd: Optional[jax.Array] = None) -> jax.Array:
     parts = observation.base_terms(self.config, m, prev_action)
     flags = [f.astype(jnp.float32) for f in faults.active(fault, data.time + self._fault_t_tol)]
     path = data.qpos[0:1] - self.config.target_speed * data.time
@@ -289,6 +299,8 @@ class QuadrupedEnv(brax_base.Env):
       parts.append(path)
     if odo is not None:
       parts.append(observation.odometry_term(odo, self.config.target_speed, data.time, jnp))
+    if cmd is not None:
+      parts.append(cmd)
     if history is not None:
       parts.append(history.reshape(-1))
     if self.config.critic_obs == "privileged":  # the critic's term (observation.CRITIC_SOURCE)
@@ -299,10 +311,13 @@ class QuadrupedEnv(brax_base.Env):
                   dr["com_offset"], dr["motor_strength"], dr["latency"][None].astype(jnp.float32) / 10.0]
     return jnp.concatenate(parts).astype(jnp.float32)
 
-  def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array) -> rewards.RewardInputs:
+  def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array,
+                     cmd: Optional[jax.Array] = None) -> rewards.RewardInputs:
     rpy = quat_to_rpy(data.qpos[3:7])
     c, s = jnp.cos(rpy[2]), jnp.sin(rpy[2])
     vx, vy = data.qvel[0], data.qvel[1]
     return rewards.RewardInputs(
         v_x=vx, y=data.qpos[1], z=data.qpos[2], pitch=rpy[1], prev_action=prev_action, x=data.qpos[0],
-        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5], yaw=rpy[2])
+        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5], yaw=rpy[2],
+        cmd=jnp.zeros(3) if cmd is None else cmd, v_z=data.qvel[2], roll=rpy[0],
+        w_xy=jnp.square(data.qvel[3]) + jnp.square(data.qvel[4]))

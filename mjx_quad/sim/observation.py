@@ -22,8 +22,9 @@ Two kinds (`EnvConfig.obs`):
   known fault's output), for the onboard kind with EnvConfig.observe_odometry the dead-reckoned
   path error (odometry, 2: x_hat - target_speed * t and y_hat, m, in the start's frame, where
   (x_hat, y_hat) sums control_dt * (R(q) v_est)_xy over the control steps since the start: the
-  estimator's noisy body velocity integrated, as an odometer drifts), and the history of the base
-  terms above (EnvConfig.history).
+  estimator's noisy body velocity integrated, as an odometer drifts), with EnvConfig.commands the
+  velocity command (command, 3: vx, vy in m/s and yaw rate in rad/s, the torso's heading frame; in
+  both kinds), and the history of the base terms above (EnvConfig.history).
 
 The reward still reads privileged state (world velocity, height, lateral offset): it is a
 training signal, never needed on the robot.
@@ -46,6 +47,7 @@ GRAVITY_SOURCE = "R(qpos[3:7])^T [0, 0, -1]"
 BODY_VEL_SOURCE = "R(qpos[3:7])^T qvel[0:3]"
 HEADING_SOURCE = "(cos, sin) of yaw(qpos[3:7]) (ZYX), the start's yaw 0"
 PATH_SOURCE = "qpos[0] - target_speed * time"
+COMMAND_SOURCE = "the velocity command (vx m/s, vy m/s, yaw rate rad/s), torso heading frame"
 ODOMETRY_SOURCE = ("(x_hat - target_speed * time, y_hat); (x_hat, y_hat) = sum over the control steps "
                    "after the first of control_dt * (R(qpos[3:7]) v_est)_xy, v_est = lin_vel_body as observed")
 
@@ -61,6 +63,7 @@ SENSORS = {
     "heading": "framequat (torso): its yaw minus the yaw at the controller's first reading",
     "odometry": ("velocimeter (torso) from a state estimator, rotated to the start's frame by framequat "
                  "(torso) and summed over the control steps (dead reckoning)"),
+    "command": "the operator's joystick (vx, vy forward / left in m/s, yaw rate in rad/s)",
     "prev_action": None,
     "fault_free": "fault detector (mjx_quad.detect) or a known fault",
     "fault_locked": "fault detector (mjx_quad.detect) or a known fault",
@@ -105,6 +108,8 @@ def layout(cfg) -> List[Tuple[str, int, float, str]]:
     out.append(("path_error", 1, 1.0, PATH_SOURCE))
   if cfg.observe_odometry:
     out.append(("odometry", 2, 1.0, ODOMETRY_SOURCE))
+  if cfg.commands is not None:
+    out.append(("command", 3, 1.0, COMMAND_SOURCE))
   if cfg.history:
     out.append(("history", cfg.history * base_size(cfg), 1.0, history_source(base_size(cfg))))
   if critic_size(cfg):

@@ -38,7 +38,13 @@
          `track` pays it: K4*r_Km*r_track (its kernel of track_sigma / lateral_sigma; the actor
          sees its path through EnvConfig.observe_odometry).
 
-Inputs are a `RewardInputs` of scalars for ONE robot; the env vmaps.
+`command` (ours, for velocity commands, EnvConfig.commands; in the style of MuJoCo Playground's and
+         legged_gym's joystick tasks): with the command c = (c_x, c_y, c_w) in the heading frame,
+          r = exp(-((v_fwd - c_x)^2 + (v_side - c_y)^2) / 0.25) + 0.5 * exp(-(w_z - c_w)^2 / 0.25)
+              - 2 v_z^2 - 0.05 (w_x^2 + w_y^2) - 5 (roll^2 + pitch^2) + K3*r_Fs + K4*r_Km
+         (COMMAND_SIGMA, COMMAND_WEIGHTS); a step is worth at most 1.5625, so living pays.
+
+Inputs are a `RewardInputs` of scalars for ONE robot (cmd: 3 numbers); the env vmaps.
 """
 from __future__ import annotations
 
@@ -63,6 +69,10 @@ class RewardInputs(NamedTuple):
   v_side: jax.Array = 0.0  # torso velocity across its heading (the yaw frame's y), m/s
   w_z: jax.Array = 0.0     # torso yaw rate in the body frame (the gyro's z), rad/s
   yaw: jax.Array = 0.0     # torso heading relative to the start (ZYX yaw), rad
+  cmd: jax.Array = (0.0, 0.0, 0.0)  # velocity command (vx, vy m/s, yaw rate rad/s), heading frame
+  v_z: jax.Array = 0.0     # vertical (world z) velocity of the torso, m/s
+  roll: jax.Array = 0.0    # rad
+  w_xy: jax.Array = 0.0    # roll and pitch rates squared, summed (the gyro's x^2 + y^2), rad^2/s^2
 
 
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
@@ -156,7 +166,24 @@ def onboard(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.A
   return reward, terms
 
 
-VARIANTS = {"seed": seed, "matlab": matlab, "track": track, "onboard": onboard}
+# The command reward's tracking width (exp(-error^2 / sigma), (m/s)^2 and (rad/s)^2: Playground's
+# Go1 joystick 0.25) and its weights; its height and alive terms take K3, K4 of reward_weights.
+COMMAND_SIGMA = 0.25
+COMMAND_WEIGHTS = {"r_cv": 1.0, "r_cw": 0.5, "r_vz": -2.0, "r_wxy": -0.05, "r_tilt": -5.0}
+
+
+def command(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
+  cmd = jnp.asarray(x.cmd)
+  terms = {"r_cv": jnp.exp(-(jnp.square(x.v_fwd - cmd[0]) + jnp.square(x.v_side - cmd[1])) / COMMAND_SIGMA),
+           "r_cw": jnp.exp(-jnp.square(x.w_z - cmd[2]) / COMMAND_SIGMA),
+           "r_vz": jnp.square(x.v_z), "r_wxy": jnp.asarray(x.w_xy), "r_tilt": jnp.square(x.roll) + jnp.square(x.pitch),
+           "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg)}
+  _, _, k3, k4 = cfg.reward_weights
+  reward = sum(w * terms[n] for n, w in COMMAND_WEIGHTS.items()) + k3 * terms["r_Fs"] + k4 * terms["r_Km"]
+  return reward, terms
+
+
+VARIANTS = {"seed": seed, "matlab": matlab, "track": track, "onboard": onboard, "command": command}
 # the onboard reward's terms that take the weight of a seed / track term (K1, K2, K5)
 SHARES_WEIGHT = {"r_vh": "r_v", "r_wz": "r_yo", "r_vs": "r_vy"}
 
@@ -174,7 +201,9 @@ def weighted_term(term: str, names) -> Optional[str]:
 # reached under its own reward. matlab: MathWorks stops at 190 for v ~ 0.45 m/s;
 # at v_target-like speeds (0.2 m/s) a walking episode earns ~ 400*(0.2+0.0625-eps)
 # ~ 90-100, so 80 is the reachable default.
-DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0, "onboard": 20.0}
+# command: a step earns at most 1 + 0.5 + K4*Ts/Tf = 1.5625 (both commands tracked exactly, upright, at
+# z_nom), an episode 625; 500 = 80 % of it.
+DEFAULT_TARGET_RETURN = {"seed": 20.0, "matlab": 80.0, "track": 15.0, "onboard": 20.0, "command": 500.0}
 
 
 def max_episode_return(cfg: EnvConfig) -> float:
@@ -190,5 +219,5 @@ def term_names(cfg: EnvConfig) -> frozenset:
   """The names of the terms `compute` reports under cfg's reward variant (traced, not run)."""
   z = jnp.zeros(())
   x = RewardInputs(v_x=z, y=z, z=z, pitch=z, prev_action=jnp.zeros(12), x=z, t=z, v_y=z, v_fwd=z,
-                   v_side=z, w_z=z, yaw=z)
+                   v_side=z, w_z=z, yaw=z, cmd=jnp.zeros(3), v_z=z, roll=z, w_xy=z)
   return frozenset(jax.eval_shape(lambda: compute(x, cfg)[1]))

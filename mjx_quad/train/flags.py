@@ -88,6 +88,13 @@ def _dr(s):
     raise argparse.ArgumentTypeError(str(e))
 
 
+def _commands(s):
+  try:
+    return config.command_preset(s)
+  except ValueError as e:
+    raise argparse.ArgumentTypeError(str(e))
+
+
 def _widths(s):
   try:
     v = tuple(int(x) for x in s.split(","))
@@ -110,7 +117,8 @@ FLAGS = [
      "FR_knee:free@0..3 | RL_hip:locked@1.5,FR_knee:free (see mjx_quad/sim/faults.py)"),
     ("--reward", "env", "reward", str, "reward variant: seed (the paper's) | matlab | track (seed reward, "
      "movement incentive paid on the reference path x = v_target*t) | onboard (heading-frame speed, "
-     "yaw rate: what an onboard actor can act on; mjx_quad/sim/rewards.py)"),
+     "yaw rate: what an onboard actor can act on; mjx_quad/sim/rewards.py) | command (velocity-command "
+     "tracking, with --commands)"),
     ("--reward-weights", "env", "reward_weights", _floats(4), "K1,K2,K3,K4 of the seed reward (--reward onboard: K2 weights the yaw rate^2)"),
     ("--track-sigma", "env", "track_sigma", float, "--reward track: width of the path kernel, m"),
     ("--lateral-sigma", "env", "lateral_sigma", float, "--reward track: width of the path kernel in y, m "
@@ -157,6 +165,9 @@ FLAGS = [
      "dead-reckoned path error (the estimator's velocity integrated since the start, its noise drifting)"),
     ("--pay-on-path", "env", "pay_on_path", int, "--reward onboard, 1: pay its movement incentive on the reference "
      "path only (the track reward's kernel, --track-sigma / --lateral-sigma)"),
+    ("--commands", "env", "commands", _commands, "velocity commands: none (walk straight at --target-speed) | "
+     "default (vx -0.3..0.5, vy -0.2..0.2 m/s, yaw rate -0.6..0.6 rad/s, 10 %% zero, redrawn every 2-5 s; "
+     "mjx_quad/command_config.py); needs --reward command"),
     ("--dr", "env", "dr", _dr, "domain randomization preset: none | default | hard (friction, masses, COM, "
      "joint damping/armature/friction, motor strength, kp/kd error, latency 0-50 ms, sensor noise, pushes; "
      "mjx_quad/dr_config.py DR_PRESETS)"),

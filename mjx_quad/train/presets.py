@@ -42,6 +42,9 @@ onboard  `fast` for a real robot: the onboard observation (IMU gravity, gyro, jo
       seeds that walks the fault (the two runs differ in steps as well: not separated). Without the
       estimator's velocity, or with the seed reward's unobservable y^2, no seed walked the fault; with
       K2 = -0.5 and K5 = -5 a flailing robot's step cost more than a fall and every learner fell in 0.3 s.
+joystick `onboard` with velocity commands (vx -0.3..0.5, vy -0.2..0.2 m/s, yaw rate -0.6..0.6 rad/s,
+      10 % zero, redrawn every 2-5 s) observed and tracked by the `command` reward, every single fault
+      (--fault random, onsets in 0-5 s); its gait eval walks the one command (target_speed, 0, 0). Not yet trained on a GPU.
 precise  `fast` trained past the gait for the seed's COM figures (<= 8 mm in x, <= 5 mm in y from
       the healthy robot's path, seed-sim): gait_consecutive 1000, so the run goes on to max_time_s
       (330 s), exporting its best eval: of those that walk, the one closest to the healthy path.
@@ -55,7 +58,7 @@ from __future__ import annotations
 
 from typing import Dict
 
-from mjx_quad.config import DR_PRESETS
+from mjx_quad.config import COMMAND_PRESETS, DR_PRESETS, FaultConfig
 
 SEED = {
     "env": {"fall_penalty": 0.0, "reward": "seed"},
@@ -122,7 +125,20 @@ ONBOARD["env"].pop("track_sigma"), ONBOARD["env"].pop("lateral_sigma")
 CPU["onboard"] = dict(CPU["fast"])
 CPU_TD3["onboard"] = dict(CPU_TD3["fast"])
 
-PRESETS = {"seed": SEED, "fast": FAST, "precise": PRECISE, "onboard": ONBOARD}
+# `onboard` steered by a joystick: velocity commands drawn per robot (mjx_quad/command_config.py's
+# default ranges) and the `command` reward; no heading term (a turning robot is not to hold its start's
+# heading), every fault of the random sampler. Built and tested on the CPU; not yet trained on a GPU.
+JOYSTICK = {
+    "env": dict({k: v for k, v in ONBOARD["env"].items() if k not in ("heading_weight", "sway_weight")},
+                reward="command", commands=COMMAND_PRESETS["default"], reward_weights=(1.0, 0.5, -50.0, 25.0),
+                observe_heading=False, fault="random", fault_sampler=FaultConfig(onset_range_s=(0.0, 5.0))),
+    "td3": dict(FAST["td3"]),
+    "train": dict(FAST["train"]),
+}
+CPU["joystick"] = dict(CPU["fast"])
+CPU_TD3["joystick"] = dict(CPU_TD3["fast"])
+
+PRESETS = {"seed": SEED, "fast": FAST, "precise": PRECISE, "onboard": ONBOARD, "joystick": JOYSTICK}
 DEFAULT = "fast"
 
 

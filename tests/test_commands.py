@@ -1,0 +1,161 @@
+"""Velocity commands (EnvConfig.commands, mjx_quad/sim/commands.py) and the `command` reward, against
+hand-derived numbers: the draws' shares and ranges, a schedule's segments, the reward of a robot
+whose velocities are set by hand, and the MJX env's command term, redraws and tracking pay."""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_quad.config import CommandConfig, EnvConfig
+from mjx_quad.sim import commands, observation, rewards
+from mjx_quad.sim.env import QuadrupedEnv, quat_to_rpy
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(vx=(0.5, -0.3)), "vx range is inverted"),
+    (dict(zero_share=1.5), "zero_share must be in"),
+    (dict(resample_s=(0.0, 1.0)), "resample_s must be > 0"),
+    (dict(schedule=((1.0, 0.2, 0.0, 0.0),)), "must start at t 0"),
+    (dict(schedule=((0.0, 0.2, 0.0, 0.0), (0.0, 0.1, 0.0, 0.0))), "ascend"),
+    (dict(schedule=((0.0, 0.2, 0.0),)), "4 finite numbers"),
+    (dict(yaw_rate=(float("nan"), 1.0)), "yaw_rate must be finite"),
+])
+def test_command_config_refuses_bad_ranges(kw, match):
+  with pytest.raises(ValueError, match=match):
+    CommandConfig(**kw)
+
+
+def test_command_reward_and_commands_need_each_other():
+  with pytest.raises(ValueError, match="reward 'command' tracks velocity commands"):
+    EnvConfig(reward="command")
+  with pytest.raises(ValueError, match="commands are tracked by reward 'command' only"):
+    EnvConfig(commands=CommandConfig())
+  cfg = EnvConfig(reward="command", commands=CommandConfig())
+  names = [t[0] for t in observation.layout(cfg)]
+  assert names[-1] == "command" and dict((t[0], t[1]) for t in observation.layout(cfg))["command"] == 3
+
+
+def test_draws_follow_the_ranges_and_the_zero_share():
+  cfg = CommandConfig(vx=(-0.3, 0.5), vy=(-0.2, 0.2), yaw_rate=(-0.6, 0.6), zero_share=0.2)
+  c = np.asarray(jax.vmap(lambda k: commands.sample(cfg, k))(jax.random.split(jax.random.PRNGKey(0), 4000)))
+  zero = np.all(c == 0.0, axis=1)
+  assert abs(zero.mean() - 0.2) < 0.03
+  moving = c[~zero]
+  for i, (lo, hi) in enumerate((cfg.vx, cfg.vy, cfg.yaw_rate)):
+    assert moving[:, i].min() >= lo and moving[:, i].max() <= hi
+    assert abs(moving[:, i].mean() - (lo + hi) / 2) < 0.03 * (hi - lo)  # uniform: the middle
+  # a redraw only once its time has come, the next one 2-5 s later
+  key, cmd = jax.random.PRNGKey(1), jnp.array([0.1, 0.0, 0.2])
+  kept, due = commands.update(CommandConfig(), key, cmd, jnp.float32(3.0), jnp.float32(2.9))
+  assert np.asarray(kept).tolist() == np.asarray(cmd).tolist() and float(due) == 3.0
+  new, due = commands.update(CommandConfig(zero_share=0.0), key, cmd, jnp.float32(3.0), jnp.float32(3.0))
+  assert not np.allclose(new, cmd) and 5.0 <= float(due) <= 8.0
+
+
+def test_a_schedule_holds_each_segment_until_the_next():
+  cfg = CommandConfig(schedule=((0.0, 0.2, 0.0, 0.0), (4.0, 0.0, 0.0, 0.5), (8.0, -0.1, 0.1, 0.0)))
+  for t, want in ((0.0, [0.2, 0, 0]), (3.9, [0.2, 0, 0]), (3.99998, [0, 0, 0.5]), (4.0, [0, 0, 0.5]),
+                  (7.5, [0, 0, 0.5]), (8.0, [-0.1, 0.1, 0]), (30.0, [-0.1, 0.1, 0])):
+    np.testing.assert_allclose(commands.scheduled(cfg, jnp.float32(t)), want, atol=1e-7, err_msg=f"t {t}")
+  cmd, due = commands.at_reset(cfg, jax.random.PRNGKey(0))
+  np.testing.assert_allclose(cmd, [0.2, 0, 0], atol=1e-7)
+  assert np.isinf(float(due))
+
+
+def test_command_reward_by_hand():
+  """v_fwd 0.3, v_side 0, w_z 0.3 under the command (0.2, 0.1, 0.5): lin error^2 0.01 + 0.01, yaw 0.04;
+  v_z 0.1, w_x^2 + w_y^2 = 0.2, roll 0.1, pitch 0.2, z 0.25 (z_nom 0.26), K3 -50, K4 25, Ts/Tf 0.0025."""
+  cfg = EnvConfig(reward="command", commands=CommandConfig(), nominal_height=0.26)
+  x = rewards.RewardInputs(v_x=0.3, y=0.0, z=0.25, pitch=0.2, prev_action=jnp.zeros(12), v_fwd=0.3, v_side=0.0,
+                           w_z=0.3, cmd=jnp.array([0.2, 0.1, 0.5]), v_z=0.1, roll=0.1, w_xy=0.2)
+  r, terms = rewards.compute(x, cfg)
+  want = (np.exp(-0.02 / 0.25) + 0.5 * np.exp(-0.04 / 0.25) - 2 * 0.01 - 0.05 * 0.2 - 5 * (0.01 + 0.04)
+          - 50 * 0.0001 + 25 * 0.0025)
+  assert float(r) == pytest.approx(want, abs=1e-5)
+  assert float(terms["r_cv"]) == pytest.approx(np.exp(-0.08), abs=1e-6)
+
+
+@pytest.fixture(scope="module")
+def command_run():
+  """The MJX env with commands redrawn every 0.1-0.2 s: 24 steps under small random actions."""
+  cfg = EnvConfig(obs="onboard", reward="command", commands=CommandConfig(resample_s=(0.1, 0.2), zero_share=0.0),
+                  fault="none", history=0)
+  env = QuadrupedEnv(cfg)
+  reset, step = jax.jit(env.reset), jax.jit(env.step)
+  s = reset(jax.random.PRNGKey(3))
+  rng = np.random.default_rng(0)
+  states = [s]
+  for _ in range(24):
+    s = step(s, jnp.asarray(rng.uniform(-0.2, 0.2, 12), jnp.float32))
+    states.append(s)
+  return env, states
+
+
+def test_env_observes_its_command_and_is_paid_for_the_one_it_acted_on(command_run):
+  env, states = command_run
+  cmds = np.stack([np.asarray(s.info["command"]) for s in states])
+  np.testing.assert_allclose(np.stack([np.asarray(s.obs[-3:]) for s in states]), cmds, atol=0)
+  changes = int(np.sum(np.any(np.diff(cmds, axis=0) != 0, axis=1)))
+  assert 24 * 0.025 / 0.2 - 1 <= changes <= 24 * 0.025 / 0.1 + 1  # a redraw every 0.1-0.2 s
+  lo, hi = np.asarray(env.config.commands.lows), np.asarray(env.config.commands.highs)
+  assert np.all(cmds >= lo) and np.all(cmds <= hi)
+  for k in range(1, len(states)):
+    d, c = states[k].pipeline_state, cmds[k - 1]  # step k was acted on under the command observed before it
+    yaw = float(quat_to_rpy(d.qpos[3:7])[2])
+    vx, vy = float(d.qvel[0]), float(d.qvel[1])
+    v_fwd, v_side = np.cos(yaw) * vx + np.sin(yaw) * vy, np.cos(yaw) * vy - np.sin(yaw) * vx
+    want_cv = np.exp(-((v_fwd - c[0]) ** 2 + (v_side - c[1]) ** 2) / 0.25)
+    want_cw = np.exp(-(float(d.qvel[5]) - c[2]) ** 2 / 0.25)
+    assert float(states[k].metrics["r_cv"]) == pytest.approx(want_cv, abs=1e-5), k
+    assert float(states[k].metrics["r_cw"]) == pytest.approx(want_cw, abs=1e-5), k
+
+
+def test_evals_walk_a_command_policy_straight_ahead(command_run):
+  """The gait eval and the seed scenarios score a command policy on the one command (target_speed, 0,
+  0); a named schedule stays; a policy without commands is left alone."""
+  env, _ = command_run
+  forward = commands.straight_ahead(env.config)
+  assert forward.commands.schedule == ((0.0, env.config.target_speed, 0.0, 0.0),)
+  sched = dataclasses.replace(env.config, commands=CommandConfig(schedule=((0.0, 0.0, 0.1, 0.0),)))
+  assert commands.straight_ahead(sched) is sched
+  plain = EnvConfig()
+  assert commands.straight_ahead(plain) is plain
+  from mjx_quad.evaluate import gait
+  ge = gait.GaitEval(env, ["none"], 1, steps=2)
+  assert ge.env.config.commands.schedule == forward.commands.schedule
+
+
+def test_the_controller_follows_the_command_and_clips_it_to_the_trained_ranges(command_run, tmp_path):
+  """The Controller on the env's states builds its command term; a command outside the trained ranges
+  (vx 0.5 m/s at most) is clipped with a warning naming it; a missing command is refused."""
+  from mjx_quad.deploy import export
+  from mjx_quad.deploy.controller import Controller, ControllerError
+  env, states = command_run
+  rng = np.random.default_rng(4)
+  sizes = [(env.observation_size, 8), (8, 12)]
+  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
+                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
+  path = str(tmp_path / "joystick")
+  export.save_policy(path, params, env=env)
+  c = Controller(path)
+  qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
+  for s in states[:4]:
+    qpos, qvel = np.asarray(s.pipeline_state.qpos, np.float64), np.asarray(s.pipeline_state.qvel, np.float64)
+    c.step(quat=qpos[3:7], gyro=qvel[3:6], joint_pos=qpos[qadr], joint_vel=qvel[dadr],
+           command=np.asarray(s.info["command"], np.float64))
+    want = np.asarray(s.obs, np.float64)
+    for name, sl in c.terms.items():  # all but the previous action (the env's was scripted)
+      if name != "prev_action":
+        np.testing.assert_allclose(c.obs[sl], want[sl], atol=1e-5, err_msg=name)
+  x = dict(quat=[1.0, 0.0, 0.0, 0.0], gyro=np.zeros(3), joint_pos=env.robot.home_joints, joint_vel=np.zeros(12))
+  with pytest.warns(UserWarning, match=r"command vx 0.9 is outside the trained range \[-0.3, 0.5\]: clipped to 0.5"):
+    c.step(**x, command=[0.9, 0.0, 0.1])
+  np.testing.assert_allclose(c.term("command"), [0.5, 0.0, 0.1], atol=1e-12)
+  with pytest.raises(ControllerError, match="follows velocity commands: pass command"):
+    c.step(**x)
+  with pytest.raises(ControllerError, match="command is not finite at 2"):
+    c.step(**x, command=[0.1, 0.0, float("nan")])
