@@ -77,6 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
                       "perturbations (comma-separated, or FIELD=V[..HI][+...] over DRConfig's fields, floor, "
                       "solver, push_window_s) x healthy + 24 single faults at onset 0 and at --onset (1..5 s) "
                       "[VARIANTS default: all]")
+  p.add_argument("--commands", default=None, metavar="SCHEDULE",
+                 help="a command policy plays a velocity-command schedule 'vx,vy,yaw@t; ...' (or 'standard': "
+                      "forward, stop, turn left, sideways, backward, turn right, 4 s each), healthy and under "
+                      "each single fault (or those of --fault) at onset 0 and at --onset [2..20]: RMS tracking "
+                      "error per segment, falls, plot (mjx_quad/evaluate/command_eval.py); --backend mujoco default")
   p.add_argument("--detector-weights", default=None, metavar="NPZ",
                  help="the --detect classifier [default: POLICY/detector_weights.npz if the policy ships "
                       "one, else the package's (trained on policies/random_faults' gait)]")
@@ -168,7 +173,7 @@ def _main(argv, held) -> int:
     return _err("give --scenario or --fault, not both")
   if args.scenario is not None and args.scenario not in ev.SCENARIOS:
     return _err(f"unknown scenario {args.scenario!r}; expected one of {', '.join(ev.SCENARIOS)}")
-  rob_backend = args.backend or "mujoco"  # the robustness suite: native by default
+  suite_backend = args.backend or "mujoco"  # the robustness suite and --commands: native by default
   args.backend = args.backend or "mjx"
   if args.backend not in ("mjx", "mujoco"):
     return _err(f"unknown backend {args.backend!r}; expected 'mjx' or 'mujoco'")
@@ -195,13 +200,23 @@ def _main(argv, held) -> int:
       from mjx_quad.evaluate import robustness
       rob_only = [c.strip() for c in args.fault.split(",")]
       robustness.case_specs(0.0, rob_only)
-    elif args.fault is not None:
+    elif args.fault is not None and args.commands is None:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
     steps = ev.steps_for(lp, args.duration)
     if args.matrix or args.double:
       ev.check_onset(onset, steps * lp.control_dt, f"--onset {args.onset} s of --matrix/--double",
                      "; give an earlier --onset or a longer --duration")
+    if args.commands is not None:
+      from mjx_quad.evaluate import command_eval
+      if args.matrix or args.double or args.detect or args.robustness is not None or args.scenario is not None:
+        raise ev.EvalError("--commands runs its own cases: not with --scenario, --matrix, --double, --detect "
+                           "or --robustness")
+      schedule, cmd_notes = command_eval.parse_schedule(args.commands, lp.env_config.commands)
+      for note in cmd_notes:
+        print(f"warning: {note}", file=sys.stderr)
+      cmd_only = None if args.fault is None else [c.strip() for c in args.fault.split(",")]
+      cmd_onset = command_eval.DEFAULT_ONSET_S if args.onset is None else onset
     if args.detector_weights and not args.detect:
       raise ev.EvalError(f"--detector-weights {args.detector_weights} needs --detect")
     if args.robustness is not None:
@@ -221,8 +236,9 @@ def _main(argv, held) -> int:
   except (ValueError, OSError) as e:  # PolicyError, EvalError and fault-spec errors are ValueErrors
     return _err(str(e).splitlines()[0] if str(e) else repr(e))
 
-  run_scenario = args.scenario is not None or (args.fault is not None and rob_only is None) or not (
-      args.matrix or args.double or args.detect or args.robustness is not None)
+  run_scenario = args.commands is None and (
+      args.scenario is not None or (args.fault is not None and rob_only is None) or not (
+          args.matrix or args.double or args.detect or args.robustness is not None))
   if args.scenario is not None:
     name, spec = args.scenario, ev.SCENARIOS[args.scenario]
   elif args.fault is not None and rob_only is None:
@@ -236,7 +252,7 @@ def _main(argv, held) -> int:
     name, spec = ("policy-fault", pf) if fixed else ("seed-sim", ev.SCENARIOS["seed-sim"])
   tag = (name.replace(":", "-").replace(",", "+").replace("@", "_at_") if run_scenario
          else "matrix" if args.matrix else "double" if args.double else "detect" if args.detect
-         else "robustness")
+         else "commands" if args.commands is not None else "robustness")
   out = args.out or os.path.join("out", f"eval-{tag}")
   os.makedirs(out, exist_ok=True)
   if not args.out:
@@ -335,13 +351,31 @@ def _main(argv, held) -> int:
       say(detect_eval.table(m))
       say(f"wrote {out}/detect.json ({rollout_s:.1f} s rollout{' incl. compile' if args.backend == 'mjx' else ''}, "
           f"{m['detect_s']:.1f} s detector)")
+    if args.commands is not None:
+      E = args.episodes or 4
+      say(f"eval: command schedule {args.commands!r}, backend {suite_backend}, {E} starts per case, seed {args.seed}")
+      t0 = time.time()
+      m = command_eval.run_commands(lp, schedule, episodes=E, seed=args.seed, backend=suite_backend,
+                                    duration_s=args.duration, init_noise=args.init_noise,
+                                    mid_onset_s=cmd_onset, only=cmd_only)
+      traj = m.pop("traj")
+      m["rollout_s"] = time.time() - t0
+      specs = list(m["cases"])
+      show = next((i for i, c in enumerate(specs) if "@" in c), min(1, len(specs) - 1))  # a mid-onset fault
+      onsets = [None, float(m["mid_onsets_s"][0]) if "@" in specs[show] else 0.0]
+      plots.command_tracking(os.path.join(out, "commands.png"), traj, [0, show * E], ["healthy", specs[show]],
+                             schedule, onsets)
+      m["files"] = ["commands.json", "commands.png"]
+      ev.write_json(os.path.join(out, "commands.json"), m)
+      say(command_eval.table(m))
+      say(f"wrote {out}/commands.json, commands.png ({m['rollout_s']:.1f} s)")
     if args.robustness is not None:
       E = args.episodes or 4
       n_cases = len(robustness.case_specs(rob_onset, rob_only))
       say(f"eval: robustness suite, {len(variants)} variant(s) x {n_cases} cases x {E} starts x "
-          f"{steps * lp.control_dt:g} s, backend {rob_backend}, seed {args.seed}")
+          f"{steps * lp.control_dt:g} s, backend {suite_backend}, seed {args.seed}")
       t0 = time.time()
-      m = robustness.run_suite(lp, variants, episodes=E, seed=args.seed, backend=rob_backend,
+      m = robustness.run_suite(lp, variants, episodes=E, seed=args.seed, backend=suite_backend,
                                duration_s=args.duration, init_noise=args.init_noise,
                                mid_onset_s=rob_onset, only=rob_only, say=say)
       m["rollout_s"] = time.time() - t0

@@ -159,3 +159,64 @@ def test_the_controller_follows_the_command_and_clips_it_to_the_trained_ranges(c
     c.step(**x)
   with pytest.raises(ControllerError, match="command is not finite at 2"):
     c.step(**x, command=[0.1, 0.0, float("nan")])
+
+
+# ----- eval.py --commands: the schedule, its scores, the CLI ----------------------------------
+def test_schedules_parse_clip_and_refuse_by_name():
+  from mjx_quad.evaluate import command_eval
+  from mjx_quad.evaluate.scenarios import EvalError
+  trained = CommandConfig()
+  sched, notes = command_eval.parse_schedule("standard", trained)
+  assert [s[0] for s in sched] == [0, 4, 8, 12, 16, 20] and sched[2][1:] == (0.0, 0.0, 0.5) and not notes
+  sched, notes = command_eval.parse_schedule("0.9,0,0@0; 0,-0.5,0.1@2", trained)
+  assert sched == ((0.0, 0.5, 0.0, 0.0), (2.0, 0.0, -0.2, 0.1))
+  assert notes == ["--commands segment 1 '0.9,0,0@0': vx 0.9 is outside the trained range [-0.3, 0.5]: clipped to 0.5",
+                   "--commands segment 2 '0,-0.5,0.1@2': vy -0.5 is outside the trained range [-0.2, 0.2]: clipped to -0.2"]
+  for bad, match in (("0.2,0@0", "needs 3 finite numbers"), ("0.2,0,0@1", "first segment starts at 0"),
+                     ("0.2,0,0@0; 0,0,0@0", "starts ascend"), ("fast", "is not 'vx,vy,yaw@t'"), (" ; ", "no segment")):
+    with pytest.raises(EvalError, match=match):
+      command_eval.parse_schedule(bad, trained)
+  with pytest.raises(EvalError, match="needs a policy trained with velocity commands"):
+    command_eval.parse_schedule("standard", None)
+
+
+def test_tracking_scores_each_segment_by_hand():
+  """Two robots, yawed by 90 deg, 2 s: command (0.3, 0, 0) then (0, 0, 0.5) from 1 s; robot 0 moves along
+  world +y at 0.25 m/s (heading-frame forward 0.25: error 0.05) turning at 0.4 rad/s in the second
+  segment (error 0.1); robot 1 falls at 1.5 s: its second segment is not scored."""
+  from mjx_quad.evaluate import command_eval
+  dt, T = 0.025, 81
+  t = np.arange(T) * dt
+  qpos = np.zeros((2, T, 7)); qvel = np.zeros((2, T, 6))
+  qpos[..., 3:7] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
+  qvel[:, t < 1.0, 1] = 0.25
+  qvel[:, t >= 1.0, 5] = 0.4
+  valid = np.ones((2, T), bool)
+  valid[1, t > 1.5] = False
+  traj = {"t": t, "qpos": qpos, "qvel": qvel, "valid": valid}
+  sched = ((0.0, 0.3, 0.0, 0.0), (1.0, 0.0, 0.0, 0.5))
+  rms = command_eval.tracking(traj, sched, 2.0, settle_s=0.25)
+  np.testing.assert_allclose(rms[0], [[0.05, 0.0, 0.0], [0.0, 0.0, 0.1]], atol=1e-9)
+  np.testing.assert_allclose(rms[1, 0], [0.05, 0.0, 0.0], atol=1e-9)
+  assert np.isnan(rms[1, 1]).all()
+
+
+def test_eval_cli_plays_a_schedule_natively(tmp_path):
+  import json
+  import os
+  import sys
+  sys.path.insert(0, os.path.dirname(__file__))
+  from eval_fixtures import load_eval_cli, make_fixture_policy
+  from mjx_quad.train import presets
+  cfg = EnvConfig(**dict({k: v for k, v in presets.JOYSTICK["env"].items() if k != "dr"}, critic_obs="same"))
+  pol = make_fixture_policy(str(tmp_path / "joy"), env_config=cfg)
+  cli = load_eval_cli("eval_cli_commands")
+  out = str(tmp_path / "out")
+  rc = cli.main(["--policy", pol, "--commands", "0.2,0,0@0; 0,0,0.9@0.5", "--fault", "FR_knee:free",
+                 "--onset", "0.3", "--duration", "1", "--episodes", "2", "--out", out, "--quiet"])
+  assert rc == 0
+  m = json.load(open(os.path.join(out, "commands.json")))
+  assert list(m["cases"]) == ["none", "FR_knee:free", "FR_knee:free@0.3"] and m["backend"] == "mujoco"
+  assert m["schedule"] == [[0.0, 0.2, 0.0, 0.0], [0.5, 0.0, 0.0, 0.6]]  # the yaw rate clipped to 0.6
+  assert os.path.getsize(os.path.join(out, "commands.png")) > 10_000
+  assert cli.main(["--policy", pol, "--commands", "0.2,0,0@1", "--out", str(tmp_path / "bad"), "--quiet"]) == 2

@@ -16,6 +16,8 @@
 #   observes and pays K7 -0.1 on 1 - cos yaw since 2026-12-25), odometry (the specialist that also
 #   observes the dead-reckoned path error and is paid its movement incentive on the reference path:
 #   a 2 cm / 3 cm kernel; trained to its time cap: for the COM target)
+#   joystick, joystick_go2: `--preset joystick` (velocity commands, the command reward, every single
+#   fault) on our robot and on Go2; then, on a CPU: eval.py --policy P --commands standard
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
 # eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
 # learner (ROBUST=0: none; MATRIX=0: no all-fault matrix either). SEEDS_<job> sets one job's
@@ -41,11 +43,13 @@ declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5
                  [vel_yaw]="--observe-body-vel 1 --sweep lateral_weight=0,-0.05,-0.2 --sway-weight -1"
                  [no_yaw]="--reward-weights 5,0,-50,25 --sway-weight 0"
                  [no_heading]="--observe-heading 0 --heading-weight 0"
-                 [odometry]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000")
+                 [odometry]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000"
+                 [joystick]="" [joystick_go2]="--robot go2")
+declare -A PRESET=([joystick]=joystick [joystick_go2]=joystick)  # the rest: --preset onboard
 for job in $JOBS; do
   mkdir -p $W/$job; P=SEEDS_$job; POP="--population ${!P:-${SEEDS:-3}}"
   [[ "${ARGS[$job]}" == *--sweep* ]] && POP="--seeds ${!P:-1}"  # a sweep's learners: its grid x seeds
-  ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset onboard ${ARGS[$job]} \
+  ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset ${PRESET[$job]:-onboard} ${ARGS[$job]} \
       $POP --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
       --compile-cache $W/cache_$job --out $W/$job/run > $W/$job/train.log 2>&1
     echo "train.py rc $?" >> $W/$job/train.log ) &

@@ -180,6 +180,33 @@ def robustness_heatmap(path: str, metrics: Dict) -> str:
   return _save(plt, fig, path)
 
 
+def command_tracking(path: str, traj: Dict[str, np.ndarray], rows: Sequence[int], labels: Sequence[str],
+                     schedule, onsets: Sequence[Optional[float]]) -> str:
+  """Commanded vs measured heading-frame vx, vy and yaw rate over time, and the top-down path, of
+  the robots `rows` of traj (e.g. healthy and one fault case; eval.py --commands)."""
+  from mjx_quad.evaluate import command_eval
+  plt = _plt()
+  fig, axes = plt.subplots(1, 4, figsize=(17, 3.6))
+  t = traj["t"]
+  cmd = command_eval.commanded(schedule, t)
+  meas = command_eval.measured(traj)
+  for a, (ax, lab) in enumerate(zip(axes[:3], ("vx (m/s)", "vy (m/s)", "yaw rate (rad/s)"))):
+    ax.plot(t, cmd[:, a], "k--", lw=1.2, label="command")
+    for r, name, on in zip(rows, labels, onsets):
+      n = _upto(traj["valid"][r])
+      ax.plot(t[:n], meas[r, :n, a], lw=1, label=name)
+      _mark_onset(ax, on)
+    ax.set_xlabel("time (s)"); ax.set_ylabel(lab); ax.grid(alpha=0.3)
+  axes[0].legend(fontsize=7)
+  for r, name in zip(rows, labels):
+    n = _upto(traj["valid"][r])
+    axes[3].plot(traj["qpos"][r, :n, 0], traj["qpos"][r, :n, 1], lw=1, label=name)
+  axes[3].set_xlabel("x (m)"); axes[3].set_ylabel("y (m)"); axes[3].set_aspect("equal", "datalim")
+  axes[3].grid(alpha=0.3); axes[3].set_title("path (top down)")
+  fig.suptitle("command schedule: commanded vs measured")
+  return _save(plt, fig, path)
+
+
 def scenario_plots(out_dir: str, result: Dict, name: str) -> List[str]:
   """All PNGs of a scenario run (faulty episode 0 vs healthy episode 0)."""
   traj, m = result["traj"], result["metrics"]
