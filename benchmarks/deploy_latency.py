@@ -51,16 +51,23 @@ def export_random_policy(path: str, history: int) -> None:
                      extra={"note": "benchmark: untrained actor"})
 
 
-def readings(n: int, seed: int = 0):
-  """n plausible sensor readings (standing, perturbed), made before the clock starts."""
+def readings(n: int, seed: int = 0, ctrl=None):
+  """n plausible sensor readings (standing, perturbed), made before the clock starts; with `ctrl`,
+  only what its policy observes (fault flags, the estimator's velocity, a command)."""
   rng = np.random.default_rng(seed)
   home = np.tile([0.0, 0.9, -1.8], 4)
   out = []
   for _ in range(n):
     q = np.r_[1.0, rng.normal(0, 0.05, 3)]
-    out.append(dict(quat=q / np.linalg.norm(q), gyro=rng.normal(0, 0.3, 3),
-                    joint_pos=home + rng.normal(0, 0.1, 12), joint_vel=rng.normal(0, 2.0, 12),
-                    fault_free=np.eye(12)[2] * (rng.random() < 0.5), fault_locked=np.zeros(12)))
+    x = dict(quat=q / np.linalg.norm(q), gyro=rng.normal(0, 0.3, 3),
+             joint_pos=home + rng.normal(0, 0.1, 12), joint_vel=rng.normal(0, 2.0, 12))
+    if ctrl is None or ctrl.observes_fault:
+      x.update(fault_free=np.eye(12)[2] * (rng.random() < 0.5), fault_locked=np.zeros(12))
+    if ctrl is not None and ctrl.observes_body_vel:
+      x["body_vel"] = np.r_[0.2, 0.0, 0.0] + rng.normal(0, 0.05, 3)
+    if ctrl is not None and ctrl.observes_command:
+      x["command"] = np.r_[0.2, 0.0, 0.0]
+    out.append(x)
   return out
 
 
@@ -112,10 +119,7 @@ def main(argv=None) -> int:
                       "--history", str(args.history)], check=True,
                      env=dict(os.environ, JAX_PLATFORMS="cpu"))
     ctrl = Controller(path, joint_names=SDK_JOINTS)
-    data = readings(args.steps)
-    if not ctrl.observes_fault:
-      for x in data:
-        del x["fault_free"], x["fault_locked"]
+    data = readings(args.steps, ctrl=ctrl)
     step_ms = time_steps(ctrl, data, args.warmup)
     net_ms = time_policy(ctrl, args.steps)
     layers = [(l["in"], l["out"]) for l in ctrl.policy.meta["network"]["layers"]]

@@ -29,15 +29,10 @@ from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
-from mjx_quad.deploy import export
+from mjx_quad.deploy import export, policy_layout
+from mjx_quad.deploy.policy_layout import BASE_TERMS, FLAG_TERMS, ControllerError  # noqa: F401  (re-exported)
 
-BASE_TERMS = ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action", "lin_vel_body", "heading")
-FLAG_TERMS = ("fault_free", "fault_locked")
 FAULT_KINDS = ("free", "locked")
-
-
-class ControllerError(ValueError):
-  """A policy the controller cannot run, or a sensor reading it refuses (one-line message)."""
 
 
 class Command(NamedTuple):
@@ -48,37 +43,6 @@ class Command(NamedTuple):
   torque_limit: np.ndarray  # |tau| <= this (N*m)
   tau_ff: np.ndarray        # feed-forward torque (N*m): 0 for a PD policy
   action: np.ndarray        # the policy's action in [-1, 1]
-
-
-def _joint_order(given: Optional[Sequence[str]], policy: Tuple[str, ...],
-                 model: Tuple[str, ...]) -> Tuple[Tuple[str, ...], np.ndarray]:
-  """(SDK names, idx) with x_policy = x_sdk[idx]; the SDK names are policy.json's action joints
-  or the robot model's joint names, in any order."""
-  if given is None:
-    return policy, np.arange(len(policy))
-  if isinstance(given, str):
-    raise ControllerError("joint_names must be a sequence of joint names, got one string")
-  given = tuple(str(n) for n in given)
-  dup = sorted({n for n in given if given.count(n) > 1})
-  if dup:
-    raise ControllerError(f"joint_names repeats {', '.join(dup)}")
-  for names in (policy, model):
-    if set(given) == set(names) and len(given) == len(names):
-      return given, np.asarray([given.index(n) for n in names])
-  ref = policy if len(set(given) & set(policy)) >= len(set(given) & set(model)) else model
-  missing = [n for n in ref if n not in given]
-  unknown = [n for n in given if n not in ref]
-  raise ControllerError(f"joint_names do not match policy.json's joints: missing {missing or 'none'}, "
-                        f"unknown {unknown or 'none'} (policy.json: {', '.join(ref)})")
-
-
-def _per_joint(name: str, value, n: int) -> np.ndarray:
-  a = np.asarray(value, np.float64)
-  if a.ndim == 0:
-    a = np.full(n, float(a))
-  if a.shape != (n,) or not np.all(np.isfinite(a)):
-    raise ControllerError(f"policy.json action.{name} must be a number or {n} finite numbers, got {value!r}")
-  return a
 
 
 class Controller:
@@ -94,7 +58,7 @@ class Controller:
     self.policy_joints = tuple(act["joints"])
     n = self.n = len(self.policy_joints)
     model = tuple((meta.get("robot") or {}).get("model_joints") or self.policy_joints)
-    self.joint_names, self._to_policy = _joint_order(joint_names, self.policy_joints, model)
+    self.joint_names, self._to_policy = policy_layout.joint_order(joint_names, self.policy_joints, model)
     self._to_sdk = np.argsort(self._to_policy)
     self.control_dt = float(meta.get("control_dt", 0.025))
     # the forward speed the policy was trained to walk at: the odometry term's reference path
@@ -106,72 +70,25 @@ class Controller:
       raise ControllerError(f"policy.json action.mode {self.mode!r} is neither 'pd' nor 'torque'")
     self._home = np.asarray(act["home_joints"], np.float64)
     self._range = float(act["target_range_rad"])
-    limit = _per_joint("torque_limit", act["torque_limit"], n)
+    limit = policy_layout.per_joint("torque_limit", act["torque_limit"], n)
     self._limit = limit[self._to_sdk]
     if self.mode == "pd":
-      self._kp = _per_joint("kp", act["kp"], n)[self._to_sdk]
-      self._kd = _per_joint("kd", act["kd"], n)[self._to_sdk]
+      self._kp = policy_layout.per_joint("kp", act["kp"], n)[self._to_sdk]
+      self._kd = policy_layout.per_joint("kd", act["kd"], n)[self._to_sdk]
     else:  # direct torque: tau = a * limit, no PD
       self._kp = self._kd = np.zeros(n)
     self._limit_policy = limit
     self._zeros = np.zeros(n)
     for a in (self._kp, self._kd, self._limit, self._zeros):
       a.flags.writeable = False
-    self._plan(meta["observation"])
-    self.reset()
-
-  # ----- the observation layout --------------------------------------------
-  def _plan(self, obs_meta: dict) -> None:
-    n = self.n
-    sizes = dict(gravity=3, ang_vel=3, joint_pos=n, joint_vel=n, prev_action=n, lin_vel_body=3, heading=2,
-                 fault_free=n, fault_locked=n, odometry=2, command=3)
-    terms = sorted(obs_meta["terms"], key=lambda t: t["offset"])
-    self.obs_size = int(obs_meta["size"])
-    self.terms: Dict[str, slice] = {}
-    self._scale: Dict[str, float] = {}
-    offset, base = 0, None
-    for t in terms:
-      name, size = t["name"], int(t["size"])
-      if name not in sizes and name != "history":
-        raise ControllerError(
-            f"policy observation term {name!r} ({t.get('source', '?')}) has no onboard sensor: the "
-            f"Controller cannot build it (a privileged policy; train one with --obs onboard)")
-      if name in self.terms:
-        raise ControllerError(f"policy observation term {name!r} appears twice")
-      if int(t["offset"]) != offset:
-        raise ControllerError(f"policy observation term {name!r} is at offset {t['offset']}, expected {offset}")
-      if name not in BASE_TERMS and base is None:
-        base = offset
-      elif name in BASE_TERMS and base is not None:
-        raise ControllerError(f"policy observation term {name!r} comes after the base terms")
-      if name in sizes and size != sizes[name]:
-        raise ControllerError(f"policy observation term {name!r} has size {size}, expected {sizes[name]}")
-      self.terms[name] = slice(offset, offset + size)
-      self._scale[name] = float(t.get("scale", 1.0))
-      offset += size
-    if offset != self.obs_size:
-      raise ControllerError(f"policy observation terms cover {offset} numbers, policy.json's size is {self.obs_size}")
-    self.base_size = offset if base is None else base
-    for need in ("gravity", "ang_vel", "joint_pos", "joint_vel", "prev_action"):
-      if need not in self.terms:
-        raise ControllerError(f"policy observation lacks the onboard term {need!r}: not an onboard policy")
-    if ("fault_free" in self.terms) != ("fault_locked" in self.terms):
-      raise ControllerError("policy observation has only one of fault_free / fault_locked")
-    self.history_steps = 0
-    if "history" in self.terms:
-      size = self.terms["history"].stop - self.terms["history"].start
-      steps = int((obs_meta.get("history") or {}).get("steps") or 0)
-      if steps < 1 or size != steps * self.base_size:
-        raise ControllerError(f"policy history term has size {size}, expected history.steps ({steps}) "
-                              f"x base size ({self.base_size})")
-      self.history_steps = steps
+    p = policy_layout.plan(meta["observation"], n)
+    self.obs_size, self.terms, self._scale, self.base_size, self.history_steps = p
     self.observes_fault = "fault_free" in self.terms
     self.observes_body_vel = "lin_vel_body" in self.terms
     self.observes_heading = "heading" in self.terms
     self.observes_odometry = "odometry" in self.terms
     self.observes_command = "command" in self.terms
-    if self.observes_odometry and not self.observes_body_vel:
-      raise ControllerError("policy observes the odometry but not the body velocity it integrates")
+    self.reset()
 
   # ----- episode state ------------------------------------------------------
   def reset(self) -> None:
