@@ -42,18 +42,10 @@ from brax.envs import base as brax_base  # noqa: E402
 
 from mjx_quad.sim import commands, faults, mjx_impl, observation, randomize, rewards, robot, world  # noqa: E402
 from mjx_quad.sim.mjx_impl import check_impl  # noqa: E402,F401  (re-exported)
+from mjx_quad.sim.rewards import quat_to_rpy  # noqa: E402  (also importable from here)
 from mjx_quad.config import EnvConfig
 
 State = brax_base.State
-
-
-def quat_to_rpy(q: jax.Array) -> jax.Array:
-  """(w, x, y, z) -> (roll, pitch, yaw), ZYX convention, radians."""
-  w, x, y, z = q[0], q[1], q[2], q[3]
-  roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-  pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
-  yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-  return jnp.stack([roll, pitch, yaw])
 
 
 class QuadrupedEnv(brax_base.Env):
@@ -313,11 +305,4 @@ class QuadrupedEnv(brax_base.Env):
 
   def _reward_inputs(self, data: mjx.Data, prev_action: jax.Array,
                      cmd: Optional[jax.Array] = None) -> rewards.RewardInputs:
-    rpy = quat_to_rpy(data.qpos[3:7])
-    c, s = jnp.cos(rpy[2]), jnp.sin(rpy[2])
-    vx, vy = data.qvel[0], data.qvel[1]
-    return rewards.RewardInputs(
-        v_x=vx, y=data.qpos[1], z=data.qpos[2], pitch=rpy[1], prev_action=prev_action, x=data.qpos[0],
-        t=data.time, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=data.qvel[5], yaw=rpy[2],
-        cmd=jnp.zeros(3) if cmd is None else cmd, v_z=data.qvel[2], roll=rpy[0],
-        w_xy=jnp.square(data.qvel[3]) + jnp.square(data.qvel[4]))
+    return rewards.inputs(data.qpos, data.qvel, data.time, prev_action, cmd)

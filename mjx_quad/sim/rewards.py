@@ -75,6 +75,28 @@ class RewardInputs(NamedTuple):
   w_xy: jax.Array = 0.0    # roll and pitch rates squared, summed (the gyro's x^2 + y^2), rad^2/s^2
 
 
+def quat_to_rpy(q: jax.Array) -> jax.Array:
+  """(w, x, y, z) -> (roll, pitch, yaw), ZYX convention, radians."""
+  w, x, y, z = q[0], q[1], q[2], q[3]
+  roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+  pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+  yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+  return jnp.stack([roll, pitch, yaw])
+
+
+def inputs(qpos: jax.Array, qvel: jax.Array, t: jax.Array, prev_action: jax.Array,
+           cmd: Optional[jax.Array] = None) -> RewardInputs:
+  """One robot's RewardInputs from MuJoCo's qpos / qvel (free joint first) at time t."""
+  rpy = quat_to_rpy(qpos[3:7])
+  c, s = jnp.cos(rpy[2]), jnp.sin(rpy[2])
+  vx, vy = qvel[0], qvel[1]
+  return RewardInputs(
+      v_x=vx, y=qpos[1], z=qpos[2], pitch=rpy[1], prev_action=prev_action, x=qpos[0],
+      t=t, v_y=vy, v_fwd=c * vx + s * vy, v_side=c * vy - s * vx, w_z=qvel[5], yaw=rpy[2],
+      cmd=jnp.zeros(3) if cmd is None else cmd, v_z=qvel[2], roll=rpy[0],
+      w_xy=jnp.square(qvel[3]) + jnp.square(qvel[4]))
+
+
 def r_v(x: RewardInputs, cfg: EnvConfig) -> jax.Array:
   return -jnp.square(x.v_x - cfg.target_speed)
 
