@@ -10,8 +10,9 @@ Stop rules (TrainConfig.stop_on): 'gait' = every learner reached its gait (`stop
 a pass is confirmed at the next iteration, on fresh starts); 'return' = mean return of the last 100
 episodes >= target; always: the step budget and the wall-clock cap. The exported policy (RUN/policy)
 is, with stop_on='gait', the best eval's (population: of the best learner, see
-`stopping.GaitStop.best_learner`); otherwise the last. The run directory's files
-(config, checkpoint restore, policy export) are `mjx_quad.train.run_dir`'s.
+`stopping.GaitStop.best_learner`); otherwise the last. The gait eval and the best policies it keeps
+are `mjx_quad.train.run_eval`'s; the run directory's files (config, checkpoint restore, policy
+export) are `mjx_quad.train.run_dir`'s.
 
 Nothing lost: the run holds RUN/.lock (`run_lock`) for its whole life; a resume takes the newest
 checkpoint that restores (`run_dir.restore`); a checkpoint or policy that fails to write is a
@@ -31,9 +32,8 @@ from typing import Any, Dict, Optional, Sequence, Union
 import jax
 import numpy as np
 
-from mjx_quad.evaluate import gait as gait_eval
-from mjx_quad.train import (background, checkpoint, compile_cache, distributed, fault_mix, guard as guard_lib,
-                            population, run_dir, run_header, run_lock, run_log, stopping, trainer as training)
+from mjx_quad.train import (background, checkpoint, compile_cache, distributed, guard as guard_lib, population,
+                            run_dir, run_eval, run_header, run_lock, run_log, stopping, trainer as training)
 from mjx_quad.config import EnvConfig, TD3Config, TrainConfig
 from mjx_quad.config_json import configs_dict
 from mjx_quad.train.run_dir import CKPT_SUBDIR, POLICY_SUBDIR, atomic_json, export_learner, restore, snapshot
@@ -133,30 +133,17 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
   log = run_log.RunLog(out_dir, enabled=main_process)
   gait = stopping.GaitStop(P, tc.gait_success, tc.gait_consecutive, confirm_soon=tc.stop_on == "gait")
   best_exports = tc.stop_on == "gait"
-  best_snaps: Dict[int, Any] = {}  # learner -> (snapshot, export extras) of its best eval
-  exported = [None]  # the learner whose best is in RUN/policy
-
-  def iteration_now():
-    return int(np.max(jax.device_get(ts.iteration)))
+  best = run_eval.Best()  # each learner's best eval's policy, and the learner whose best is in RUN/policy
 
   def export_policy(reason: str):
-    it = iteration_now()
+    it = run_eval.iteration_of(ts)
     extra = {"checkpoint": {"iteration": it, "env_steps": it * steps_per_iter, "reason": reason}}
     export_learner(os.path.join(out_dir, POLICY_SUBDIR), trainer, snapshot(trainer, ts, 0), 0, extra)
-
-  def soft_export(*args) -> bool:
-    """export_learner; a failed write is one line (the previous policy stays) and training goes on."""
-    try:
-      export_learner(*args)
-      return True
-    except checkpoint.CheckpointError as e:
-      warn(f"error: {e}; training goes on")
-      return False
 
   def save(reason: str, final: bool = False):
     """Checkpoint + policy; a failed write is one line (the previous ones stay), raised if `final`."""
     nonlocal readable
-    it = iteration_now()
+    it = run_eval.iteration_of(ts)
     meta = {"configs": {k: configs[k] for k in ("env", "td3")}, "train": configs["train"],
             "iteration": it, "env_steps": it * steps_per_iter, "reason": reason,
             "wall_s": time.perf_counter() - t_start, "buffer_shards": trainer.num_shards}
@@ -179,10 +166,6 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
       return None
     return path
 
-  def per_learner(m):
-    """An eval's {metric: [C] or [P, C]} on the host -> one {metric: [C]} per learner."""
-    return [{k: np.asarray(v)[i] for k, v in m.items()} for i in range(P)] if trainer.population else [m]
-
   # the gait eval compiles in a thread beside the first iteration's compile, in runs bounded by time
   # alone that last past their first eval (a step budget may end a run before it: compiled lazily
   # then; one process only: several would each compile, and must agree on when); the first eval
@@ -191,50 +174,6 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
   ahead = not multi_process and not budget and (tc.eval_every_steps or tc.eval_every_s < (max_time_s or math.inf)) and (
       tc.eval_compile_ahead == "on" or (tc.eval_compile_ahead == "auto" and jax.default_backend() != "cpu"))
   warmup = [background.Background(trainer.compile_evaluation, trainer.evaluation_spec(ts))] if ahead else []
-
-  def evaluate(wall_s: float, env_steps: int, starts: int = 0):  # starts: Trainer.eval_inputs
-    if warmup:
-      warmup[0].wait()
-      warmup.clear()  # after the join: a Ctrl-C inside it leaves the thread to `finally`
-    per = per_learner(jax.device_get(trainer.run_evaluation(ts, starts=starts)))
-    summaries = [gait_eval.summary(x, trainer.gait.cases) for x in per]
-    improved = gait.update(summaries, wall_s, env_steps)
-    if main_process and best_exports:
-      it_now = iteration_now()
-      for i in improved:  # host copies of each learner's best policy so far
-        best_snaps[i] = (snapshot(trainer, ts, i),
-                         {"eval": summaries[i], "checkpoint": {"iteration": it_now, "env_steps": env_steps}})
-        if export_all and trainer.population:
-          soft_export(os.path.join(out_dir, "members", f"m{i}", POLICY_SUBDIR), trainer, best_snaps[i][0],
-                      i, best_snaps[i][1])
-      best = gait.best_learner()
-      if best in improved or best != exported[0]:  # a failed export is tried again at the next eval
-        ok = soft_export(os.path.join(out_dir, POLICY_SUBDIR), trainer, best_snaps[best][0], best, best_snaps[best][1])
-        exported[0] = best if ok else None
-    rec = {"eval": True, "wall_s": wall_s, "env_steps": env_steps, "cases": trainer.gait.cases,
-           "learners": summaries, "confirming": bool(starts),
-           "reached": [r is not None for r in gait.reached]}
-    if td3_config.actor_avg > 0:  # policy averaging: the online actor's eval beside it, for comparison
-      rec["online_learners"] = [gait_eval.summary(x, trainer.gait.cases)
-                                for x in per_learner(jax.device_get(trainer.run_evaluation(ts, True, starts)))]
-    if trainer.mixing:
-      rec["fault_mix"] = remix(per)
-    log.write(rec)
-    say(run_log.eval_line(wall_s, summaries, trainer.gait.cases) + (" (confirming: fresh starts)" if starts else "")
-        + ("" if "online_learners" not in rec else
-           " | online actor min " + " ".join(f"{s['min_success']:.0%}" for s in rec["online_learners"])))
-
-  def remix(per):
-    """Balanced sampling / curriculum: each learner's next fault mix from its eval (fault_mix.py)."""
-    nonlocal ts
-    _, scale = trainer.fault_mix_of(ts)
-    new = [fault_mix.update(env_config.fault_sampler, tc.fault_balance, tc.curriculum, p["success"],
-                            scale[i] if tc.curriculum else 0.0) for i, p in enumerate(per)]
-    ts = trainer.set_fault_mix(ts, np.stack([w for w, _, _ in new]), np.array([s for _, s, _ in new]))
-    return [{"fault_share": float(1.0 - w[0]), "onset_scale": float(s), "level": float(lv),
-             "success": [float(x) for x in fault_mix.matrix_success(p["success"])],
-             "top": [trainer.gait.cases[c] for c in np.argsort(-w[1:])[:3] + 1]}
-            for (w, s, lv), p in zip(new, per)]
 
   stop_reason = None
   interrupted = []
@@ -247,7 +186,7 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
   prev_handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
   restores_seen: list = []  # the divergence guard's restore counts at the last log
   compile_s = None
-  it = iteration_now()
+  it = run_eval.iteration_of(ts)
   last_log_t = last_eval_t = last_log_it = None
   last_ckpt_t = time.perf_counter()
   last_rec: Dict[str, Any] = {}
@@ -285,7 +224,15 @@ def _run(env_config, td3_config, train_config, out_dir, resume, max_time_s, quie
         flags = distributed.agree(flags, any_of=("interrupted",))
       intr = list(interrupted) or (["signal on another process"] if flags["interrupted"] else [])
       if flags["eval"]:
-        evaluate(now - t_start, env_steps, it if gait.confirm_next else 0)  # a confirming eval: fresh starts
+        if warmup:
+          warmup[0].wait()
+          warmup.clear()  # after the join: a Ctrl-C inside it leaves the thread to `finally`
+        ts, eval_rec = run_eval.evaluate(  # a confirming eval: fresh starts
+            trainer, ts, gait, best, env_config=env_config, tc=tc, actor_avg=td3_config.actor_avg,
+            out_dir=out_dir, wall_s=now - t_start, env_steps=env_steps, starts=it if gait.confirm_next else 0,
+            export_best=main_process and best_exports, export_all=export_all, warn=warn)
+        log.write(eval_rec)
+        say(run_eval.line(eval_rec))
         last_eval_t = time.perf_counter()
         if tc.stop_on == "gait" and gait.all_reached:
           stop_reason = "gait reached" + (" by every learner" if trainer.population else "")
