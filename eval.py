@@ -366,6 +366,17 @@ def _main(argv, held) -> int:
       plots.command_tracking(os.path.join(out, "commands.png"), traj, [0, show * E], ["healthy", specs[show]],
                              schedule, onsets)
       m["files"] = ["commands.json", "commands.png"]
+      if args.video:  # the plotted fault case's first start, its failed joint red from the onset
+        try:
+          nr, r = ev.NativeRobot(lp), show * E
+          joint, _, _ = specs[show].partition(":")
+          failed = [(joint, onsets[1])] if joint in nr.joints else []
+          v = plots.render_video(os.path.join(out, "commands"), nr.model, traj["qpos"][r, : int(traj["valid"][r].sum())],
+                                 fps=1.0 / lp.control_dt, failed=failed)
+          m["files"].append(os.path.basename(v))
+          say(f"video: {v}")
+        except RuntimeError as e:
+          print(f"video skipped: {e}", file=sys.stderr)
       ev.write_json(os.path.join(out, "commands.json"), m)
       say(command_eval.table(m))
       say(f"wrote {out}/commands.json, commands.png ({m['rollout_s']:.1f} s)")
