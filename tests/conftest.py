@@ -47,6 +47,34 @@ NBATCH = 4  # robots per batched call in every test (one compile per function)
 NJ = robot.NUM_JOINTS
 
 
+# The files of 15 s or more in a full `-n 2` run on 2 CPU cores, longest first (--durations, each
+# file's tests summed). `--dist loadfile` hands the files out in the collection's order; xdist's
+# own order (most tests first) left one-test files such as test_crash (200 s) to start last, while
+# the other worker ran dry (1101 s; 230 s of it one worker alone). Longest first, the two workers
+# end within a few seconds of each other. A file not named here goes after them, most tests first.
+LONG_FILES = ("test_benchmarks.py", "test_training.py", "test_crash.py", "test_links.py", "test_distributed.py",
+              "test_eval.py", "test_population.py", "test_fault_mix.py", "test_robustness.py", "test_history.py",
+              "test_warp.py", "test_td3.py", "test_path_obs.py", "test_robot_spec.py", "test_divergence.py",
+              "test_faults.py", "test_env.py", "test_gait_stop.py", "test_nstep.py", "test_eval_pairs.py",
+              "test_resume.py", "test_gait_confirm.py", "test_commands.py", "test_replay.py", "test_td3_learns.py",
+              "test_compile_cache.py", "test_run_lock.py")
+
+
+def pytest_configure(config):
+  if hasattr(config.option, "loadscopereorder"):  # pytest-xdist: keep the order made below
+    config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config, items):
+  """The LONG_FILES first, in that order; the rest by their number of tests (xdist's own order,
+  most first), each file's tests in their own order."""
+  count = {}
+  for it in items:
+    count[it.path] = count.get(it.path, 0) + 1
+  rank = {name: i for i, name in enumerate(LONG_FILES)}
+  items.sort(key=lambda it: (rank.get(it.path.name, len(LONG_FILES)), -count[it.path]))
+
+
 def pytest_unconfigure(config):
   if _OWN_CACHE:
     shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)

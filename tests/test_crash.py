@@ -1,10 +1,14 @@
-"""kill -9 a small CPU training run at 20 random moments (at random times from start-up on, and
+"""kill -9 a small CPU training run at 10 random moments (at random times from start-up on, and
 while it writes a checkpoint or its policy) and resume after each: every resume must succeed,
 go on from the newest checkpoint that was complete at the kill (so it loses at most the work of
 one checkpoint interval), and the run must end with a loadable checkpoint and policy.
 
-One tiny configuration and the session's persistent compile cache (tests/conftest.py) serve all
-21 processes, so that a restart loads its compiled iteration instead of compiling it again.
+The kills: 3 as a checkpoint write begins, 2 as a policy export begins, 5 at random times in the
+first 12 s of a process, one in each fifth of that span (start-up, lock take-over, restore, the
+first iterations): every kind of moment that 20 kills drawn uniformly hit (before: 7, 3 and 10),
+at half the processes. One tiny configuration and the session's persistent compile cache
+(tests/conftest.py) serve all 11 processes, so that a restart loads its compiled iteration instead
+of compiling it again.
 """
 from __future__ import annotations
 
@@ -23,9 +27,11 @@ from mjx_quad.deploy import export
 from mjx_quad.train import checkpoint, run_dir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-KILLS = 20
+MODES = {"checkpoint": 3, "policy": 2, "time": 5}  # kill moments: as a write begins, or at a time
+KILLS = sum(MODES.values())
 INTERVAL_S = 1.0  # --checkpoint-every
-TIME_KILL_S = 12.0  # 'time' kills: uniform in [0, 12 s] after the start (a resume trains from ~8-10 s on)
+TIME_KILL_S = 12.0  # 'time' kills: in [0, 12 s] after the start (a resume trains from ~8-10 s on),
+# the k-th of n uniform in the k-th n-th of it (in a random order): the span covered by few kills
 STEPS_PER_ITER = 4 * 2
 ARGS = ["--num-envs", "4", "--batch-size", "16", "--buffer-size", "64", "--warmup-steps", "8",
         "--env-steps-per-iter", "2", "--updates-per-iter", "2", "--episode-steps", "20", "--stop-on", "none",
@@ -69,12 +75,12 @@ def _records(out):
 
 
 @pytest.mark.slow
-def test_kill_9_at_20_moments_and_resume_after_each(tmp_path):
+def test_kill_9_at_random_moments_and_resume_after_each(tmp_path):
   rng = np.random.default_rng(53)
   out, ck = str(tmp_path / "run"), str(tmp_path / "run" / "checkpoints")
-  # kill moments: 7 while a checkpoint is written, 3 while the policy is, 10 at a random time
-  modes = ["checkpoint"] * 7 + ["policy"] * 3 + ["time"] * 10
+  modes = [m for m, n in MODES.items() for _ in range(n)]
   modes = [modes[i] for i in rng.permutation(KILLS)]
+  slots = iter(rng.permutation(MODES["time"]))  # the time kills' strata of [0, TIME_KILL_S]
   ready_s = 30.0  # start-up to the first checkpoint, measured on the first process
   report, expect, lost = [], None, []
   for i, mode in enumerate(modes):
@@ -88,7 +94,11 @@ def test_kill_9_at_20_moments_and_resume_after_each(tmp_path):
         assert p.poll() is None, open(log + ".err").read()[-3000:]
         time.sleep(0.05)
       ready_s = time.perf_counter() - t0
-    t_kill = time.perf_counter() + (rng.uniform(0.0, TIME_KILL_S) if mode == "time" else 120.0)
+    if mode == "time":
+      k = next(slots)
+      t_kill = time.perf_counter() + rng.uniform(k, k + 1) * TIME_KILL_S / MODES["time"]
+    else:
+      t_kill = time.perf_counter() + 120.0
     hit = None
     while time.perf_counter() < t_kill:
       assert p.poll() is None, f"process {i} ended by itself: " + open(log + ".err").read()[-3000:]

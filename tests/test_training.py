@@ -234,7 +234,8 @@ def test_train_cli_writes_metrics_checkpoint_policy_and_resumes(tmp_path):
       if not f.endswith(".json") and "state" in dirpath:
         with open(os.path.join(dirpath, f), "wb") as fh:
           fh.write(b"\0corrupt")
-  r = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--resume", out, "--total-steps", "128"],
+  r = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--resume", out, "--total-steps", "128",
+                      "--final-eval", "0"],  # the final eval: the first run's
                      cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
   assert r.returncode == 0, r.stderr[-2000:]
   skipped = [l for l in r.stderr.splitlines() if "skipped checkpoint" in l]
