@@ -43,6 +43,16 @@ def make_fixture_policy(path: str, seed: int = 0, env_config: EnvConfig = EnvCon
   return path
 
 
+def random_controller(env, path: str, rng, hidden: int):
+  """A deploy Controller on a random one-hidden-layer MLP for env's observation, saved to path."""
+  from mjx_quad.deploy.controller import Controller
+  sizes = [(env.observation_size, hidden), (hidden, 12)]
+  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
+                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
+  export.save_policy(path, params, env=env)
+  return Controller(path)
+
+
 def policy_dir(tmp_dir: str) -> str:
   """policies/fr_knee_free if it ships, else a fixture policy written under tmp_dir."""
   if os.path.isfile(os.path.join(SHIPPED, "policy.json")):

@@ -132,16 +132,13 @@ def test_evals_walk_a_command_policy_straight_ahead(command_run):
 def test_the_controller_follows_the_command_and_clips_it_to_the_trained_ranges(command_run, tmp_path):
   """The Controller on the env's states builds its command term; a command outside the trained ranges
   (vx 0.5 m/s at most) is clipped with a warning naming it; a missing command is refused."""
-  from mjx_quad.deploy import export
-  from mjx_quad.deploy.controller import Controller, ControllerError
+  import os
+  import sys
+  sys.path.insert(0, os.path.dirname(__file__))
+  from eval_fixtures import random_controller
+  from mjx_quad.deploy.controller import ControllerError
   env, states = command_run
-  rng = np.random.default_rng(4)
-  sizes = [(env.observation_size, 8), (8, 12)]
-  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
-                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
-  path = str(tmp_path / "joystick")
-  export.save_policy(path, params, env=env)
-  c = Controller(path)
+  c = random_controller(env, str(tmp_path / "joystick"), np.random.default_rng(4), 8)
   qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
   for s in states[:4]:
     qpos, qvel = np.asarray(s.pipeline_state.qpos, np.float64), np.asarray(s.pipeline_state.qvel, np.float64)

@@ -25,6 +25,9 @@ from mjx_quad.deploy.controller import Controller, ControllerError
 from mjx_quad.sim import faults, robot
 from mjx_quad.sim.env import QuadrupedEnv
 
+sys.path.insert(0, os.path.dirname(__file__))
+from eval_fixtures import random_controller  # noqa: E402
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FAULT = "FR_knee:free@0.1"
 ONSET = 0.1
@@ -283,15 +286,6 @@ def test_deploy_loop_without_noise_sees_what_the_env_sees(env, policy_dir):
   assert any(r["free"].any() for r in rec)
 
 
-def _random_controller(env, path, rng, hidden):
-  """A Controller on a random one-hidden-layer MLP for env's observation, saved to path."""
-  sizes = [(env.observation_size, hidden), (hidden, 12)]
-  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
-                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
-  export.save_policy(path, params, env=env)
-  return Controller(path)
-
-
 def test_a_body_velocity_policy_without_fault_flags(tmp_path):
   """observe_body_vel on, observe_fault off, history 1: the estimator's velocity is the term
   lin_vel_body, in the history too; fault flags are refused, a missing velocity too."""
@@ -300,7 +294,7 @@ def test_a_body_velocity_policy_without_fault_flags(tmp_path):
   rng = np.random.default_rng(4)
   d = env.observation_size
   assert d == 2 * 45
-  c = _random_controller(env, str(tmp_path / "body_vel"), rng, 32)
+  c = random_controller(env, str(tmp_path / "body_vel"), rng, 32)
   qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
   prev_base = np.zeros(45)
   for k in range(3):
@@ -419,7 +413,7 @@ def test_a_heading_policy_zeroes_the_yaw_at_its_first_reading(tmp_path):
   names = [t[0] for t in env.obs_layout()]
   assert names[names.index("prev_action") + 1] == "heading" and env.observation_size == 42 + 2 + 24
   rng = np.random.default_rng(5)
-  c = _random_controller(env, str(tmp_path / "heading"), rng, 16)
+  c = random_controller(env, str(tmp_path / "heading"), rng, 16)
 
   def quat_of(yaw, pitch=0.0):  # (w, x, y, z) of Rz(yaw) Ry(pitch)
     return np.array([np.cos(yaw / 2) * np.cos(pitch / 2), -np.sin(yaw / 2) * np.sin(pitch / 2),

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
-from eval_fixtures import make_fixture_policy  # noqa: E402
+from eval_fixtures import make_fixture_policy, random_controller  # noqa: E402
 from mjx_quad import evaluate as ev  # noqa: E402
 from mjx_quad.config import DRConfig, EnvConfig  # noqa: E402
 from mjx_quad.deploy.controller import Controller, ControllerError  # noqa: E402
@@ -122,13 +122,8 @@ def test_controller_odometry_equals_the_env_and_zeroes_at_its_start_yaw(env_traj
   odometry term to 1e-5; on the same states yawed by 1.1 rad (a robot that starts facing
   elsewhere) it builds the same, since it measures from its first reading's heading."""
   env, states = env_trajectory
-  rng = np.random.default_rng(2)
-  sizes = [(env.observation_size, 16), (16, 12)]
-  params = {"params": {f"Dense_{i}": {"kernel": rng.normal(0, 0.3, (a, b)).astype(np.float32),
-                                      "bias": np.zeros(b, np.float32)} for i, (a, b) in enumerate(sizes)}}
-  from mjx_quad.deploy import export
   path = str(tmp_path / "odometry")
-  export.save_policy(path, params, env=env)
+  random_controller(env, path, np.random.default_rng(2), 16)
   qadr, dadr = env.robot.qpos_adr, env.robot.dof_adr
   for psi0 in (0.0, 1.1):
     c = Controller(path)
