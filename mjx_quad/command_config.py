@@ -24,6 +24,13 @@ class CommandConfig:
   schedule:         ((t_start, vx, vy, yaw_rate), ...) from t_start 0 on, ascending: a fixed command
                     schedule (each segment holds until the next one starts) instead of the draws; an
                     eval's (mjx_quad/sim/commands.py parse_schedule). Empty: the draws.
+  lin_sigma, yaw_sigma: the `command` reward's tracking widths, exp(-error^2 / sigma), (m/s)^2 and
+                    (rad/s)^2. They belong to the ranges: Playground's Go1 width 0.25 suits its
+                    commands of up to 1.5 m/s, but under these ranges it pays a robot that stands
+                    still 76 % of what perfect tracking earns (Monte Carlo over the draws), and
+                    run 11 (2026-12-25, H100) learned exactly that: 20 M steps standing. 0.02 / 0.06
+                    pay standing 32 % and tracking at the joystick issue's RMS targets (0.05 m/s on
+                    vx and vy, 0.1 rad/s) 80 %.
   """
   vx: Range = (-0.3, 0.5)
   vy: Range = (-0.2, 0.2)
@@ -31,6 +38,8 @@ class CommandConfig:
   zero_share: float = 0.1
   resample_s: Range = (2.0, 5.0)
   schedule: Tuple[Tuple[float, float, float, float], ...] = ()
+  lin_sigma: float = 0.02
+  yaw_sigma: float = 0.06
 
   def __post_init__(self):
     sched = tuple(tuple(float(x) for x in seg) for seg in self.schedule)
@@ -54,6 +63,11 @@ class CommandConfig:
         raise ValueError(f"CommandConfig.{name} range is inverted: lo {v[0]:g} > hi {v[1]:g}")
     if self.resample_s[0] <= 0:
       raise ValueError(f"CommandConfig.resample_s must be > 0 s, got {self.resample_s!r}")
+    for name in ("lin_sigma", "yaw_sigma"):
+      v = getattr(self, name)
+      if not (isinstance(v, (int, float)) and 0.0 < float(v) < float("inf")):
+        raise ValueError(f"CommandConfig.{name} must be a finite width > 0, got {v!r}")
+      object.__setattr__(self, name, float(v))
     if not 0.0 <= self.zero_share <= 1.0:
       raise ValueError(f"CommandConfig.zero_share must be in [0, 1], got {self.zero_share!r}")
 

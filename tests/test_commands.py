@@ -68,15 +68,49 @@ def test_a_schedule_holds_each_segment_until_the_next():
 
 def test_command_reward_by_hand():
   """v_fwd 0.3, v_side 0, w_z 0.3 under the command (0.2, 0.1, 0.5): lin error^2 0.01 + 0.01, yaw 0.04;
-  v_z 0.1, w_x^2 + w_y^2 = 0.2, roll 0.1, pitch 0.2, z 0.25 (z_nom 0.26), K3 -50, K4 25, Ts/Tf 0.0025."""
-  cfg = EnvConfig(reward="command", commands=CommandConfig(), nominal_height=0.26)
+  v_z 0.1, w_x^2 + w_y^2 = 0.2, roll 0.1, pitch 0.2, z 0.25 (z_nom 0.26), K3 -50, K4 25, Ts/Tf 0.0025;
+  the default widths 0.02 / 0.06, and widths of 0.25 set in the CommandConfig."""
   x = rewards.RewardInputs(v_x=0.3, y=0.0, z=0.25, pitch=0.2, prev_action=jnp.zeros(12), v_fwd=0.3, v_side=0.0,
                            w_z=0.3, cmd=jnp.array([0.2, 0.1, 0.5]), v_z=0.1, roll=0.1, w_xy=0.2)
-  r, terms = rewards.compute(x, cfg)
-  want = (np.exp(-0.02 / 0.25) + 0.5 * np.exp(-0.04 / 0.25) - 2 * 0.01 - 0.05 * 0.2 - 5 * (0.01 + 0.04)
-          - 50 * 0.0001 + 25 * 0.0025)
-  assert float(r) == pytest.approx(want, abs=1e-5)
-  assert float(terms["r_cv"]) == pytest.approx(np.exp(-0.08), abs=1e-6)
+  rest = -2 * 0.01 - 0.05 * 0.2 - 5 * (0.01 + 0.04) - 50 * 0.0001 + 25 * 0.0025
+  for cc, s_v, s_w in ((CommandConfig(), 0.02, 0.06), (CommandConfig(lin_sigma=0.25, yaw_sigma=0.25), 0.25, 0.25)):
+    r, terms = rewards.compute(x, EnvConfig(reward="command", commands=cc, nominal_height=0.26))
+    assert float(r) == pytest.approx(np.exp(-0.02 / s_v) + 0.5 * np.exp(-0.04 / s_w) + rest, abs=1e-5)
+    assert float(terms["r_cv"]) == pytest.approx(np.exp(-0.02 / s_v), abs=1e-6)
+  with pytest.raises(ValueError, match="lin_sigma"):
+    CommandConfig(lin_sigma=0.0)
+  with pytest.raises(ValueError, match="yaw_sigma"):
+    CommandConfig(yaw_sigma=float("nan"))
+
+
+def _command_terms(cmds, cc, moving):
+  """Mean r_cv + 0.5 r_cw over the commands `cmds` of a robot whose heading-frame velocity is
+  moving(c) = (v_fwd, v_side, w_z), upright and level."""
+  cfg = EnvConfig(reward="command", commands=cc)
+  def one(c):
+    v_fwd, v_side, w_z = moving(c)
+    x = rewards.RewardInputs(v_x=v_fwd, y=0.0, z=0.26, pitch=0.0, prev_action=jnp.zeros(12), v_fwd=v_fwd,
+                             v_side=v_side, w_z=w_z, cmd=c, v_z=0.0, roll=0.0, w_xy=0.0)
+    terms = rewards.compute(x, cfg)[1]
+    return terms["r_cv"] + 0.5 * terms["r_cw"]
+  return float(jnp.mean(jax.vmap(one)(jnp.asarray(cmds, jnp.float32))))
+
+
+def test_standing_still_earns_far_less_than_tracking_the_commands():
+  """Under the default ranges (numpy draws: uniform, 10 % zero), a robot that stands still earns at
+  most 40 % of perfect tracking's command terms (1.5 a step), and tracking at the issue's RMS targets
+  (0.05 m/s off on vx and on vy, 0.1 rad/s) at least 75 %. Playground's width 0.25 paid standing 76 %:
+  the policies trained on it (run 11) stood still for 20 M steps."""
+  cc = CommandConfig()
+  rng = np.random.default_rng(0)
+  n = 4000
+  zero = rng.random(n) < cc.zero_share
+  cmds = np.where(zero[:, None], 0.0, rng.uniform(cc.lows, cc.highs, (n, 3)))
+  stand = lambda c: (0.0 * c[0], 0.0 * c[1], 0.0 * c[2])
+  near = lambda c: (c[0] + 0.05, c[1] + 0.05, c[2] + 0.1)
+  assert _command_terms(cmds, cc, stand) / 1.5 <= 0.40
+  assert _command_terms(cmds, cc, near) / 1.5 >= 0.75
+  assert _command_terms(cmds, CommandConfig(lin_sigma=0.25, yaw_sigma=0.25), stand) / 1.5 >= 0.70
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +142,8 @@ def test_env_observes_its_command_and_is_paid_for_the_one_it_acted_on(command_ru
     yaw = float(quat_to_rpy(d.qpos[3:7])[2])
     vx, vy = float(d.qvel[0]), float(d.qvel[1])
     v_fwd, v_side = np.cos(yaw) * vx + np.sin(yaw) * vy, np.cos(yaw) * vy - np.sin(yaw) * vx
-    want_cv = np.exp(-((v_fwd - c[0]) ** 2 + (v_side - c[1]) ** 2) / 0.25)
-    want_cw = np.exp(-(float(d.qvel[5]) - c[2]) ** 2 / 0.25)
+    want_cv = np.exp(-((v_fwd - c[0]) ** 2 + (v_side - c[1]) ** 2) / 0.02)  # the default widths
+    want_cw = np.exp(-(float(d.qvel[5]) - c[2]) ** 2 / 0.06)
     assert float(states[k].metrics["r_cv"]) == pytest.approx(want_cv, abs=1e-5), k
     assert float(states[k].metrics["r_cw"]) == pytest.approx(want_cw, abs=1e-5), k
 

@@ -40,9 +40,11 @@
 
 `command` (ours, for velocity commands, EnvConfig.commands; in the style of MuJoCo Playground's and
          legged_gym's joystick tasks): with the command c = (c_x, c_y, c_w) in the heading frame,
-          r = exp(-((v_fwd - c_x)^2 + (v_side - c_y)^2) / 0.25) + 0.5 * exp(-(w_z - c_w)^2 / 0.25)
+          r = exp(-((v_fwd - c_x)^2 + (v_side - c_y)^2) / s_v) + 0.5 * exp(-(w_z - c_w)^2 / s_w)
               - 2 v_z^2 - 0.05 (w_x^2 + w_y^2) - 5 (roll^2 + pitch^2) + K3*r_Fs + K4*r_Km
-         (COMMAND_SIGMA, COMMAND_WEIGHTS); a step is worth at most 1.5625, so living pays.
+         (s_v, s_w = CommandConfig.lin_sigma, yaw_sigma, 0.02 and 0.06 by default: widths that
+         scale with the command ranges; COMMAND_WEIGHTS); a step is worth at most 1.5625, so
+         living pays.
 
 Inputs are a `RewardInputs` of scalars for ONE robot (cmd: 3 numbers); the env vmaps.
 """
@@ -188,16 +190,15 @@ def onboard(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.A
   return reward, terms
 
 
-# The command reward's tracking width (exp(-error^2 / sigma), (m/s)^2 and (rad/s)^2: Playground's
-# Go1 joystick 0.25) and its weights; its height and alive terms take K3, K4 of reward_weights.
-COMMAND_SIGMA = 0.25
+# The command reward's weights; its tracking widths are the commands' (CommandConfig.lin_sigma,
+# yaw_sigma: they scale with the ranges), its height and alive terms take K3, K4 of reward_weights.
 COMMAND_WEIGHTS = {"r_cv": 1.0, "r_cw": 0.5, "r_vz": -2.0, "r_wxy": -0.05, "r_tilt": -5.0}
 
 
 def command(x: RewardInputs, cfg: EnvConfig) -> Tuple[jax.Array, Dict[str, jax.Array]]:
-  cmd = jnp.asarray(x.cmd)
-  terms = {"r_cv": jnp.exp(-(jnp.square(x.v_fwd - cmd[0]) + jnp.square(x.v_side - cmd[1])) / COMMAND_SIGMA),
-           "r_cw": jnp.exp(-jnp.square(x.w_z - cmd[2]) / COMMAND_SIGMA),
+  cmd, cc = jnp.asarray(x.cmd), cfg.commands
+  terms = {"r_cv": jnp.exp(-(jnp.square(x.v_fwd - cmd[0]) + jnp.square(x.v_side - cmd[1])) / cc.lin_sigma),
+           "r_cw": jnp.exp(-jnp.square(x.w_z - cmd[2]) / cc.yaw_sigma),
            "r_vz": jnp.square(x.v_z), "r_wxy": jnp.asarray(x.w_xy), "r_tilt": jnp.square(x.roll) + jnp.square(x.pitch),
            "r_Fs": r_Fs(x, cfg), "r_Km": r_Km(x, cfg)}
   _, _, k3, k4 = cfg.reward_weights
