@@ -81,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                  help="a command policy plays a velocity-command schedule 'vx,vy,yaw@t; ...' (or 'standard': "
                       "forward, stop, turn left, sideways, backward, turn right, 4 s each), healthy and under "
                       "each single fault (or those of --fault) at onset 0 and at --onset [2..20]: RMS tracking "
-                      "error per segment, falls, plot (mjx_quad/evaluate/command_eval.py); --backend mujoco default")
+                      "error per segment, falls, plot (mjx_quad/evaluate/command_eval.py); --backend mujoco default. "
+                      "With --matrix, --double or --robustness: their robots follow the schedule instead of "
+                      "walking straight ahead (--duration default: its last start + 4 s)")
   p.add_argument("--detector-weights", default=None, metavar="NPZ",
                  help="the --detect classifier [default: POLICY/detector_weights.npz if the policy ships "
                       "one, else the package's (trained on policies/random_faults' gait)]")
@@ -203,20 +205,28 @@ def _main(argv, held) -> int:
     elif args.fault is not None and args.commands is None:
       faults.parse_spec(args.fault)
     lp = ev.check_robot(ev.load(args.policy), args.robot)
-    steps = ev.steps_for(lp, args.duration)
-    if args.matrix or args.double:
-      ev.check_onset(onset, steps * lp.control_dt, f"--onset {args.onset} s of --matrix/--double",
-                     "; give an earlier --onset or a longer --duration")
+    under_schedule = args.commands is not None and (args.matrix or args.double or args.robustness is not None)
     if args.commands is not None:
       from mjx_quad.evaluate import command_eval
-      if args.matrix or args.double or args.detect or args.robustness is not None or args.scenario is not None:
-        raise ev.EvalError("--commands runs its own cases: not with --scenario, --matrix, --double, --detect "
-                           "or --robustness")
+      if args.detect or args.scenario is not None:
+        raise ev.EvalError("--commands plays its schedule alone or under --matrix, --double or --robustness: "
+                           "not with --scenario or --detect")
       schedule, cmd_notes = command_eval.parse_schedule(args.commands, lp.env_config.commands)
       for note in cmd_notes:
         print(f"warning: {note}", file=sys.stderr)
       cmd_only = None if args.fault is None else [c.strip() for c in args.fault.split(",")]
       cmd_onset = command_eval.DEFAULT_ONSET_S if args.onset is None else onset
+      if under_schedule:  # the suites' robots follow the schedule instead of walking straight ahead
+        lp = command_eval.with_schedule(lp, schedule)
+        args.duration = schedule[-1][0] + command_eval.SEGMENT_S if args.duration is None else args.duration
+    sched_meta = {"command_schedule": [list(seg) for seg in schedule]} if under_schedule else {}
+    steps = ev.steps_for(lp, args.duration)
+    if under_schedule and schedule[-1][0] >= steps * lp.control_dt:
+      raise ev.EvalError(f"--commands' last segment starts at {schedule[-1][0]:g} s, after the "
+                         f"{steps * lp.control_dt:g} s run; give a longer --duration")
+    if args.matrix or args.double:
+      ev.check_onset(onset, steps * lp.control_dt, f"--onset {args.onset} s of --matrix/--double",
+                     "; give an earlier --onset or a longer --duration")
     if args.detector_weights and not args.detect:
       raise ev.EvalError(f"--detector-weights {args.detector_weights} needs --detect")
     if args.robustness is not None:
@@ -306,7 +316,7 @@ def _main(argv, held) -> int:
       res = ev.run_matrix(lp, episodes=E, seed=args.seed, backend=args.backend, duration_s=args.duration,
                           init_noise=args.init_noise, onset_s=onset)
       m = res["metrics"]
-      m["rollout_s"] = time.time() - t0
+      m.update(sched_meta, rollout_s=time.time() - t0)
       plots.matrix_heatmap(os.path.join(out, "matrix.png"), m)
       m["files"] = ["matrix.json", "matrix.png"]
       ev.write_json(os.path.join(out, "matrix.json"), m)
@@ -324,7 +334,7 @@ def _main(argv, held) -> int:
       res = eval_pairs.run_double_matrix(lp, episodes=E, seed=args.seed, backend=args.backend,
                                          duration_s=args.duration, init_noise=args.init_noise, onset_s=onset)
       m = res["metrics"]
-      m["rollout_s"] = time.time() - t0
+      m.update(sched_meta, rollout_s=time.time() - t0)
       m["files"] = ["double.json"]
       ev.write_json(os.path.join(out, "double.json"), m)
       say(eval_pairs.double_table(m))
@@ -351,7 +361,7 @@ def _main(argv, held) -> int:
       say(detect_eval.table(m))
       say(f"wrote {out}/detect.json ({rollout_s:.1f} s rollout{' incl. compile' if args.backend == 'mjx' else ''}, "
           f"{m['detect_s']:.1f} s detector)")
-    if args.commands is not None:
+    if args.commands is not None and not under_schedule:
       E = args.episodes or 4
       say(f"eval: command schedule {args.commands!r}, backend {suite_backend}, {E} starts per case, seed {args.seed}")
       t0 = time.time()
@@ -389,7 +399,7 @@ def _main(argv, held) -> int:
       m = robustness.run_suite(lp, variants, episodes=E, seed=args.seed, backend=suite_backend,
                                duration_s=args.duration, init_noise=args.init_noise,
                                mid_onset_s=rob_onset, only=rob_only, say=say)
-      m["rollout_s"] = time.time() - t0
+      m.update(sched_meta, rollout_s=time.time() - t0)
       text = robustness.variant_table(variants) + "\n\n" + robustness.table(m)
       with open(os.path.join(out, "robustness.txt.tmp"), "w") as f:
         f.write(text + "\n")

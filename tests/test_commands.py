@@ -232,6 +232,40 @@ def test_tracking_scores_each_segment_by_hand():
   assert np.isnan(rms[1, 1]).all()
 
 
+def test_path_deviation_by_hand():
+  """Command (0.2, 0, 0) for 1 s, then (0.2, 0, 0.5) (an arc of radius 0.4 m) to 2 s; settle 0.25 s.
+  Robot 0 heads world +y: in the first segment it walks 0.21 m/s along (+0.01 m/s: 7.25 mm after the
+  scored 0.725 s) and drifts 4 mm/s to its left (world -x: 2.9 mm); in the second it walks the arc
+  exactly (integrated in 1 ms steps, not by the closed form): 0. Robot 1 falls at 1.5 s: its second
+  segment is NaN."""
+  from mjx_quad.evaluate import command_eval
+  dt, T = 0.025, 81
+  t = np.arange(T) * dt
+  com = np.zeros((2, T, 3))
+  yaw = np.full(T, np.pi / 2)
+  first = t < 1.0 + 1e-9
+  com[:, first, 1] = 0.21 * t[first]
+  com[:, first, 0] = -0.004 * np.clip(t[first] - 0.25, 0.0, None)
+  p, psi, k = com[0, 40, :2].copy(), np.pi / 2, 40  # t = 1.0: the arc from the second segment's start
+  for i in range(1, 1001):  # 1 ms Euler steps of the commanded heading and velocity
+    p += 1e-3 * 0.2 * np.array([np.cos(psi), np.sin(psi)])
+    psi += 1e-3 * 0.5
+    if i % 25 == 0:
+      k += 1
+      com[:, k, :2], yaw[k] = p, psi
+  qpos = np.zeros((2, T, 7))
+  qpos[..., 3], qpos[..., 6] = np.cos(yaw / 2), np.sin(yaw / 2)
+  valid = np.ones((2, T), bool)
+  valid[1, t > 1.5] = False
+  traj = {"t": t, "qpos": qpos, "com": com, "valid": valid}
+  sched = ((0.0, 0.2, 0.0, 0.0), (1.0, 0.2, 0.0, 0.5))
+  dev = command_eval.path_deviation(traj, sched, 2.0, settle_s=0.25)
+  np.testing.assert_allclose(dev[0, 0], [0.01 * 0.725, 0.004 * 0.725], atol=1e-9)
+  np.testing.assert_allclose(dev[0, 1], [0.0, 0.0], atol=2e-4)  # Euler's error over 0.75 s of arc
+  np.testing.assert_allclose(dev[1, 0], dev[0, 0], atol=1e-12)
+  assert np.isnan(dev[1, 1]).all()
+
+
 def test_eval_cli_plays_a_schedule_natively(tmp_path):
   import json
   import os
@@ -250,4 +284,40 @@ def test_eval_cli_plays_a_schedule_natively(tmp_path):
   assert list(m["cases"]) == ["none", "FR_knee:free", "FR_knee:free@0.3"] and m["backend"] == "mujoco"
   assert m["schedule"] == [[0.0, 0.2, 0.0, 0.0], [0.5, 0.0, 0.0, 0.6]]  # the yaw rate clipped to 0.6
   assert os.path.getsize(os.path.join(out, "commands.png")) > 10_000
+  seg = m["cases"]["FR_knee:free"]["segments"][0]
+  assert seg["max_dx_mm"] is None or seg["max_dx_mm"] >= 0.0  # the robots that finished it (or none)
   assert cli.main(["--policy", pol, "--commands", "0.2,0,0@1", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
+  assert cli.main(["--policy", pol, "--commands", "standard", "--scenario", "seed-sim", "--out",
+                   str(tmp_path / "bad2"), "--quiet"]) == 2
+  # the matrix under the schedule: its robots play it, natively, to its last start + 4 s by default
+  out = str(tmp_path / "matrix")
+  assert cli.main(["--policy", pol, "--commands", "0.2,0,0@0; 0,0.1,0@0.5", "--matrix", "--backend", "mujoco",
+                   "--episodes", "1", "--onset", "0.2", "--out", out, "--quiet"]) == 0
+  mm = json.load(open(os.path.join(out, "matrix.json")))
+  assert mm["command_schedule"] == [[0.0, 0.2, 0.0, 0.0], [0.5, 0.0, 0.1, 0.0]] and mm["duration_s"] == pytest.approx(4.5)
+  straight = str(tmp_path / "straight")  # without the schedule: the straight walk, the same 4.5 s and starts
+  assert cli.main(["--policy", pol, "--matrix", "--backend", "mujoco", "--episodes", "1", "--onset", "0.2",
+                   "--duration", "4.5", "--out", straight, "--quiet"]) == 0
+  ms = json.load(open(os.path.join(straight, "matrix.json")))
+  assert "command_schedule" not in ms
+  assert ms["healthy"]["mean_lateral_drift_mm"] != pytest.approx(mm["healthy"]["mean_lateral_drift_mm"], rel=1e-6)
+
+
+def test_suites_under_a_schedule_play_it_on_both_backends(tmp_path):
+  """command_eval.with_schedule: MJX's eval env and the native robot both take the schedule (not the
+  straight walk at target_speed that a command policy otherwise plays)."""
+  import os
+  import sys
+  sys.path.insert(0, os.path.dirname(__file__))
+  from eval_fixtures import make_fixture_policy
+  from mjx_quad.evaluate import command_eval
+  from mjx_quad.evaluate.native_robot import NativeRobot
+  from mjx_quad.evaluate.rollout_mjx import eval_env_config, load
+  from mjx_quad.train import presets
+  cfg = EnvConfig(**dict({k: v for k, v in presets.JOYSTICK["env"].items() if k != "dr"}, critic_obs="same"))
+  lp = load(make_fixture_policy(str(tmp_path / "joy"), env_config=cfg))
+  sched = ((0.0, 0.1, 0.0, 0.0), (2.0, 0.0, 0.0, -0.3))
+  assert NativeRobot(lp).schedule == ((0.0, cfg.target_speed, 0.0, 0.0),)
+  played = command_eval.with_schedule(lp, sched)
+  assert NativeRobot(played).schedule == sched
+  assert eval_env_config(played).commands.schedule == sched

@@ -11,10 +11,12 @@ names it. The schedule runs until --duration, by default its last start + 4 s.
 Per robot and segment (`tracking`): the RMS error of the heading-frame forward and sideways speed
 and of the gyro's yaw rate against the command, over the segment's samples after its first
 SETTLE_S s (the response to a step in the command), while the robot is up; NaN for a segment it
-did not finish upright. Per case: the no-fall rate and each segment's RMS errors, the mean over the
-robots that finished it. Cases (mjx_quad/evaluate/robustness.py's): healthy + the 24 single
-faults at onset 0 and at a mid onset (--onset, default 2..20 s: inside the standard schedule), or
-healthy + the faults named with --fault.
+did not finish upright; and the COM's largest along- and cross-track distance from the path the
+segment's command drives from the robot's pose after SETTLE_S (`path_deviation`). Per case: the
+no-fall rate and each segment's RMS errors and deviations, the means over the robots that finished
+it. Cases (mjx_quad/evaluate/robustness.py's): healthy + the 24 single faults at onset 0 and at a
+mid onset (--onset, default 2..20 s: inside the standard schedule), or healthy + the faults named
+with --fault.
 """
 from __future__ import annotations
 
@@ -109,6 +111,47 @@ def tracking(traj: Dict[str, np.ndarray], schedule, end_s: float, settle_s: floa
   return out
 
 
+def commanded_path(p0: np.ndarray, yaw0: float, cmd, tau: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+  """([T, 2] positions, [T] headings) that the command (vx, vy, yaw rate) drives in times tau from the
+  pose (p0, yaw0): the heading turns at the yaw rate, the position moves at (vx, vy) in the turning
+  heading frame (an arc; a line where the yaw rate is 0)."""
+  vx, vy, w = (float(c) for c in cmd)
+  psi = yaw0 + w * tau
+  if abs(w) < 1e-9:
+    ix, iy = np.cos(yaw0) * tau, np.sin(yaw0) * tau  # the integrals of cos psi and sin psi
+  else:
+    ix, iy = (np.sin(psi) - np.sin(yaw0)) / w, (np.cos(yaw0) - np.cos(psi)) / w
+  return np.stack([p0[0] + vx * ix - vy * iy, p0[1] + vx * iy + vy * ix], axis=-1), psi
+
+
+def path_deviation(traj: Dict[str, np.ndarray], schedule, end_s: float, settle_s: float = SETTLE_S) -> np.ndarray:
+  """[B, S, 2] per robot and segment: the largest along-track and cross-track distance (m) of the COM
+  from the path the segment's command drives (commanded_path) from the robot's COM and heading at the
+  segment's first scored sample (after settle_s), over its scored samples, in the commanded heading's
+  frame; NaN where the robot did not finish the segment upright. On a straight segment these are the
+  seed's COM deviations in x and y, measured against the command instead of a healthy robot."""
+  t, com = traj["t"], traj["com"][..., :2]
+  yaw = quat_to_rpy_np(traj["qpos"][..., 3:7])[..., 2]
+  starts = [seg[0] for seg in schedule] + [end_s]
+  B, S = com.shape[0], len(schedule)
+  out = np.full((B, S, 2), np.nan)
+  for k in range(S):
+    idx = np.flatnonzero((t >= starts[k] + settle_s - 1e-9) & (t < starts[k + 1] - 1e-9))
+    done = t <= min(starts[k + 1], t[-1]) + 1e-9
+    if idx.size == 0:
+      continue
+    tau = t[idx] - t[idx[0]]
+    for b in range(B):
+      if not traj["valid"][b][done].all():
+        continue
+      want, psi = commanded_path(com[b, idx[0]], float(yaw[b, idx[0]]), schedule[k][1:], tau)
+      e = com[b, idx] - want
+      along = e[:, 0] * np.cos(psi) + e[:, 1] * np.sin(psi)
+      cross = e[:, 1] * np.cos(psi) - e[:, 0] * np.sin(psi)
+      out[b, k] = np.max(np.abs(along)), np.max(np.abs(cross))
+  return out
+
+
 def run_commands(lp: LoadedPolicy, schedule, *, episodes: int = 4, seed: int = 0, backend: str = "mujoco",
                  duration_s: Optional[float] = None, init_noise: Optional[float] = None,
                  mid_onset_s=DEFAULT_ONSET_S, only: Optional[Sequence[str]] = None) -> Dict[str, Any]:
@@ -124,13 +167,17 @@ def run_commands(lp: LoadedPolicy, schedule, *, episodes: int = 4, seed: int = 0
   played = with_schedule(lp, schedule)
   traj = rollout(played, keys, fault, steps, backend, init_noise)
   rms = tracking(traj, schedule, steps * lp.control_dt)
+  dev = path_deviation(traj, schedule, steps * lp.control_dt)
   fell = traj["fell"].any(axis=1)
   cases = {}
   for i, spec in enumerate(specs):
     sl = slice(i * episodes, (i + 1) * episodes)
     r = rms[sl]
     ok = ~np.isnan(r[..., 0])
+    d = dev[sl] * 1e3
     seg = [{AXES[a]: (float(np.nanmean(r[:, k, a])) if ok[:, k].any() else None) for a in range(3)}
+           | {f"max_{ax}_mm": (float(np.nanmean(d[:, k, j])) if ok[:, k].any() else None)
+              for j, ax in enumerate(("dx", "dy"))}
            | {"robots": int(ok[:, k].sum())} for k in range(len(schedule))]
     cases[spec] = {"no_fall": float(1.0 - fell[sl].mean()), "segments": seg,
                    "rms": {AXES[a]: (float(np.nanmean(r[..., a])) if ok.any() else None) for a in range(3)}}
@@ -154,4 +201,9 @@ def table(m: Dict[str, Any]) -> str:
   for spec, c in m["cases"].items():
     cells = [f"{fmt(s['vx'])}/{fmt(s['vy'])}/{fmt(s['yaw_rate'])}" for s in c["segments"]]
     lines.append(f"{spec:<22} {100 * c['no_fall']:7.0f}%  " + "  ".join(f"{x:>17}" for x in cells))
+  lines.append("COM deviation from the commanded path (path_deviation), max |dx| along / |dy| across, mm:")
+  for spec, c in m["cases"].items():
+    cells = ["  -  " if s.get("max_dx_mm") is None else f"{s['max_dx_mm']:.0f}/{s['max_dy_mm']:.0f}"
+             for s in c["segments"]]
+    lines.append(f"{spec:<22} {'':>8}  " + "  ".join(f"{x:>17}" for x in cells))
   return "\n".join(lines)
