@@ -15,7 +15,9 @@
 #   sideways terms, no estimator), no_heading (the specialist without the heading the preset
 #   observes and pays K7 -0.1 on 1 - cos yaw since 2026-12-25), odometry (the specialist that also
 #   observes the dead-reckoned path error and is paid its movement incentive on the reference path:
-#   a 2 cm / 3 cm kernel; trained to its time cap: for the COM target)
+#   a 2 cm / 3 cm kernel; trained to its time cap: for the COM target; run 10: its robots were
+#   15-23 cm RMS off the path, where that kernel pays nothing), odometry_wide (the same on a
+#   20 cm / 20 cm kernel, which still pays off the path)
 #   joystick, joystick_go2: `--preset joystick` (velocity commands, the command reward, every single
 #   fault) on our robot and on Go2; then, on a CPU: eval.py --policy P --commands standard
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
@@ -44,6 +46,7 @@ declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5
                  [no_yaw]="--reward-weights 5,0,-50,25 --sway-weight 0"
                  [no_heading]="--observe-heading 0 --heading-weight 0"
                  [odometry]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000"
+                 [odometry_wide]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.2 --lateral-sigma 0.2 --gait-consecutive 1000"
                  [joystick]="" [joystick_go2]="--robot go2")
 declare -A PRESET=([joystick]=joystick [joystick_go2]=joystick)  # the rest: --preset onboard
 for job in $JOBS; do
