@@ -127,7 +127,8 @@ CPU_TD3["onboard"] = dict(CPU_TD3["fast"])
 
 # `onboard` steered by a joystick: velocity commands drawn per robot (mjx_quad/command_config.py's
 # default ranges) and the `command` reward; no heading term (a turning robot is not to hold its start's
-# heading), every fault of the random sampler. Built and tested on the CPU; not yet trained on a GPU.
+# heading), every fault of the random sampler. Run 11 (one H100, 2026-12-25) stood still under tracking
+# widths of 0.25 (docs/joystick.md); the widths are now the commands' (CommandConfig.lin_sigma / yaw_sigma).
 JOYSTICK = {
     "env": dict({k: v for k, v in ONBOARD["env"].items() if k not in ("heading_weight", "sway_weight")},
                 reward="command", commands=COMMAND_PRESETS["default"], reward_weights=(1.0, 0.5, -50.0, 25.0),
