@@ -31,7 +31,7 @@ set -u
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh; S=""; EV=""
 else
-  export PYTHONUNBUFFERED=1; TRAIN_TIME=${TRAIN_TIME:-40}
+  export PYTHONUNBUFFERED=1; TRAIN_TIME=${TRAIN_TIME:-40}; SLACK=${SLACK:-900}  # CPU compiles
   S="--num-envs 4 --batch-size 16 --updates-per-iter 2 --buffer-size 512 --warmup-steps 16 --episode-steps 20 --eval-episodes 1 --eval-every 15"
   EV="--episodes 1 --duration 0.5"
 fi
@@ -52,7 +52,7 @@ declare -A PRESET=([joystick]=joystick [joystick_go2]=joystick)  # the rest: --p
 for job in $JOBS; do
   mkdir -p $W/$job; P=SEEDS_$job; POP="--population ${!P:-${SEEDS:-3}}"
   [[ "${ARGS[$job]}" == *--sweep* ]] && POP="--seeds ${!P:-1}"  # a sweep's learners: its grid x seeds
-  ( timeout $(( ${TRAIN_TIME:-420} + 150 )) python train.py --preset ${PRESET[$job]:-onboard} ${ARGS[$job]} \
+  ( timeout $(( ${TRAIN_TIME:-420} + ${SLACK:-150} )) python train.py --preset ${PRESET[$job]:-onboard} ${ARGS[$job]} \
       $POP --export-all --max-time ${TRAIN_TIME:-420} $S ${EXTRA:-} \
       --compile-cache $W/cache_$job --out $W/$job/run > $W/$job/train.log 2>&1
     echo "train.py rc $?" >> $W/$job/train.log ) &
@@ -66,9 +66,10 @@ for job in $JOBS; do
   R=$W/$job/run; T=$OUT/$job.txt
   grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner" $W/$job/train.log | tail -n 40 > $T
   grep -E "st/s" $W/$job/train.log | tail -n 4 >> $T
-  for pol in $R/members/m*/policy; do
+  pols=$(ls -d $R/members/m*/policy 2>/dev/null); [ -n "$pols" ] || pols=$R/policy  # a population of 1: no members/
+  for pol in $pols; do
     [ -d "$pol" ] || continue
-    m=$(basename $(dirname $pol)); echo "== $job $m" >> $T
+    m=$(basename $(dirname $pol)); [ $m = run ] && m=m0; echo "== $job $m" >> $T
     EC="--compile-cache $W/cache_eval"  # one compile per job: its learners share the shapes
     python eval.py --policy $pol --scenario seed-sim $EV $EC --out $W/$job/eval_$m >> $T 2>&1
     [ $job = specialist ] || [ "${MATRIX:-1}" = 0 ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
