@@ -19,7 +19,8 @@
 #   15-23 cm RMS off the path, where that kernel pays nothing), odometry_wide (the same on a
 #   20 cm / 20 cm kernel, which still pays off the path)
 #   joystick, joystick_go2: `--preset joystick` (velocity commands, the command reward, every single
-#   fault) on our robot and on Go2; then, on a CPU: eval.py --policy P --commands standard
+#   fault) on our robot and on Go2; joystick_fr_knee: the same with the FR-knee fault only (onsets in
+#   [0, 12] s), the stepping stone; then, on a CPU: eval.py --policy P --commands standard
 # Then, per job and learner: seed-sim / seed-onset on nominal physics (eval.py) and, where
 # eval.py has it, the MJX robustness suite (eval.py --robustness --backend mjx) of the first
 # learner (ROBUST=0: none; MATRIX=0: no all-fault matrix either). SEEDS_<job> sets one job's
@@ -47,8 +48,8 @@ declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5
                  [no_heading]="--observe-heading 0 --heading-weight 0"
                  [odometry]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.02 --lateral-sigma 0.03 --gait-consecutive 1000"
                  [odometry_wide]="--observe-odometry 1 --pay-on-path 1 --track-sigma 0.2 --lateral-sigma 0.2 --gait-consecutive 1000"
-                 [joystick]="" [joystick_go2]="--robot go2")
-declare -A PRESET=([joystick]=joystick [joystick_go2]=joystick)  # the rest: --preset onboard
+                 [joystick]="" [joystick_go2]="--robot go2" [joystick_fr_knee]="--fault FR_knee:free@0..12")
+declare -A PRESET=([joystick]=joystick [joystick_go2]=joystick [joystick_fr_knee]=joystick)  # the rest: --preset onboard
 for job in $JOBS; do
   mkdir -p $W/$job; P=SEEDS_$job; POP="--population ${!P:-${SEEDS:-3}}"
   [[ "${ARGS[$job]}" == *--sweep* ]] && POP="--seeds ${!P:-1}"  # a sweep's learners: its grid x seeds
