@@ -7,8 +7,13 @@
 Takes RUN_DIR/policy (the run's best learner; `--member i`: RUN_DIR/members/m<i>/policy), the eval
 directories RUN_DIR/eval/<name>/ (for a member: RUN_DIR/members/m<i>/eval/<name>/) written by eval.py
 (metrics.json, matrix.json, double.json, robustness.json, PNGs), the run's
-metrics.jsonl / sweep.json / train log, draws the learning curve, and writes a README whose tables
-are read from those files (nothing is typed in by hand but the title, command and device).
+metrics.jsonl / sweep.json / train log (RUN_DIR.log beside the run, else RUN_DIR/train.log), draws the
+learning curve (and, for a run whose gait evals carry double-fault pair classes, the per-class
+success curves of benchmarks/plot_eval_curves.py), a heat map of each double.json, and writes a
+README whose tables are read from those files (nothing is typed in by hand but the title, command,
+device and notes). `--evals A,B` ships only those eval directories; `--spread A,B` adds a table of
+the median [min, max] over the run's members of each named eval (RUN_DIR/members/m*/eval/<name>/,
+matrix.json or double.json in every member), shipped or not. PNGs are written in 256 colours.
 """
 from __future__ import annotations
 
@@ -96,6 +101,74 @@ def robustness_rows(m: Dict[str, Any]) -> List[str]:
   return out
 
 
+def _members(run: str) -> List[int]:
+  d = os.path.join(run, "members")
+  return sorted(int(n[1:]) for n in os.listdir(d) if n[:1] == "m" and n[1:].isdigit()) if os.path.isdir(d) else []
+
+
+def _spread(vals: List[float]) -> str:
+  """'median [min, max]' of rates, in percent."""
+  import numpy as np
+  v = 100.0 * np.asarray(vals, float)
+  return f"{np.median(v):.1f} [{v.min():.1f}, {v.max():.1f}]"
+
+
+def spread_rows(run: str, names: List[str]) -> List[str]:
+  """Median [min, max] over the run's members of each named eval (its matrix.json or double.json in
+  RUN/members/m<i>/eval/<name>/ of every member): a double.json's success over all pairs and per
+  pair class, a matrix.json's mean over its 25 conditions and its worst cell; the members' own
+  values beside. A name missing from a member raises ValueError naming it."""
+  from mjx_quad.evaluate.pairs import KIND_PAIRS, RELATIONS
+  members = _members(run)
+  if not members:
+    raise ValueError(f"--spread: {run} has no members/m<i>/")
+  found: Dict[str, Dict[int, Dict[str, Any]]] = {}
+  for name in names:
+    for i in members:
+      d = os.path.join(run, "members", f"m{i}", "eval", name)
+      f = next((os.path.join(d, f) for f in ("double.json", "matrix.json") if os.path.exists(os.path.join(d, f))), None)
+      if f is None:
+        raise ValueError(f"--spread {name}: no matrix.json or double.json in {d}")
+      found.setdefault(name, {})[i] = dict(_load(f), _file=os.path.basename(f))
+  doubles = [n for n in names if all(m["_file"] == "double.json" for m in found[n].values())]
+  matrices = [n for n in names if all(m["_file"] == "matrix.json" for m in found[n].values())]
+  who = ", ".join(f"m{i}" for i in members)
+  out = []
+  if doubles:
+    first = found[doubles[0]][members[0]]
+    out += [f"Double faults, {first['episodes']} starts per pair, onset {first['onset_s']} s: median [min, max] over "
+            f"the {len(members)} members (seeds; their own values {who}).", "",
+            "| | " + " | ".join(f"`{n}` ({found[n][members[0]]['backend']})" for n in doubles) + " |",
+            "| --- |" + " ---: |" * len(doubles)]
+    def own(n, get):
+      return " / ".join(f"{100 * get(found[n][i]):.1f}" for i in members)
+    out.append("| all 216 pairs | " + " | ".join(
+        f"{_spread([m['success_rate'] for m in found[n].values()])} ({own(n, lambda m: m['success_rate'])})"
+        for n in doubles) + " |")
+    for r in RELATIONS:
+      for k in KIND_PAIRS:
+        c = f"{r}:{k}"
+        out.append(f"| {r} {k} | " + " | ".join(
+            f"{_spread([m['classes'][c]['success_rate'] for m in found[n].values()])} "
+            f"({own(n, lambda m: m['classes'][c]['success_rate'])})" for n in doubles) + " |")
+    out.append("")
+  if matrices:
+    first = found[matrices[0]][members[0]]
+    def stat(m, which):
+      _, sr, _ = matrix_summary(m)
+      return sum(sr) / len(sr) if which == "mean" else min(sr)
+    out += [f"Single faults (the 25-condition matrix), {first['episodes']} starts per condition, onset "
+            f"{first['onset_s']} s: median [min, max] over the {len(members)} members (their own values {who}).", "",
+            "| | " + " | ".join(f"`{n}` ({found[n][members[0]]['backend']})" for n in matrices) + " |",
+            "| --- |" + " ---: |" * len(matrices)]
+    for which, label in (("mean", "mean over 25 conditions"), ("min", "worst condition")):
+      out.append(f"| {label} | " + " | ".join(
+          f"{_spread([stat(found[n][i], which) for i in members])} "
+          f"({' / '.join(f'{100 * stat(found[n][i], which):.1f}' for i in members)})" for n in matrices) + " |")
+    out.append("")
+  return out
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--run", required=True)
@@ -105,10 +178,18 @@ def main(argv=None) -> int:
   p.add_argument("--command", required=True)
   p.add_argument("--device", required=True)
   p.add_argument("--notes", default="", help="a paragraph of context (markdown)")
+  p.add_argument("--evals", default=None, help="comma-separated eval directories to ship [default: all]")
+  p.add_argument("--spread", default=None,
+                 help="comma-separated eval names: median [min, max] over the run's members (members/m*/eval/<name>)")
   a = p.parse_args(argv)
   src = os.path.join(a.run, "policy") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "policy")
   if not os.path.isfile(os.path.join(src, "policy.json")):
     print(f"error: no exported policy in {src}", file=sys.stderr)
+    return 2
+  try:
+    spread = spread_rows(a.run, a.spread.split(",")) if a.spread else []
+  except ValueError as e:
+    print(f"error: {e}", file=sys.stderr)
     return 2
   os.makedirs(a.dest, exist_ok=True)
   for f in POLICY_FILES:
@@ -121,6 +202,8 @@ def main(argv=None) -> int:
     if os.path.exists(os.path.join(a.run, f)):
       shutil.copy2(os.path.join(a.run, f), os.path.join(logs, f))
   log = os.path.join(os.path.dirname(os.path.abspath(a.run)), os.path.basename(os.path.normpath(a.run)) + ".log")
+  if not os.path.exists(log):
+    log = os.path.join(a.run, "train.log")
   if os.path.exists(log):
     shutil.copy2(log, os.path.join(logs, "train.log"))
   evals: Dict[str, Dict[str, Any]] = {}
@@ -130,7 +213,10 @@ def main(argv=None) -> int:
   # evals of THIS policy: RUN/eval holds those of RUN/policy (the best learner), a member's own
   # evals live in RUN/members/m<i>/eval
   edir = os.path.join(a.run, "eval") if a.member is None else os.path.join(a.run, "members", f"m{a.member}", "eval")
+  keep = set(a.evals.split(",")) if a.evals else None
   for name in sorted(os.listdir(edir)) if os.path.isdir(edir) else []:
+    if keep is not None and name not in keep:
+      continue
     d = os.path.join(edir, name)
     os.makedirs(os.path.join(a.dest, "eval", name), exist_ok=True)
     for f in os.listdir(d):
@@ -142,6 +228,9 @@ def main(argv=None) -> int:
       matrices[name] = _load(os.path.join(d, "matrix.json"))
     if os.path.exists(os.path.join(d, "double.json")):
       doubles[name] = _load(os.path.join(d, "double.json"))
+      if "pairs" in doubles[name] and not os.path.exists(os.path.join(d, "double.png")):  # drawn here, anew
+        from mjx_quad.evaluate import plots
+        plots.double_heatmap(os.path.join(a.dest, "eval", name, "double.png"), doubles[name])
     if os.path.exists(os.path.join(d, "robustness.json")):
       robust[name] = _load(os.path.join(d, "robustness.json"))
   curve = None
@@ -150,6 +239,22 @@ def main(argv=None) -> int:
     curve = "learning_curve.png"
     learning_curve.main([os.path.join(a.run, "metrics.jsonl"), "--out", os.path.join(a.dest, curve),
                          "--json", os.path.join(a.dest, "learning_curve.json"), "--title", a.title])
+  class_curves = None
+  if curve:
+    from benchmarks import plot_eval_curves
+    try:
+      evals_run = plot_eval_curves.load(a.run)
+      if any(k.startswith("double/") and k.endswith(":free+free/success") for k in evals_run[0]["learners"][0]):
+        class_curves = "eval_curves.png"
+        plot_eval_curves.plot(evals_run, os.path.join(a.dest, class_curves), title=f"{a.title}: gait eval per pair class")
+        class_table = plot_eval_curves.table(evals_run)
+    except plot_eval_curves.CurveError:
+      pass
+  from benchmarks.plot import palette_png
+  for root, _, files in os.walk(a.dest):
+    for f in files:
+      if f.endswith(".png"):
+        palette_png(os.path.join(root, f))
   sweep = _load(os.path.join(a.run, "sweep.json")) if os.path.exists(os.path.join(a.run, "sweep.json")) else None
   lines = [f"# {os.path.basename(os.path.normpath(a.dest))}: {a.title}", "",
            "Exported TD3 actor (`actor.npz`, `actor.onnx`, `policy.json`: format in `mjx_quad/deploy/export.py`); "
@@ -173,6 +278,10 @@ def main(argv=None) -> int:
     lines.append("")
   if curve:
     lines += [f"![learning curve]({curve})", ""]
+  if class_curves:
+    lines += ["Gait eval success per double-fault pair class over training (2 pairs of each class x the eval's "
+              "starts; `python benchmarks/plot_eval_curves.py RUN_DIR --table -`):", "",
+              f"![per-class curves]({class_curves})", "", "```", class_table, "```", ""]
   lines += ["## How it does", "", "`python eval.py --policy DIR ...`, deterministic policy, 10 s (JSON and plots in `eval/`).", ""]
   if evals:
     lines += scenario_rows(evals) + [""]
@@ -182,6 +291,10 @@ def main(argv=None) -> int:
       lines += [f"![{name}](eval/{name}/matrix.png)", ""]
   for name, d in doubles.items():
     lines += [f"### `{name}`", ""] + double_rows(d) + [""]
+    if os.path.exists(os.path.join(a.dest, "eval", name, "double.png")):
+      lines += [f"![{name}](eval/{name}/double.png)", ""]
+  if spread:
+    lines += ["## Over the run's seeds", ""] + spread
   for name, r in robust.items():
     lines += [f"### `{name}`", ""] + robustness_rows(r) + [""]
     if os.path.exists(os.path.join(a.dest, "eval", name, "robustness.png")):

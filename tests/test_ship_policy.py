@@ -58,6 +58,54 @@ def test_ship_policy_copies_files_and_reports_the_numbers(tmp_path):
                            "--command", "c", "--device", "d"]) == 2
 
 
+def _double(success, side_ff, backend):
+  """A double.json: every class at `success` but side free+free, one pair per class in `pairs`."""
+  classes = {f"{r}:{k}": {"success_rate": success, "worst_success_rate": 0.5}
+             for r in ("front", "rear", "side", "diagonal") for k in ("free+free", "free+locked", "locked+locked")}
+  classes["side:free+free"] = {"success_rate": side_ff, "worst_success_rate": 0.0}
+  return {"episodes": 4, "onset_s": [0.0, 5.0], "backend": backend, "duration_s": 10.0, "success_rate": success,
+          "healthy": _cell(1.0, 0.2), "classes": classes,
+          "pairs": {"FR_knee:free,FL_knee:free": {"success_rate": 0.25}, "FR_hip:locked,RL_abd:free": {"success_rate": 1.0}}}
+
+
+def test_ship_policy_spread_over_members_heat_map_and_class_curves(tmp_path):
+  run = tmp_path / "R"
+  matrix = lambda worst: {"episodes": 32, "onset_s": [0.0, 5.0], "backend": "mujoco", "healthy": _cell(1.0, 0.2),
+                          "matrix": {"FR_knee": {"free": _cell(worst, 0.18), "locked": _cell(1.0, 0.2)}}}
+  for i, (succ, side) in enumerate(((0.9, 0.5), (0.8, 0.25), (0.85, 0.75))):
+    _write(str(run / "members" / f"m{i}" / "policy" / "policy.json"),
+           {"fault": "random", "observation": {"size": 60}, "env_config": {"observe_fault": False}, "learner": i})
+    _write(str(run / "members" / f"m{i}" / "eval" / "double-native" / "double.json"), _double(succ, side, "mujoco"))
+    _write(str(run / "members" / f"m{i}" / "eval" / "matrix-native" / "matrix.json"), matrix(0.25 * (i + 2)))
+  _write(str(run / "members" / "m0" / "eval" / "not-shipped" / "matrix.json"), matrix(1.0))
+  learner = lambda x: {"min_success": 0.0, "mean_success": 0.9, "single/mean_success": 1.0, "double/mean_success": x,
+                       "double/side:free+free/success": x}
+  rows = [{"wall_s": 5.0, "env_steps": 10, "recent_return": [1.0, 2.0, 3.0], "fall_rate": [0.0] * 3, "speed": [0.2] * 3,
+           "env_steps_per_s": 2.0},
+          {"eval": True, "wall_s": 10.0, "env_steps": 20, "cases": ["none"], "learners": [learner(0.5)] * 3}]
+  (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+  (run / "train.log").write_text("the run's log\n")
+  dest = tmp_path / "policies" / "d"
+  args = ["--run", str(run), "--member", "0", "--dest", str(dest), "--title", "two joints", "--command", "c",
+          "--device", "d", "--evals", "double-native,matrix-native"]
+  assert ship_policy.main(args + ["--spread", "double-native,matrix-native"]) == 0
+  text = (dest / "README.md").read_text()
+  # over all pairs 90 / 80 / 85 % -> median 85 [80, 90]; side free+free 50 / 25 / 75 -> 50 [25, 75]
+  assert "| all 216 pairs | 85.0 [80.0, 90.0] (90.0 / 80.0 / 85.0) |" in text
+  assert "| side free+free | 50.0 [25.0, 75.0] (50.0 / 25.0 / 75.0) |" in text
+  # matrix (FR_knee free, locked, healthy): means (0.5 + 2) / 3, (0.75 + 2) / 3, 1; worst 50 / 75 / 100
+  assert "| mean over 25 conditions | 91.7 [83.3, 100.0] (83.3 / 91.7 / 100.0) |" in text
+  assert "| worst condition | 75.0 [50.0, 100.0] (50.0 / 75.0 / 100.0) |" in text
+  assert "not-shipped" not in text and not (dest / "eval" / "not-shipped").exists()
+  png = dest / "eval" / "double-native" / "double.png"
+  assert png.stat().st_size > 1000 and "![double-native](eval/double-native/double.png)" in text
+  assert (dest / "eval_curves.png").stat().st_size > 1000 and "![per-class curves](eval_curves.png)" in text
+  assert (dest / "logs" / "train.log").read_text() == "the run's log\n"  # RUN/train.log when no RUN.log
+  from PIL import Image
+  assert Image.open(png).mode == "P"  # shipped in 256 colours
+  assert ship_policy.main(args + ["--spread", "double-mjx"]) == 2  # a name some member lacks
+
+
 def test_learning_curve_of_a_population_has_one_line_per_learner(tmp_path, monkeypatch):
   from benchmarks import learning_curve
   rows = [{"wall_s": 10.0 * k, "env_steps": 1000 * k, "recent_return": [-5.0 + k, -6.0 + k],

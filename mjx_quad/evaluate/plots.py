@@ -158,6 +158,55 @@ def matrix_heatmap(path: str, metrics: Dict) -> str:
   return _save(plt, fig, path)
 
 
+def double_heatmap(path: str, metrics: Dict) -> str:
+  """The double-fault matrix of an eval.py double.json. Left: every pair once, a row per (joint,
+  kind) of the later leg (FL, RR, RL) and a column per (joint, kind) of the earlier one (FR, FL, RR),
+  JOINT_NAMES order, the legs' blocks outlined, cells of a leg with itself empty; colour the pair's
+  success rate. Right: the 12 pair classes (legs x kinds), annotated with the class's success and
+  its worst pair's."""
+  from mjx_quad.evaluate.pairs import _RELATION as _RELATION_OF, KIND_PAIRS, RELATIONS
+  from mjx_quad.sim.faults import KINDS
+  plt = _plt()
+  conds = [(j, k) for j in robot.JOINT_NAMES for k in KINDS]
+  per_leg = len(conds) // len(robot.LEGS)
+  rows, cols = conds[per_leg:], conds[:-per_leg]
+  grid = np.full((len(rows), len(cols)), np.nan)
+  for c, (ja, ka) in enumerate(cols):
+    for r, (jb, kb) in enumerate(rows):
+      cell = metrics["pairs"].get(f"{ja}:{ka},{jb}:{kb}")  # keyed by the lower joint index first
+      if cell is not None:
+        grid[r, c] = cell["success_rate"]
+  fig, (ax, axc) = plt.subplots(1, 2, figsize=(12, 5.8), gridspec_kw={"width_ratios": [1.25, 1]})
+  im = ax.imshow(grid, vmin=0.0, vmax=1.0, cmap="RdYlGn", interpolation="nearest")
+  ax.set_xticks(range(len(cols)), [f"{j} {k[0]}" for j, k in cols], rotation=90, fontsize=6)
+  ax.set_yticks(range(len(rows)), [f"{j} {k[0]}" for j, k in rows], fontsize=6)
+  for x in range(per_leg, len(cols), per_leg):
+    ax.axvline(x - 0.5, color="k", lw=0.8)
+    ax.axhline(x - 0.5, color="k", lw=0.8)
+  legs = robot.LEGS
+  blocks = "\n".join(f"{legs[b]} x {legs[a]}: {_RELATION_OF[frozenset((legs[a], legs[b]))]}"
+                     for b in range(1, len(legs)) for a in range(b))
+  ax.text(len(cols) - 0.7, -0.3, "blocks (row leg x column leg):\n" + blocks, ha="right", va="top", fontsize=7)
+  ax.set_title(f"{metrics['success_rate']:.0%} of {len(metrics['pairs'])} pairs x {metrics['episodes']} starts "
+               f"survive {metrics['duration_s']:g} s ({metrics['backend']})\nf free, l locked", fontsize=9)
+  cls = np.array([[metrics["classes"][f"{r}:{k}"]["success_rate"] for k in KIND_PAIRS] for r in RELATIONS])
+  axc.imshow(cls, vmin=0.0, vmax=1.0, cmap="RdYlGn", aspect="auto")
+  for r, rel in enumerate(RELATIONS):
+    for c, k in enumerate(KIND_PAIRS):
+      cell = metrics["classes"][f"{rel}:{k}"]
+      axc.text(c, r, f"{cell['success_rate']:.0%}\nworst {cell['worst_success_rate']:.0%}", ha="center",
+               va="center", fontsize=9, color="w" if cell["success_rate"] <= 0.25 else "k")
+  axc.set_xticks(range(len(KIND_PAIRS)), KIND_PAIRS, fontsize=8)
+  axc.set_yticks(range(len(RELATIONS)), RELATIONS, fontsize=8)
+  h = metrics["healthy"]
+  onset = metrics.get("onset_s")
+  onset = f"{onset[0]:g}..{onset[1]:g}" if isinstance(onset, (list, tuple)) else f"{onset:g}"
+  axc.set_title(f"per pair class (onsets {onset} s)\nhealthy {h['success_rate']:.0%}, "
+                f"v {h['mean_speed_mps']:.3f} m/s", fontsize=9)
+  fig.colorbar(im, ax=axc, fraction=0.05, label="success rate (no fall)")
+  return _save(plt, fig, path, dpi=90)
+
+
 def robustness_heatmap(path: str, metrics: Dict) -> str:
   """Rows variants, columns fault cases (robustness.json); colour the no-fall rate, each row
   labelled with its overall rate and the healthy case's speed."""
