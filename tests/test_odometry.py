@@ -167,3 +167,42 @@ def test_native_odometry_sums_its_own_velocity_estimate(odometry_lp, noise):
     err = np.abs(got - want).max(axis=2)
     bound = DT * 0.1 * np.sqrt(3) * np.arange(T) + 1e-5
     assert np.all(err <= bound) and err[:, -1].max() > 1e-4
+
+
+def test_native_gyro_bias_turns_the_heading_and_the_odometry_by_bias_times_t(tmp_path):
+  """Perturbation.gyro_bias (native only): the heading term is the yaw of each state + s * b * t, the
+  gyro's z reading is qvel[5] + s * b, and the odometer sums the world velocity turned by s * b * t
+  (the rectangle rule on R_z(s b t) qvel[0:2]); s = +-1 per robot. Checked on the states the
+  rollout went through, by numpy rotations written here."""
+  from mjx_quad.evaluate import perturb, robustness
+  cfg = dataclasses.replace(CFG, observe_heading=True)
+  lp = ev.load(make_fixture_policy(str(tmp_path / "p"), env_config=cfg))
+  B, T, b = 4, 12, 0.5  # a bias large enough that 0.3 s of it shows (0.15 rad)
+  keys = ev.start_keys(0, B)
+  fault = ev.stack_faults([faults.parse("none")] * B)
+  traj = ev.rollout_native(lp, keys, fault, T, 0.05, perturbation=Perturbation(gyro_bias=b), record=("obs",))
+  terms = {t["name"]: (t["offset"], t["size"], t["scale"]) for t in lp.meta["observation"]["terms"]}
+  s = np.array([perturb.gyro_sign(k) for k in keys])
+  assert set(s) <= {-1.0, 1.0}
+  t = DT * np.arange(T)
+  q = traj["qpos"][:, :T, 3:7]
+  yaw = np.arctan2(2 * (q[..., 0] * q[..., 3] + q[..., 1] * q[..., 2]), 1 - 2 * (q[..., 2] ** 2 + q[..., 3] ** 2))
+  psi = yaw + s[:, None] * b * t
+  o, n, sc = terms["heading"]
+  np.testing.assert_allclose(traj["obs"][:, :, o:o + n], np.stack([np.cos(psi), np.sin(psi)], -1) * sc, atol=1e-5)
+  o, n, sc = terms["ang_vel"]
+  np.testing.assert_allclose(traj["obs"][:, :, o + 2], (traj["qvel"][:, :T, 5] + s[:, None] * b) * sc, atol=1e-4)
+  d = s[:, None] * b * t  # [B, T]
+  v = traj["qvel"][:, :T, 0:2]
+  turned = np.stack([np.cos(d) * v[..., 0] - np.sin(d) * v[..., 1], np.sin(d) * v[..., 0] + np.cos(d) * v[..., 1]], -1)
+  want = np.concatenate([np.zeros((B, 1, 2)), np.cumsum(DT * turned[:, 1:], axis=1)], axis=1)
+  want[..., 0] -= CFG.target_speed * t
+  o, n, sc = terms["odometry"]
+  np.testing.assert_allclose(traj["obs"][:, :, o:o + n], want * sc, atol=1e-5)
+  # the switch: native only, round-trips, parsed ad hoc, refused when negative
+  p = Perturbation(gyro_bias=0.01)
+  assert p.native_only and Perturbation.from_dict(p.to_dict()) == p
+  v = robustness.parse_variant("gyro_bias=0.01")
+  assert v.perturbation == p and robustness.definition(v) == "gyro_bias=0.01"
+  with pytest.raises(ValueError, match="gyro_bias must be a finite rate >= 0"):
+    Perturbation(gyro_bias=-0.01)

@@ -41,6 +41,13 @@ MEASURED = {"height": "height", "lateral": "lateral", "quat": "quat", "lin_vel":
             "joint_pos": "joint_pos", "joint_vel": "joint_vel"}
 
 
+def yawed(quat: np.ndarray, delta: float) -> np.ndarray:
+  """The unit quaternion (w, x, y, z) `quat` turned by `delta` rad about the world z axis: q_z(delta) * quat."""
+  c, s = np.cos(delta / 2.0), np.sin(delta / 2.0)
+  w, x, y, z = quat
+  return np.array([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w])
+
+
 class NativeRobot:
   """Everything the native backend needs, resolved from policy.json and the MJCF by name."""
 
@@ -137,10 +144,17 @@ class NativeRobot:
     on = t + self.fault_t_tol >= fault_b["onset_s"]
     return fault_b["free"] & on, fault_b["locked"] & on
 
-  def measure(self, d, noise=None) -> Dict[str, np.ndarray]:
+  def measure(self, d, noise=None, gyro_bias: float = 0.0) -> Dict[str, np.ndarray]:
     """What the sensors read in MjData `d` (observation.measure); noise (DRConfig, numpy Generator):
-    sensor noise on the measured quantities before scaling (perturb.add_noise)."""
+    sensor noise on the measured quantities before scaling (perturb.add_noise); gyro_bias (rad/s,
+    signed): the gyro's body-z reading is off by it, and the heading's yaw by gyro_bias * d.time
+    (perturb.Perturbation.gyro_bias)."""
     m = observation.measure(self.obs_kind, d.qpos, d.qvel, self.qadr, self.dadr, self.home, np)
+    if gyro_bias:
+      m["gyro"] = m["gyro"] + np.array([0.0, 0.0, gyro_bias])
+      if "heading" in m:
+        psi = observation.yaw(d.qpos[3:7], np) + gyro_bias * d.time
+        m["heading"] = np.array([np.cos(psi), np.sin(psi)])
     return m if noise is None else perturb.add_noise(noise[0], noise[1], m)
 
   def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,

@@ -25,6 +25,7 @@ same draws):
   given, else uniform in [0, a draw of push_interval_s] (the DRConfig's rule).
 * `add_noise`: uniform in [-1, 1] * noise_level * OBS_NOISE_SCALE[term] on each measured quantity
   that has a scale, before the observation's scaling (the history then holds the noisy values).
+* `gyro_sign`: the sign s of a robot's gyro bias (Perturbation.gyro_bias), +-1 with equal odds.
 
 Rough floor (`rough_model`), through mujoco.MjSpec on a fresh copy of the world: ROUGH_FLOOR's
 random 0-2 cm domes on the plane ('rough'), or HFIELD_FLOOR's height field ('hfield', see why it
@@ -57,18 +58,23 @@ ROUGH_FLOOR = {"spacing_m": 0.2, "jitter_m": 0.05, "radius_m": 0.1, "height_m": 
 # their internal side faces with horizontal normals: even a flat height field (bump_m ~ 0) fells
 # the nominal gait within 2 s, which the domes' sphere-sphere contacts do not.
 HFIELD_FLOOR = {"half_size_m": 5.0, "spacing_m": 0.1, "bump_m": 0.02, "base_m": 0.1, "seed": 0}
-STREAMS = {"draw": 0xd1, "push_time": 0x7e, "push": 0x9b, "noise": 0x5e}  # one numpy stream per purpose per robot
+STREAMS = {"draw": 0xd1, "push_time": 0x7e, "push": 0x9b, "noise": 0x5e, "gyro": 0x6b}  # one numpy stream per purpose per robot
 
 
 @dataclasses.dataclass(frozen=True)
 class Perturbation:
   """What a robustness variant changes: a DRConfig (both backends) + native-only switches.
 
-  push_window_s: (lo, hi) s: the first kick's time, uniform in it (None: the DRConfig's rule)."""
+  push_window_s: (lo, hi) s: the first kick's time, uniform in it (None: the DRConfig's rule).
+  gyro_bias:     rad/s (native only): an IMU whose gyro reads the torso's body-z rate + s * bias and
+                 whose yaw, integrated from it, drifts by s * bias * t: the heading term and the
+                 odometry's rotation see the yaw + s * bias * t (gravity and the estimator's body
+                 velocity do not depend on the yaw); s = +-1 per robot from its start key."""
   dr: DRConfig = DRConfig()
   floor: str = "flat"
   solver: str = "model"
   push_window_s: Optional[Tuple[float, float]] = None
+  gyro_bias: float = 0.0
 
   def __post_init__(self):
     if not isinstance(self.dr, DRConfig):
@@ -85,29 +91,40 @@ class Perturbation:
         raise ValueError(f"push_window_s must be (lo, hi) with 0 <= lo <= hi, got {w!r}")
       if self.dr.push_speed == (0.0, 0.0):
         raise ValueError("push_window_s needs a push: DRConfig.push_speed is (0, 0)")
+    if not (isinstance(self.gyro_bias, (int, float)) and 0.0 <= self.gyro_bias < math.inf):
+      raise ValueError(f"gyro_bias must be a finite rate >= 0 rad/s, got {self.gyro_bias!r}")
+    object.__setattr__(self, "gyro_bias", float(self.gyro_bias))
 
   @property
   def native_only(self) -> Tuple[str, ...]:
     """What MJX cannot run of this perturbation (empty: both backends)."""
     return tuple(w for w, on in ((f"the {self.floor} floor", self.floor != "flat"),
                                  ("the accurate solver (implicitfast, 100 iterations)",
-                                  self.solver != "model")) if on)
+                                  self.solver != "model"),
+                                 (f"a gyro bias of {self.gyro_bias:g} rad/s", self.gyro_bias != 0.0)) if on)
 
   def to_dict(self) -> Dict[str, Any]:
     d = {f.name: getattr(self.dr, f.name) for f in dataclasses.fields(DRConfig)}
     return {"dr": {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()},
             "floor": self.floor, "solver": self.solver,
-            "push_window_s": None if self.push_window_s is None else list(self.push_window_s)}
+            "push_window_s": None if self.push_window_s is None else list(self.push_window_s),
+            "gyro_bias": self.gyro_bias}
 
   @classmethod
   def from_dict(cls, d: Dict[str, Any]) -> "Perturbation":
     return cls(dr=DRConfig(**d.get("dr", {})), floor=d.get("floor", "flat"),
-               solver=d.get("solver", "model"), push_window_s=d.get("push_window_s"))
+               solver=d.get("solver", "model"), push_window_s=d.get("push_window_s"),
+               gyro_bias=d.get("gyro_bias", 0.0))
 
 
 def robot_rng(key, stream: str) -> np.random.Generator:
   """A robot's numpy generator for one purpose, from its start key (a jax PRNG key's 2 uint32)."""
   return np.random.default_rng([int(x) for x in np.asarray(key, np.uint32).ravel()] + [STREAMS[stream]])
+
+
+def gyro_sign(key) -> float:
+  """The sign of a robot's gyro bias: +-1 with equal odds, from its start key."""
+  return 1.0 if robot_rng(key, "gyro").random() < 0.5 else -1.0
 
 
 def _u(rng: np.random.Generator, r, shape=()) -> np.ndarray:

@@ -76,7 +76,7 @@ _V = [
      "implicitfast integrator and 100 solver iterations instead of the model's (Euler, 4)"),
 ]
 VARIANTS: Dict[str, Variant] = {n: Variant(n, p, t) for n, p, t in _V}
-_SWITCHES = ("floor", "solver", "push_window_s")
+_SWITCHES = ("floor", "solver", "push_window_s", "gyro_bias")
 
 
 def _num(s: str, what: str) -> float:
@@ -95,7 +95,7 @@ def parse_variant(item: str) -> Variant:
     return VARIANTS[item]
   if "=" not in item:
     raise EvalError(f"unknown robustness variant {item!r}; known: {', '.join(VARIANTS)} "
-                    f"(or FIELD=VALUE[+FIELD=VALUE], FIELD a DRConfig field, floor, solver or push_window_s)")
+                    f"(or FIELD=VALUE[+FIELD=VALUE], FIELD a DRConfig field, floor, solver, push_window_s or gyro_bias)")
   dr_fields = {f.name: f for f in dataclasses.fields(DRConfig)}
   dr, sw = {}, {}
   for part in item.split("+"):
@@ -103,6 +103,8 @@ def parse_variant(item: str) -> Variant:
     what = f"{item!r} ({field}={value})"
     if field in ("floor", "solver"):
       sw[field] = value
+    elif field == "gyro_bias":
+      sw[field] = _num(value, what)
     elif field == "push_window_s" or field in dr_fields:
       nums = [_num(x, what) for x in value.split("..")]
       if len(nums) not in (1, 2):

@@ -8,8 +8,8 @@ locked joint gets 0 motor torque and its `<joint>_lock` equality turned on
 (`d.eq_active[i] = 1`, `m.eq_data[i, 0] = angle - m.qpos0[qposadr]`, on a per-run copy of
 the MjModel).
 
-Perturbations (`perturb.Perturbation`: a DRConfig, the rough floor, the accurate solver) act on
-a per-robot copy of the model and in this loop, as mjx_quad/evaluate/perturb.py says.
+Perturbations (`perturb.Perturbation`: a DRConfig, the rough floor, the accurate solver, a gyro
+bias) act on a per-robot copy of the model and in this loop, as mjx_quad/evaluate/perturb.py says.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from mjx_quad.evaluate import perturb
 from mjx_quad.sim import observation
 from mjx_quad.evaluate.metrics import finish_trajectory
 from mjx_quad.evaluate.native_robot import (  # noqa: F401  (part of this backend's names)
-    MEASURED, NATIVE_SOURCES, PATH_SOURCE, NativeRobot)
+    MEASURED, NATIVE_SOURCES, PATH_SOURCE, NativeRobot, yawed)
 from mjx_quad.evaluate.rollout_mjx import LoadedPolicy
 
 RECORDABLE = ("obs", "torque", "kick")
@@ -105,8 +105,9 @@ def rollout_native(lp: LoadedPolicy, keys: np.ndarray, fault, steps: int,
   out = {k: [[] for _ in range(B)] for k in ("qpos", "qvel", "com", "fell", "action", *record)}
   for b in range(B):
     _sample(nr, models[b], datas[b], out, b, False)
+  bias = [perturb.gyro_sign(keys[b]) * p.gyro_bias for b in range(B)]  # signed, rad/s (0: none)
   with one_blas_thread():
-    _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record)
+    _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record, bias)
   traj = {k: np.asarray(v) for k, v in out.items()}
   traj["action"] = traj["action"].reshape(B, steps, nj)
   traj["joint_pos"] = traj["qpos"][..., nr.qadr]
@@ -123,7 +124,7 @@ def _sample(nr: NativeRobot, m, d, out, b: int, fell: bool) -> None:
   out["com"][b].append(d.subtree_com[nr.torso].copy()); out["fell"][b].append(fell)
 
 
-def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record) -> None:
+def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out, record, bias) -> None:
   """The control loop of `rollout_native`, appending each sample to `out` (lists per robot)."""
   import mujoco
   B, nj, S = len(datas), len(nr.joints), nr.substeps
@@ -135,10 +136,10 @@ def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out
   zeros = np.zeros(nj)
   for k in range(steps):
     if actions is None or "obs" in record:  # (scripted actions: observed only to be recorded)
-      ms = [nr.measure(datas[b], None if noise_rng is None else (p.dr, noise_rng[b])) for b in range(B)]
-      if nr.observes_odometry and k > 0:  # dead reckoning on the estimator's (noisy) velocity
-        odo = np.stack([observation.odometry_step(odo[b], datas[b].qpos[3:7], ms[b]["lin_vel"], nr.control_dt)
-                        for b in range(B)])
+      ms = [nr.measure(datas[b], None if noise_rng is None else (p.dr, noise_rng[b]), bias[b]) for b in range(B)]
+      if nr.observes_odometry and k > 0:  # dead reckoning on the estimator's (noisy) velocity, by the IMU's yaw
+        odo = np.stack([observation.odometry_step(odo[b], yawed(datas[b].qpos[3:7], bias[b] * datas[b].time),
+                                                  ms[b]["lin_vel"], nr.control_dt) for b in range(B)])
       obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b], odo=odo[b],
                              m=ms[b]) for b in range(B)])
       if H:  # this step's base observation becomes the newest history entry
