@@ -18,6 +18,7 @@
 # and the evals).
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="universal pair_front_knees" bash benchmarks/gpu/double_faults.sh
 set -u
+source benchmarks/gpu/job_dirs.sh
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh; S=""; EV=""; EVD=""
 else
@@ -53,10 +54,9 @@ done
 for job in $JOBS; do
   R=$W/$job/run; T=$W/$job/evals.txt
   grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner|rc " $W/$job/train.log | tail -n 30 > $T
-  pols=$(ls -d $R/members/m*/policy 2>/dev/null); [ -n "$pols" ] || pols=$R/policy  # a population of 1: no members/
-  for pol in $pols; do
+  for pol in $(job_policies $R); do
     [ -d "$pol" ] || continue
-    m=$(basename $(dirname $pol)); [ $m = run ] && m=m0; echo "== $job $m" >> $T
+    m=$(job_member $pol); echo "== $job $m" >> $T
     EC="--compile-cache $W/cache_eval_$job"  # the learners share the shapes: one compile per job
     if [[ $job == universal* ]]; then
       python eval.py --policy $pol --double --onset 0..5 $EVD $EC --out $R/members/$m/eval/double >> $T 2>&1
@@ -66,8 +66,6 @@ for job in $JOBS; do
         --out $R/members/$m/eval/pair >> $T 2>&1
     fi
   done
-  rm -rf $R/checkpoints $R/tb $R/members/*/checkpoints
-  find $W/$job -type f -size +4M -delete  # what a page may cite is small; the limit is 16 MiB a file
-  tar czf $OUT/$job.tgz -C $W $job
+  pack_job $W $job $OUT
   cat $T
 done > $OUT/log.txt 2>&1

@@ -29,6 +29,7 @@
 # checkpoints and tb/, with the evals; <job>_policies.tgz: written before them), $OUT/<job>.txt (the log's tail and the evals), $OUT/log.txt.
 # CPU rehearsal: MJX_QUAD_TINY=1 OUT=/tmp/out JOBS="specialist" bash benchmarks/gpu/onboard_policies.sh
 set -u
+source benchmarks/gpu/job_dirs.sh
 if [ -z "${MJX_QUAD_TINY:-}" ]; then
   source benchmarks/gpu/common.sh; S=""; EV=""
 else
@@ -67,10 +68,9 @@ for job in $JOBS; do
   R=$W/$job/run; T=$OUT/$job.txt
   grep -E "robots on|first iteration|gait eval|stopped|=>|seed-|rank|learner" $W/$job/train.log | tail -n 40 > $T
   grep -E "st/s" $W/$job/train.log | tail -n 4 >> $T
-  pols=$(ls -d $R/members/m*/policy 2>/dev/null); [ -n "$pols" ] || pols=$R/policy  # a population of 1: no members/
-  for pol in $pols; do
+  for pol in $(job_policies $R); do
     [ -d "$pol" ] || continue
-    m=$(basename $(dirname $pol)); [ $m = run ] && m=m0; echo "== $job $m" >> $T
+    m=$(job_member $pol); echo "== $job $m" >> $T
     EC="--compile-cache $W/cache_eval"  # one compile per job: its learners share the shapes
     python eval.py --policy $pol --scenario seed-sim $EV $EC --out $W/$job/eval_$m >> $T 2>&1
     [ $job = specialist ] || [ "${MATRIX:-1}" = 0 ] || python eval.py --policy $pol --matrix --onset 1..5 $EV $EC --out $W/$job/matrix_$m >> $T 2>&1
@@ -78,9 +78,7 @@ for job in $JOBS; do
       python eval.py --policy $pol --robustness --backend mjx $EV $EC --out $W/$job/robust_$m >> $T 2>&1
     fi
   done
-  rm -rf $R/checkpoints $R/tb $R/members/*/checkpoints
-  find $W/$job -type f -size +4M -delete  # what a page may cite is small; the limit is 16 MiB a file
-  tar czf $OUT/$job.tgz -C $W $job
+  pack_job $W $job $OUT
   cat $T
 done > $OUT/log.txt 2>&1
 cat $OUT/log.txt
