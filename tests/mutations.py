@@ -269,7 +269,7 @@ MUTATIONS: List[Mutation] = [
              "lp = command_eval.with_schedule(lp, schedule)", "pass",
              ("tests/test_commands.py::test_eval_cli_plays_a_schedule_natively",)),
     Mutation("gyro_bias_heading_does_not_drift", "mjx_quad/evaluate/native_robot.py",
-             "psi = observation.yaw(d.qpos[3:7], np) + gyro_bias * d.time", "psi = observation.yaw(d.qpos[3:7], np)",
+             "heading(yawed(d.qpos[3:7], gyro_bias * d.time), np)", "heading(d.qpos[3:7], np)",
              ("tests/test_odometry.py::test_native_gyro_bias_turns_the_heading_and_the_odometry_by_bias_times_t",)),
     Mutation("gyro_bias_odometry_not_turned", "mjx_quad/evaluate/rollout_native.py",
              "yawed(datas[b].qpos[3:7], bias[b] * datas[b].time)", "datas[b].qpos[3:7]",

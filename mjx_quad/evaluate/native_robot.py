@@ -152,9 +152,8 @@ class NativeRobot:
     m = observation.measure(self.obs_kind, d.qpos, d.qvel, self.qadr, self.dadr, self.home, np)
     if gyro_bias:
       m["gyro"] = m["gyro"] + np.array([0.0, 0.0, gyro_bias])
-      if "heading" in m:
-        psi = observation.yaw(d.qpos[3:7], np) + gyro_bias * d.time
-        m["heading"] = np.array([np.cos(psi), np.sin(psi)])
+      if "heading" in m:  # the IMU's quaternion, turned by its drift
+        m["heading"] = observation.heading(yawed(d.qpos[3:7], gyro_bias * d.time), np)
     return m if noise is None else perturb.add_noise(noise[0], noise[1], m)
 
   def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
