@@ -163,7 +163,7 @@ def _main(argv, held) -> int:
   from mjx_quad import evaluate as ev
   from mjx_quad.train import compile_cache
   from mjx_quad.sim import faults
-  from mjx_quad.evaluate import plots
+  from mjx_quad.evaluate import plots, video
   say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
   try:
     compile_cache.enable(args.compile_cache, say=lambda m: print(m, file=sys.stderr))
@@ -295,7 +295,7 @@ def _main(argv, held) -> int:
           nr = ev.NativeRobot(lp)
           onsets = np.asarray(res["fault"].onset_s)[0]  # episode 0's failed joints: red from their onset
           failed = [(nr.joints[j], float(onsets[j])) for j in res["failed"]]
-          v = plots.render_video(os.path.join(out, "rollout"), nr.model,
+          v = video.render_video(os.path.join(out, "rollout"), nr.model,
                                  tr["qpos"][0, : int(tr["valid"][0].sum())], fps=1.0 / lp.control_dt,
                                  failed=failed)
           files.append(v)
@@ -381,7 +381,7 @@ def _main(argv, held) -> int:
           nr, r = ev.NativeRobot(lp), show * E
           joint, _, _ = specs[show].partition(":")
           failed = [(joint, onsets[1])] if joint in nr.joints else []
-          v = plots.render_video(os.path.join(out, "commands"), nr.model, traj["qpos"][r, : int(traj["valid"][r].sum())],
+          v = video.render_video(os.path.join(out, "commands"), nr.model, traj["qpos"][r, : int(traj["valid"][r].sum())],
                                  fps=1.0 / lp.control_dt, failed=failed)
           m["files"].append(os.path.basename(v))
           say(f"video: {v}")

@@ -120,14 +120,14 @@ RENDER = r"""
 import sys, numpy as np
 sys.path.insert(0, sys.argv[1])
 import mujoco
-from mjx_quad.evaluate import plots
+from mjx_quad.evaluate import video
 from mjx_quad.sim import robot
 m = mujoco.MjModel.from_xml_path(robot.DEFAULT_MODEL)
 q = np.tile(m.key_qpos[0], (4, 1))
 q[:, 0] += 0.05 * np.arange(4)  # every frame differs (a GIF writer merges equal ones)
 try:
-  plain = plots.render_video(sys.argv[2] + "/plain", m, q, fps=20.0)
-  red = plots.render_video(sys.argv[2] + "/red", m, q, fps=20.0, failed=[("FR_knee", 0.1)])
+  plain = video.render_video(sys.argv[2] + "/plain", m, q, fps=20.0)
+  red = video.render_video(sys.argv[2] + "/red", m, q, fps=20.0, failed=[("FR_knee", 0.1)])
 except RuntimeError as e:
   print("video skipped:", e); sys.exit(0)
 print(plain, red)

@@ -12,8 +12,8 @@ evaluate as ev`), re-exported from one module per concept:
 * `perturb`        perturbed physics for the native backend (`Perturbation`: a DRConfig, the rough
                    floor, the accurate solver), applied per robot as the DRConfig docstring says.
 * `robustness`     the robustness suite (`eval.py --robustness`): named variants x fault cases.
-* `pairs`          the double-fault matrix; `gait` the gait eval inside training; `plots` PNGs
-                   and video.
+* `pairs`          the double-fault matrix; `gait` the gait eval inside training; `plots` PNGs;
+                   `video` the rollout replayed off-screen, failed joints in red.
 
 Both backends roll the SAME scenario out and return the same trajectory dict. Imports `sim`,
 `agent` and `deploy`; never `detect` or `train`.
