@@ -2,6 +2,9 @@
 
   python benchmarks/learning_curve.py RUN_DIR/metrics.jsonl --out curve.png [--json curve.json]
 
+(RUN_DIR/metrics.jsonl.gz, as docs/results keeps the logs, is read too: named, or in place of a
+missing metrics.jsonl.)
+
 A resumed run appends to the same metrics.jsonl with its wall clock restarting at 0: segments are
 joined end to end, so the x axis is the cumulative wall-clock time of all training processes
 (start-up and compilation included). The gait evals (records with "eval": true) get a third
@@ -14,6 +17,8 @@ log scale, with the seed paper's 8 / 5 mm marked.
 """
 import argparse
 import json
+import os
+import sys
 
 import matplotlib
 import numpy as np
@@ -21,16 +26,22 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+  sys.path.insert(0, ROOT)
+from benchmarks.jsonl import open_jsonl  # noqa: E402
+
 
 def load(path):
   rows, offset, last = [], 0.0, 0.0
-  for line in open(path):
-    r = json.loads(line)
-    if r["wall_s"] < last:  # a resumed segment starts
-      offset += last
-    last = r["wall_s"]
-    r["cum_wall_s"] = offset + r["wall_s"]
-    rows.append(r)
+  with open_jsonl(path) as f:
+    for line in f:
+      r = json.loads(line)
+      if r["wall_s"] < last:  # a resumed segment starts
+        offset += last
+      last = r["wall_s"]
+      r["cum_wall_s"] = offset + r["wall_s"]
+      rows.append(r)
   return rows
 
 

@@ -33,6 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
+from benchmarks.jsonl import open_jsonl  # noqa: E402
 from benchmarks.plot import palette_png  # noqa: E402
 
 RELATIONS = ("front", "rear", "side", "diagonal")   # mjx_quad/evaluate/pairs.py's order
@@ -48,14 +49,15 @@ class CurveError(Exception):
 
 
 def load(path: str) -> List[dict]:
-  """The gait-eval records of a metrics.jsonl (or of RUN_DIR/metrics.jsonl), each with `t`: the
-  cumulative wall-clock s over resumed segments."""
+  """The gait-eval records of a metrics.jsonl (or of RUN_DIR/metrics.jsonl; either may be gzipped,
+  `metrics.jsonl.gz`), each with `t`: the cumulative wall-clock s over resumed segments."""
   if os.path.isdir(path):
     path = os.path.join(path, "metrics.jsonl")
   try:
-    with open(path) as f:
+    with open_jsonl(path) as f:
+      path = f.name  # the file read: RUN_DIR/metrics.jsonl.gz where only that exists
       lines = f.readlines()
-  except OSError as e:
+  except (OSError, EOFError) as e:
     raise CurveError(f"cannot read {path}: {e.strerror or e}")
   evals, offset, last = [], 0.0, 0.0
   for n, line in enumerate(lines, 1):
@@ -170,7 +172,7 @@ def table(evals: List[dict]) -> str:
 
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("metrics", help="a run directory or its metrics.jsonl")
+  p.add_argument("metrics", help="a run directory or its metrics.jsonl (or metrics.jsonl.gz)")
   p.add_argument("-o", "--out", default=None, help="PNG path [default: eval_curves.png beside metrics.jsonl]")
   p.add_argument("--panels", choices=("learners", "median", "both"), default="both")
   p.add_argument("--title", default="")

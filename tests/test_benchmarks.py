@@ -305,6 +305,58 @@ def test_summarize_grid_counts_seeds_without_a_gait_as_later_than_the_run(tmp_pa
   assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_metrics_readers_give_the_same_from_a_gzipped_log(tmp_path):
+  """docs/results keeps each run's metrics.jsonl as metrics.jsonl.gz (gzip -9n): summarize_grid,
+  summarize_runs and learning_curve read it (named, or in place of a missing metrics.jsonl) as the
+  plain file, through benchmarks.jsonl.open_jsonl; neither file: FileNotFoundError naming the path."""
+  import gzip
+  import importlib.util
+  from benchmarks import learning_curve
+  from benchmarks.jsonl import open_jsonl
+
+  def script(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "benchmarks", "gpu", name + ".py"))
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    return m
+  sg, sr = script("summarize_grid"), script("summarize_runs")
+  learners = [{"learner": i, "seed": i, "config": "A", "env_steps_to_gait": [2_000_000, None][i],
+               "time_to_gait_s": [100.0, None][i]} for i in range(2)]
+  recs = [{"wall_s": 30.0, "env_steps": 500_000, "recent_return": [1.0, 2.0], "fall_rate": [0.1, 0.2], "speed": [0.1, 0.1]},
+          {"eval": True, "wall_s": 70.0, "env_steps": 1_000_000, "cases": ["none"],
+           "learners": [{"min_success": 0.96}, {"min_success": 0.5}],
+           "online_learners": [{"min_success": 0.9}, {"min_success": 0.96}]},
+          {"wall_s": 130.0, "env_steps": 3_500_000, "recent_return": [3.0, 4.0], "fall_rate": [0.0, 0.1], "speed": [0.2, 0.1]},
+          {"wall_s": 20.0, "env_steps": 4_000_000, "recent_return": [5.0, 4.0], "fall_rate": [0.0, 0.0], "speed": [0.2, 0.2]}]
+  text = "".join(json.dumps(r) + "\n" for r in recs)
+  plain, packed = tmp_path / "plain", tmp_path / "packed"
+  for d in (plain, packed):
+    d.mkdir()
+    (d / "sweep.json").write_text(json.dumps({"learners": learners}))
+  (plain / "metrics.jsonl").write_text(text)
+  with open(plain / "metrics.jsonl", "rb") as src, gzip.GzipFile(packed / "metrics.jsonl.gz", "wb", 9, mtime=0) as dst:
+    dst.write(src.read())
+  assert not (packed / "metrics.jsonl").exists()
+  want = [r["text"] for r in sg.run_rows("x", str(plain))]
+  assert [r["text"] for r in sg.run_rows("x", str(packed))] == want and "| x | A | 2 | 1/2 |" in want[0]
+  assert sg.curves("x", str(packed)) == sg.curves("x", str(plain))
+  line = sr.averaging_line(str(plain / "metrics.jsonl"))
+  assert line.startswith("policy averaging: learner 0:")
+  assert sr.averaging_line(str(packed / "metrics.jsonl")) == line
+  assert sr.averaging_line(str(tmp_path / "metrics.jsonl")) is None  # no log: no line, as before
+  curve = learning_curve.load(str(plain / "metrics.jsonl"))
+  assert curve[-1]["cum_wall_s"] == 150.0  # the resumed segment joined on
+  for p in (packed / "metrics.jsonl", packed / "metrics.jsonl.gz"):
+    assert learning_curve.load(str(p)) == curve
+  for missing in (tmp_path / "metrics.jsonl", tmp_path / "metrics.jsonl.gz"):
+    with pytest.raises(FileNotFoundError) as e:
+      open_jsonl(missing)
+    assert str(missing) in str(e.value)
+  (packed / "metrics.jsonl.gz").unlink()  # a sweep.json without its log: the missing log is named
+  with pytest.raises(FileNotFoundError, match="packed/metrics.jsonl"):
+    sg.run_rows("x", str(packed))
+
+
 def test_summarize_startup_reads_ours_start_up_from_a_peers_json(tmp_path):
   import importlib.util
   spec = importlib.util.spec_from_file_location("summarize_startup",

@@ -48,3 +48,35 @@ def test_a_missing_or_corrupt_file_is_one_line_and_exit_2(tmp_path, capsys):
   no_evals.write_text(json.dumps({"wall_s": 1.0, "recent_return": [0.0]}) + "\n")
   assert curves.main([str(no_evals), "-o", str(tmp_path / "x.png")]) == 2
   assert "has no gait evals" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+def test_a_gzipped_log_reads_as_the_plain_one_and_a_missing_one_names_its_path(tmp_path, capsys):
+  """docs/results keeps metrics.jsonl gzipped: the .gz named, or found in place of a missing
+  metrics.jsonl (a run directory holding only metrics.jsonl.gz), gives the same evals and table."""
+  import gzip
+  import os
+  rows = [{"wall_s": 5.0, "recent_return": [1.0, 2.0]}, _eval(10.0, 0.6, 0.9), _eval(20.0, 1.0, 1.0)]
+  text = "".join(json.dumps(r) + "\n" for r in rows)
+  plain, packed = tmp_path / "plain", tmp_path / "packed"
+  plain.mkdir()
+  packed.mkdir()
+  (plain / "metrics.jsonl").write_text(text)
+  with gzip.open(packed / "metrics.jsonl.gz", "wt") as f:
+    f.write(text)
+  want = curves.load(str(plain / "metrics.jsonl"))
+  assert len(want) == 2
+  for path in (packed, packed / "metrics.jsonl", packed / "metrics.jsonl.gz"):
+    assert curves.load(str(path)) == want
+  assert curves.table(curves.load(str(packed))) == curves.table(want)
+  assert curves.main([str(packed), "--table", "-"]) == 0 and (packed / "eval_curves.png").exists()
+  capsys.readouterr()
+  empty = tmp_path / "empty"
+  empty.mkdir()
+  assert curves.main([str(empty)]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("plot_eval_curves: cannot read ") and os.path.join(str(empty), "metrics.jsonl") in err
+  assert err.count("\n") == 1
+  (empty / "metrics.jsonl.gz").write_bytes(b"not gzip")  # a broken .gz is one line too
+  assert curves.main([str(empty)]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("plot_eval_curves: cannot read ") and "metrics.jsonl.gz" in err and err.count("\n") == 1

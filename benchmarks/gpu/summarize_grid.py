@@ -2,7 +2,8 @@
 
   python benchmarks/gpu/summarize_grid.py [--plot PNG] NAME=RUN_DIR [NAME=RUN_DIR ...]
 
-RUN_DIR is one variant's train.py output (main_job.sh's main/s0/: sweep.json, metrics.jsonl). Per
+RUN_DIR is one variant's train.py output (main_job.sh's main/s0/: sweep.json, metrics.jsonl or, as
+docs/results keeps it, metrics.jsonl.gz). Per
 configuration of each run (a population shares the card; the row names how many learners did): how
 many of its seeds met the gait stop, the env steps per learner and the wall-clock (compile
 included) to it, median [min, max] over its seeds, the env steps to its first eval at >= 95 % on
@@ -21,6 +22,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
+from benchmarks.jsonl import open_jsonl  # noqa: E402
 from benchmarks.spread import censored, fmt  # noqa: E402
 
 
@@ -28,7 +30,7 @@ def _load(run_dir):
   """(the learners of its sweep.json, its metrics.jsonl records, the learners by configuration)."""
   with open(os.path.join(run_dir, "sweep.json")) as f:
     learners = json.load(f)["learners"]
-  with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+  with open_jsonl(os.path.join(run_dir, "metrics.jsonl")) as f:  # or metrics.jsonl.gz
     recs = [json.loads(line) for line in f if line.strip()]
   groups = {}
   for l in learners:

@@ -9,6 +9,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
+from benchmarks.jsonl import open_jsonl  # noqa: E402
 from benchmarks.ship_policy import matrix_summary  # noqa: E402
 
 
@@ -23,9 +24,11 @@ def matrix_line(name, m):
 def averaging_line(path):
   """Policy averaging (--actor-avg): per learner, evals >= 95 % and the best worst-case success of
   the evaluated (averaged) policy and of the online actor, from the same evals."""
-  if not os.path.exists(path):
+  try:
+    f = open_jsonl(path)  # or path + ".gz"
+  except FileNotFoundError:
     return None
-  with open(path) as f:
+  with f:
     evals = [r for r in map(json.loads, f) if r.get("eval") and "online_learners" in r]
   if not evals:
     return None

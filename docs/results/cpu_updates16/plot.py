@@ -2,6 +2,7 @@
 
   python docs/results/cpu_updates16/plot.py   (writes success.png beside this file)
 """
+import gzip
 import json
 import os
 
@@ -14,7 +15,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True, sharey=True)
 for s, ax in enumerate(axes.flat):
   for v, color, label in (("base", "tab:gray", "8 x 512 (before)"), ("g16", "tab:blue", "16 x 256 (default)")):
-    rows = [json.loads(l) for l in open(os.path.join(HERE, f"{v}_s{s}", "metrics.jsonl"))]
+    rows = [json.loads(l) for l in gzip.open(os.path.join(HERE, f"{v}_s{s}", "metrics.jsonl.gz"), "rt")]
     ev = [r for r in rows if r.get("eval")]
     ax.plot([r["env_steps"] / 1e6 for r in ev], [100 * r["learners"][0]["min_success"] for r in ev],
             "o-", color=color, label=label, ms=3)

@@ -3,6 +3,7 @@ each run alone on one H100, seeds 0-2 (GPU run 12).
 
   python docs/results/gpu_solo_b8k_h100_run12/plot.py   (writes success.png beside this file)
 """
+import gzip
 import json
 import os
 
@@ -15,7 +16,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
 for s, ax in enumerate(axes):
   for v, color, label in (("solo", "tab:blue", "batch 16,384 (default)"), ("b8k", "tab:orange", "batch 8,192")):
-    rows = [json.loads(l) for l in open(os.path.join(HERE, v, f"s{s}", "metrics.jsonl"))]
+    rows = [json.loads(l) for l in gzip.open(os.path.join(HERE, v, f"s{s}", "metrics.jsonl.gz"), "rt")]
     ev = [r for r in rows if r.get("eval")]
     ax.plot([r["wall_s"] for r in ev], [100 * r["learners"][0]["min_success"] for r in ev],
             "o-", color=color, label=label, ms=4)
