@@ -8,6 +8,8 @@
 #   specialist  FR-knee free swing, onsets in [0, 12] s (the preset's fault)
 #   all_fault   every single-joint fault (--fault random, onsets in [0, 5] s)
 #   go2         all_fault on the vendored Unitree Go2 (--robot go2)
+#   all_fault_nodr  all_fault without domain randomization (--dr none): is the DR what keeps the
+#               onboard all-fault policy from its faults (run 12: 53 % no fall native at 380 s)?
 #   ablations of the specialist (which part makes it hard): onboard_nodr (no domain randomization),
 #   privileged_dr (the privileged observation under it), body_vel (with the estimator's velocity);
 #   the reward with the estimator's velocity: vel_seed (the seed reward, K1 = 5), vel_yaw (the onboard
@@ -42,6 +44,7 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false  # concurrent jobs: each takes what i
 W=/tmp/onboard; rm -rf $W; mkdir -p $W $OUT
 declare -A ARGS=([specialist]="" [all_fault]="--fault random --random-onset 0..5"
                  [go2]="--robot go2 --fault random --random-onset 0..5"
+                 [all_fault_nodr]="--fault random --random-onset 0..5 --dr none"
                  [onboard_nodr]="--dr none" [privileged_dr]="--obs privileged" [body_vel]="--observe-body-vel 1"
                  [vel_seed]="--observe-body-vel 1 --reward seed --reward-weights 5,-20,-50,25"
                  [vel_yaw]="--observe-body-vel 1 --sweep lateral_weight=0,-0.05,-0.2 --sway-weight -1"
