@@ -152,9 +152,15 @@ class NativeRobot:
     m = observation.measure(self.obs_kind, d.qpos, d.qvel, self.qadr, self.dadr, self.home, np)
     if gyro_bias:
       m["gyro"] = m["gyro"] + np.array([0.0, 0.0, gyro_bias])
-      if "heading" in m:  # the IMU's quaternion, turned by its drift
-        m["heading"] = observation.heading(yawed(d.qpos[3:7], gyro_bias * d.time), np)
+      if "heading" in m:
+        m["heading"] = observation.heading(self.imu_quat(d, gyro_bias), np)
     return m if noise is None else perturb.add_noise(noise[0], noise[1], m)
+
+  @staticmethod
+  def imu_quat(d, gyro_bias: float = 0.0) -> np.ndarray:
+    """The orientation the IMU reports in MjData `d`: the torso's quaternion, turned about world z by
+    the yaw its gyro bias (rad/s, signed) has integrated since the start (gyro_bias * d.time)."""
+    return yawed(d.qpos[3:7], gyro_bias * d.time) if gyro_bias else d.qpos[3:7]
 
   def obs(self, d, prev_action: np.ndarray, free_now: np.ndarray, locked_now: np.ndarray,
           history: Optional[np.ndarray] = None, noise=None, odo: Optional[np.ndarray] = None,

@@ -22,7 +22,7 @@ from mjx_quad.evaluate import perturb
 from mjx_quad.sim import observation
 from mjx_quad.evaluate.metrics import finish_trajectory
 from mjx_quad.evaluate.native_robot import (  # noqa: F401  (part of this backend's names)
-    MEASURED, NATIVE_SOURCES, PATH_SOURCE, NativeRobot, yawed)
+    MEASURED, NATIVE_SOURCES, PATH_SOURCE, NativeRobot)
 from mjx_quad.evaluate.rollout_mjx import LoadedPolicy
 
 RECORDABLE = ("obs", "torque", "kick")
@@ -138,7 +138,7 @@ def _loop(nr, lp, p, models, datas, draws, fault, noise_rng, actions, steps, out
     if actions is None or "obs" in record:  # (scripted actions: observed only to be recorded)
       ms = [nr.measure(datas[b], None if noise_rng is None else (p.dr, noise_rng[b]), bias[b]) for b in range(B)]
       if nr.observes_odometry and k > 0:  # dead reckoning on the estimator's (noisy) velocity, by the IMU's yaw
-        odo = np.stack([observation.odometry_step(odo[b], yawed(datas[b].qpos[3:7], bias[b] * datas[b].time),
+        odo = np.stack([observation.odometry_step(odo[b], nr.imu_quat(datas[b], bias[b]),
                                                   ms[b]["lin_vel"], nr.control_dt) for b in range(B)])
       obs = np.stack([nr.obs(datas[b], prev[b], *nr.active(fault[b], datas[b].time), hist[b], odo=odo[b],
                              m=ms[b]) for b in range(B)])
