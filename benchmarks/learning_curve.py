@@ -29,19 +29,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
-from benchmarks.jsonl import open_jsonl  # noqa: E402
+from benchmarks.jsonl import joined_wall_s, open_jsonl  # noqa: E402
 
 
 def load(path):
-  rows, offset, last = [], 0.0, 0.0
   with open_jsonl(path) as f:
-    for line in f:
-      r = json.loads(line)
-      if r["wall_s"] < last:  # a resumed segment starts
-        offset += last
-      last = r["wall_s"]
-      r["cum_wall_s"] = offset + r["wall_s"]
-      rows.append(r)
+    rows = [json.loads(line) for line in f]
+  for r, t in zip(rows, joined_wall_s(r["wall_s"] for r in rows)):
+    r["cum_wall_s"] = t
   return rows
 
 

@@ -6,7 +6,7 @@
   python benchmarks/plot_eval_curves.py RUN_DIR --table curves.txt  # also the numbers as text
 
 Reads the gait evals of a training run's metrics.jsonl (records with "eval": true; a resumed run's
-later segments are joined end to end, as benchmarks/learning_curve.py does) and plots, against
+later segments are joined end to end: benchmarks/jsonl.joined_wall_s) and plots, against
 wall-clock seconds since the start, each learner's success on each double-fault pair class
 ('double/<legs>:<kinds>/success': front / rear / side / diagonal legs, colour; free+free /
 free+locked / locked+locked, line style), the mean over the 24 eval pairs and the mean over the 25
@@ -33,7 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
-from benchmarks.jsonl import open_jsonl  # noqa: E402
+from benchmarks.jsonl import joined_wall_s, open_jsonl  # noqa: E402
 from benchmarks.plot import palette_png  # noqa: E402
 
 RELATIONS = ("front", "rear", "side", "diagonal")   # mjx_quad/evaluate/pairs.py's order
@@ -59,22 +59,21 @@ def load(path: str) -> List[dict]:
       lines = f.readlines()
   except (OSError, EOFError) as e:
     raise CurveError(f"cannot read {path}: {e.strerror or e}")
-  evals, offset, last = [], 0.0, 0.0
+  recs = []  # (line number, record, wall_s)
   for n, line in enumerate(lines, 1):
     if not line.strip():
       continue
     try:
       r = json.loads(line)
-      wall = float(r["wall_s"])
+      recs.append((n, r, float(r["wall_s"])))
     except (ValueError, KeyError, TypeError) as e:
       raise CurveError(f"{path} line {n} is not a metrics record ({type(e).__name__}: {e})")
-    if wall < last:  # a resumed segment starts its clock at 0
-      offset += last
-    last = wall
+  evals = []
+  for (n, r, _), t in zip(recs, joined_wall_s(w for _, _, w in recs)):
     if r.get("eval"):
       if not isinstance(r.get("learners"), list) or not r["learners"]:
         raise CurveError(f"{path} line {n}: a gait eval without learners")
-      evals.append(dict(r, t=offset + wall))
+      evals.append(dict(r, t=t))
   if not evals:
     raise CurveError(f"{path} has no gait evals (records with \"eval\": true)")
   return evals
